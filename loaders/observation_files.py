@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 from collections.abc import Callable, Iterator
+from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
@@ -13,6 +14,7 @@ import psycopg
 from loaders.gpx import gpx_rows
 from loaders.observation_formats import csv_rows, ndjson_rows
 from loaders.observations import LoadResult, Row, RunMeta, load_rows
+from loaders.readahead import readahead
 from service.errors import LoadError, NotFound
 
 FORMATS = {".csv": "csv", ".txt": "csv", ".ndjson": "ndjson", ".jsonl": "ndjson", ".gpx": "gpx"}
@@ -116,8 +118,12 @@ def load_jobs(
         name = str(job.path)
         try:
             fmt = file_format(job.path)
-            with job.path.open("rb") as f:
-                rows = rows_of(f, name, fmt, t, run_column=run_column, on_bytes=on_bytes)
+            with (
+                job.path.open("rb") as f,
+                closing(
+                    readahead(rows_of(f, name, fmt, t, run_column=run_column, on_bytes=on_bytes))
+                ) as rows,
+            ):
                 load_rows(
                     conn,
                     t.id,

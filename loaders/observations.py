@@ -1,11 +1,17 @@
-"""Observation logs (SPEC §6) → `iia.observation`, streamed through COPY, one transaction per run.
+"""Observation logs (SPEC §6) → `iia.observation`, streamed through COPY, each run atomic.
 
 Sources are iterators of `Row`s (`loaders.observation_formats` parses CSV and NDJSON,
-`loaders.gpx` GPX). `load_rows` groups consecutive rows by run key and writes each run in
-its own transaction: the run row, its samples by COPY in chunks (constant memory), and the
-content hash of its normalized samples. A malformed row rolls its run back and the rest of
-that run is skipped; the other runs of the file still load. A run whose hash is stored for
-the terrain already is a duplicate: rolled back and reported with the stored run's id.
+`loaders.gpx` GPX). `load_rows` groups consecutive rows by run key and writes each run as
+one unit: the run row, its samples by COPY in chunks (constant memory), and the content
+hash of its normalized samples. A malformed row rolls its run back and the rest of that run
+is skipped; the other runs of the file still load. A run whose hash is stored for the
+terrain already is a duplicate: rolled back and reported with the stored run's id.
+
+Each run is written in its own savepoint, and the runs are committed in batches (at most
+`BATCH_RUNS` runs or `BATCH_ROWS` samples): the stored metrics of a batch are computed in
+one pass at its COMMIT, which for short runs costs less than half of one pass per run. A
+run is stored whole or not at all; a crash loses at most the open batch, and loading the
+same log again stores just what is missing.
 """
 
 from __future__ import annotations
@@ -23,6 +29,10 @@ from service.errors import LoadError
 
 #: Samples handed to COPY per statement.
 CHUNK_ROWS = 20_000
+#: Runs and samples committed together (few savepoints per transaction: more than 64
+#: subtransactions would slow every other session's snapshot checks).
+BATCH_RUNS = 32
+BATCH_ROWS = 100_000
 
 #: (t_ms, x, y, z, vx, vy, vz | None, yaw | None)
 Record = tuple[int, float, float, float, float, float, float | None, float | None]
@@ -111,6 +121,7 @@ class RunWriter:
         self._configs: dict[str, int] = {}
         self._ids: list[int] = []
         self._batch = 1
+        self.last_sha = ""
 
     def next_run_id(self) -> int:
         """A fresh run id from the run sequence, drawn in batches that double up to 256, so
@@ -187,7 +198,8 @@ class RunWriter:
         if rests:
             self._flush(rests, rid, digest)
             on_rows(len(rests))
-        return seq, digest.hexdigest()
+        self.last_sha = digest.hexdigest()
+        return seq, self.last_sha
 
     def _flush(self, rests: list[str], rid: str, digest: Any) -> None:
         digest.update("".join(rests).encode())
@@ -242,11 +254,11 @@ def load_rows(
     on_rows: Callable[[int], None] = lambda n: None,
     result: LoadResult | None = None,
 ) -> LoadResult:
-    """Load every run of one log; one transaction per run. `conn` must be idle."""
+    """Load every run of one log, each run atomic, committed in batches. `conn` must be idle."""
     result = result if result is not None else LoadResult()
     writer = RunWriter(conn, terrain_id, srid, file)
-    # Asynchronous commit is safe for these per-run transactions: a load is idempotent, so
-    # a crash that loses the last commits is repaired by loading the same log again.
+    # Asynchronous commit is safe for these batches: a load is idempotent, so a crash that
+    # loses the last commits is repaired by loading the same log again.
     conn.execute("SET synchronous_commit = off")
     conn.commit()
     try:
@@ -255,6 +267,42 @@ def load_rows(
         conn.rollback()
         conn.execute("RESET synchronous_commit")
         conn.commit()
+
+
+class _Duplicate(Exception):
+    """The run's samples are stored already: its savepoint rolls back (outcome says which)."""
+
+
+class _Batch:
+    """The runs written since the last COMMIT; they count as loaded once it succeeds."""
+
+    def __init__(self, conn: psycopg.Connection) -> None:
+        self.conn = conn
+        self.outcomes: list[RunOutcome] = []
+        self.rows = 0
+
+    def begin(self) -> None:
+        """Open the batch's transaction, so each run's `conn.transaction()` is a savepoint."""
+        if self.conn.info.transaction_status == psycopg.pq.TransactionStatus.IDLE:
+            self.conn.execute("SELECT 1")
+
+    def add(self, outcome: RunOutcome) -> None:
+        self.outcomes.append(outcome)
+        self.rows += outcome.observations
+        if len(self.outcomes) >= BATCH_RUNS or self.rows >= BATCH_ROWS:
+            self.commit()
+
+    def commit(self) -> None:
+        """COMMIT (the batch's metrics are computed here); on failure no run of it is stored."""
+        try:
+            self.conn.commit()
+        except psycopg.Error as exc:
+            self.conn.rollback()
+            reason = f"{type(exc).__name__} at commit: {str(exc).splitlines()[0]}"
+            for o in self.outcomes:
+                o.status, o.run_id, o.observations = "rejected", None, 0
+                o.error = f"{o.file}: not stored ({reason}); load the file again"
+        self.outcomes, self.rows = [], 0
 
 
 def _load_all(
@@ -270,31 +318,43 @@ def _load_all(
 ) -> LoadResult:
     it = iter(rows)
     seen: set[str | None] = set()
+    batch = _Batch(conn)
     row: Row | None = next(it, None)
-    while row is not None:
-        group = _RunRows(it, row.key)
-        key = row.key if row.key is not None else ext_key
-        outcome = RunOutcome(file=file, key=key, status="rejected", first_line=row.line)
-        result.runs.append(outcome)
-        try:
-            if row.key in seen:
-                raise LoadError(
-                    file,
-                    f"the rows of run {row.key!r} are not contiguous; group a log's rows by run",
-                    line=row.line,
-                    field="run",
-                )
-            seen.add(row.key)
-            _load_one(conn, writer, terrain_id, row, group, meta, key, outcome, on_rows)
-        except LoadError as exc:
-            conn.rollback()
-            outcome.status, outcome.run_id, outcome.observations = "rejected", None, 0
-            outcome.error = exc.message
-            group.drain()
-        except BaseException:
-            conn.rollback()
-            raise
-        row = group.next_row
+    try:
+        while row is not None:
+            group = _RunRows(it, row.key)
+            key = row.key if row.key is not None else ext_key
+            outcome = RunOutcome(file=file, key=key, status="rejected", first_line=row.line)
+            result.runs.append(outcome)
+            batch.begin()
+            try:
+                if row.key in seen:
+                    raise LoadError(
+                        file,
+                        f"the rows of run {row.key!r} are not contiguous; group a log's rows"
+                        " by run",
+                        line=row.line,
+                        field="run",
+                    )
+                seen.add(row.key)
+                with conn.transaction():  # a savepoint: a bad run rolls back alone
+                    _load_one(conn, writer, terrain_id, row, group, meta, key, outcome, on_rows)
+            except _Duplicate:
+                pass
+            except pgerr.UniqueViolation:  # another session stored the same samples first
+                outcome.status = "duplicate"
+                outcome.run_id = stored_run_with_hash(conn, terrain_id, writer.last_sha)
+            except LoadError as exc:
+                outcome.status, outcome.run_id, outcome.observations = "rejected", None, 0
+                outcome.error = exc.message
+                group.drain()
+            if outcome.status == "loaded":
+                batch.add(outcome)
+            row = group.next_row
+        batch.commit()
+    except BaseException:
+        conn.rollback()
+        raise
     return result
 
 
@@ -324,31 +384,26 @@ def _load_one(
     config_id = writer.config_id(config, first.line)
     run_id = writer.next_run_id()
     n, sha = writer.write(group, first, run_id, on_rows)
-    try:
-        # a stored content hash makes the INSERT fail: the run is a duplicate
-        conn.execute(
-            "INSERT INTO iia.run (id, terrain_id, route_config_id, category, subject,"
-            " source, ext_key, content_sha256, notes) OVERRIDING SYSTEM VALUE"
-            " VALUES (%s, %s, %s, %s, %s, %s, %s, %s, %s)",
-            (
-                run_id,
-                terrain_id,
-                config_id,
-                category,
-                subject,
-                meta.source,
-                key,
-                sha,
-                f"loaded from {writer.file}",
-            ),
-        )
-        conn.commit()
-    except pgerr.UniqueViolation:
-        conn.rollback()
-        outcome.status, outcome.observations = "duplicate", n
-        outcome.run_id = stored_run_with_hash(conn, terrain_id, sha)
-        conn.rollback()
-        return
+    other = stored_run_with_hash(conn, terrain_id, sha)
+    if other is not None:  # the same samples are stored (or loaded earlier in this batch)
+        outcome.status, outcome.observations, outcome.run_id = "duplicate", n, other
+        raise _Duplicate
+    conn.execute(
+        "INSERT INTO iia.run (id, terrain_id, route_config_id, category, subject,"
+        " source, ext_key, content_sha256, notes) OVERRIDING SYSTEM VALUE"
+        " VALUES (%s, %s, %s, %s, %s, %s, %s, %s, %s)",
+        (
+            run_id,
+            terrain_id,
+            config_id,
+            category,
+            subject,
+            meta.source,
+            key,
+            sha,
+            f"loaded from {writer.file}",
+        ),
+    )
     outcome.status, outcome.run_id, outcome.observations = "loaded", run_id, n
 
 

@@ -8,6 +8,7 @@ parameters and shapes the rows for the CLI and the HTTP API.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -110,3 +111,43 @@ def refresh_metrics(conn: psycopg.Connection, terrain: str | None = None) -> int
         ).fetchone()
     conn.commit()
     return int(row[0]) if row else 0
+
+
+#: Runs per statement of a parallel refresh: big enough for the bulk plan, small enough to
+#: spread over the workers evenly.
+REFRESH_CHUNK_RUNS = 500
+
+
+def refresh_metrics_parallel(
+    url: str, terrain: str | None = None, *, jobs: int = 2, chunk: int = REFRESH_CHUNK_RUNS
+) -> int:
+    """Recompute the stored metrics of every run (of `terrain`) on `jobs` connections at once.
+
+    The runs are split into chunks of `chunk` run ids, each recomputed and committed on its
+    own (a failure leaves the chunks done so far recomputed and the others as they were), so
+    the work spreads over the server's cores. Returns the number of runs with metrics.
+    """
+    with psycopg.connect(url) as conn:
+        if terrain is None:
+            rows = conn.execute("SELECT id FROM iia.run ORDER BY id").fetchall()
+        else:
+            tid = terrain_id(conn, terrain)
+            rows = conn.execute(
+                "SELECT id FROM iia.run WHERE terrain_id = %s ORDER BY id", (tid,)
+            ).fetchall()
+    ids = [int(r[0]) for r in rows]
+    chunks = [ids[i : i + chunk] for i in range(0, len(ids), chunk)]
+
+    def work(part: list[list[int]]) -> int:
+        done = 0
+        with psycopg.connect(url) as c:
+            c.execute("SET statement_timeout = 0")
+            for ch in part:
+                row = c.execute("SELECT iia.refresh_run_metrics(%s)", (ch,)).fetchone()
+                c.commit()
+                done += int(row[0]) if row else 0
+        return done
+
+    n = max(1, min(jobs, len(chunks)))
+    with ThreadPoolExecutor(max_workers=n) as pool:
+        return sum(pool.map(work, [chunks[k::n] for k in range(n)]))

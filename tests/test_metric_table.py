@@ -180,3 +180,22 @@ def test_refresh_command_rebuilds_lost_rows(db: psycopg.Connection) -> None:
     assert out.exit_code == 0, out.output
     assert '"refreshed_runs": 1' in out.output
     assert assert_current(db, rid)["cd"] == want["cd"]
+
+
+def test_parallel_refresh_recomputes_every_run_in_chunks(
+    db: psycopg.Connection, database_url: str, tmp_path: Path
+) -> None:
+    from service.metrics import refresh_metrics_parallel
+
+    name = new_terrain(db)
+    files = [zigzag_csv(tmp_path / f"z{k}.csv", 12 + k, phase=k / 5) for k in range(7)]
+    result = load_jobs(db, terrain(db, name), [Job(f, RunMeta("H1")) for f in files])
+    rids = [r.run_id for r in result.runs]
+    assert result.count("loaded") == 7
+    want = {rid: stored(db, rid) for rid in rids}
+    db.execute("DELETE FROM iia.run_metric WHERE run_id = ANY(%s)", (rids,))
+    db.commit()
+    assert refresh_metrics_parallel(database_url, name, jobs=3, chunk=2) == 7
+    for rid in rids:
+        got = assert_current(db, rid)
+        assert got["path_length"] == want[rid]["path_length"]  # type: ignore[index]

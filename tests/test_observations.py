@@ -107,6 +107,38 @@ def test_multi_run_file_bad_run_rejected_others_load(
     assert cats == [("a", "H1", "s0"), ("c", "H3", "s2")]
 
 
+def test_runs_committed_in_batches_stay_atomic(db: psycopg.Connection, tmp_path: Path) -> None:
+    """Across batch boundaries: a bad run stores nothing, a repeat of a run loaded earlier in
+    the same batch is a duplicate of it, and every loaded run has its stored metrics."""
+    from loaders import observations
+
+    name = make_terrain(db)
+    n_runs = observations.BATCH_RUNS * 2 + 5
+    lines = ["run,timestamp_ms,x,y,z,vx,vy"]
+    for k in range(n_runs):
+        src = 3 if k == 4 else k  # run 4 repeats run 3's samples
+        for i in range(6):
+            t = 0 if k == 40 and i == 5 else i * 250  # run 40 goes back in time on its last row
+            lines.append(f"r{k},{t},{i * (src + 1)},{i % 2},0,{4 * (src + 1)},0")
+    f = tmp_path / "many.csv"
+    f.write_text("\n".join(lines) + "\n")
+    result = load(db, name, f)
+    status = [r.status for r in result.runs]
+    assert status.count("loaded") == n_runs - 2
+    assert status[4] == "duplicate" and result.runs[4].run_id == result.runs[3].run_id
+    assert status[40] == "rejected" and f"{f}:{2 + 40 * 6 + 5}:" in (result.runs[40].error or "")
+    assert count_obs(db, name) == (n_runs - 2) * 6
+    stored = db.execute(
+        "SELECT r.ext_key, m.n_observations, m.path_length FROM iia.run r"
+        " JOIN iia.terrain t ON t.id = r.terrain_id JOIN iia.run_metrics m ON m.run_id = r.id"
+        " WHERE t.name = %s",
+        (name,),
+    ).fetchall()
+    assert len(stored) == n_runs - 2 and {n for _, n, _ in stored} == {6}
+    k = 7  # steps of (k + 1, ±1, 0)
+    assert dict((e, p) for e, _, p in stored)[f"r{k}"] == pytest.approx(5 * math.hypot(k + 1, 1))
+
+
 def _bad(tmp_path: Path, body: str) -> Path:
     f = tmp_path / f"bad-{uuid.uuid4().hex[:6]}.csv"
     f.write_text(body)

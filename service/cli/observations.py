@@ -11,8 +11,16 @@ from rich.progress import BarColumn, DownloadColumn, Progress, TimeRemainingColu
 
 from loaders.observation_files import Job, load_jobs, read_manifest, terrain
 from loaders.observations import LoadResult, RunMeta
-from service.cli.common import cli_connection, err_console, fail, print_json
-from service.metrics import MetricParams, metrics_of_run, metrics_of_terrain, refresh_metrics
+from service.cli.common import cli_connection, cli_errors, err_console, fail, print_json
+from service.db import translate_errors
+from service.metrics import (
+    MetricParams,
+    metrics_of_run,
+    metrics_of_terrain,
+    refresh_metrics,
+    refresh_metrics_parallel,
+)
+from service.settings import Settings
 
 #: Files larger than this get a progress bar.
 PROGRESS_BYTES = 8 << 20
@@ -112,13 +120,21 @@ def metrics_cmd(
     refresh: bool = typer.Option(
         False, "--refresh", help="Recompute the stored metrics (all runs, or --terrain's)."
     ),
+    jobs: int = typer.Option(
+        2, "--jobs", min=1, max=64, help="--refresh: database connections working at once."
+    ),
 ) -> None:
     """Realism metrics (CD, CCD, MCDD, NRD, HRL, FCD, times, lengths) of runs."""
     if refresh:
         if run is not None:
             fail("--refresh takes --terrain or nothing (all runs)")
-        with cli_connection() as conn:
-            print_json({"refreshed_runs": refresh_metrics(conn, terrain_name)})
+        if jobs == 1:
+            with cli_connection() as conn:
+                print_json({"refreshed_runs": refresh_metrics(conn, terrain_name)})
+            return
+        with cli_errors(), translate_errors():
+            url = Settings().resolved_database_url()
+            print_json({"refreshed_runs": refresh_metrics_parallel(url, terrain_name, jobs=jobs)})
         return
     if (run is None) == (terrain_name is None):
         fail("give exactly one of --run and --terrain")
