@@ -11,6 +11,7 @@ Usage: .venv/bin/python bench/bench_load_navgraph.py [--side 1000]
 from __future__ import annotations
 
 import argparse
+import os
 import random
 import sys
 import tempfile
@@ -29,6 +30,13 @@ from loaders.navgraph import load_navgraph  # noqa: E402
 
 MARK = "load_navgraph"
 SPACING = 200.0  # uu between grid neighbours
+#: The previous measurement of this benchmark (before migration 0008 and the faster merge).
+BEFORE: dict[str, Any] = {
+    "date": "2026-12-13", "total": 297.6, "ratio": 0.04,
+    "phases": {"copy_navpoints": 3.9, "copy_reachspecs": 14.1, "check_navpoints": 3.9,
+               "check_reachspecs": 2.7, "insert_navpoints": 22.3, "index_navpoints": 35.9,
+               "insert_reachspecs": 56.9, "index_reachspecs": 156.9},
+}  # fmt: skip
 NAV_PHASES = ("copy_navpoints", "check_navpoints", "insert_navpoints", "index_navpoints")
 REACH_PHASES = ("copy_reachspecs", "check_reachspecs", "insert_reachspecs", "index_reachspecs")
 
@@ -115,7 +123,7 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--side", type=int, default=1000, help="grid side (1000: 1M navpoints)")
     args = parser.parse_args()
-    results: dict[str, Any] = {}
+    results: dict[str, Any] = {"load": os.getloadavg()}
     with tempfile.TemporaryDirectory() as tmp, throwaway_database() as url:
         start = time.perf_counter()
         nav, n, m = write_graph(Path(tmp), args.side)
@@ -168,11 +176,23 @@ def write(r: dict[str, Any]) -> None:
         f"| whole load (one transaction) | {r['raw_nav'] + r['raw_reach']:.1f} | | "
         f"{r['total']:.1f} | | **{(r['raw_nav'] + r['raw_reach']) / r['total']:.2f}** |",
         "",
+        f"Load average at the start (1, 5, 15 min): {', '.join(f'{x:.2f}' for x in r['load'])}.",
+        "",
         "Loader phases (s): " + ", ".join(f"{k} {v:.1f}" for k, v in s.items()) + ". "
         "`copy_*` streams the file into a TEMP staging table; `check_*` are the set-wise "
         "validations (missing/duplicate ids, ranges, unknown navpoints); `insert_*` the "
         "INSERT … SELECT into the real tables (3-D length and LineStringZ computed there); "
-        "`index_*` the bulk path's index and foreign-key re-builds (and ANALYZE).",
+        "`index_*` the bulk path's re-builds after the insert: the plain indexes, the "
+        "`(terrain_id, ext_id)` unique key, the foreign keys (one validating join each), the "
+        "reachspec insert trigger (dropped so that it does not capture every new row), and "
+        "ANALYZE.",
+        "",
+        f"Before (same machine and size, {BEFORE['date']}; schema with the btree_gist "
+        "`gist (terrain_id, geom)` indexes of migration 0002, dropped by 0008, and the unique "
+        f"key, trigger capture and hash joins maintained row by row or spilled): "
+        f"{BEFORE['total']:.1f} s, ratio **{BEFORE['ratio']:.2f}**; phases (s): "
+        + ", ".join(f"{k} {v:.1f}" for k, v in BEFORE["phases"].items())
+        + f". Now {BEFORE['total'] / r['total']:.1f}× faster.",
         "",
         f"Row-by-row index maintenance against the bulk path, {small['n']:,} navpoints and "
         f"{small['m']:,} reachspecs (a fresh database each): row-by-row "

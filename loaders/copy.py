@@ -10,8 +10,10 @@ The API is small on purpose:
 - `copy_csv(conn, name, columns, stream, file=...)`: stream a CSV file's bytes through COPY
   unparsed (the server parses); a malformed value becomes a `LoadError` naming the line.
 - `analyze(conn, name)`: statistics for a staging table (autovacuum never sees TEMP tables).
-- `deferred_indexes(conn, table)`: for a bulk load, drop a table's plain indexes and foreign
-  keys and re-create them at the end (one build instead of row-by-row maintenance).
+- `deferred_indexes(conn, table)`: for a bulk load, drop a table's plain indexes, its unique
+  constraints that no foreign key needs, its foreign keys and (on request) its insert
+  triggers with a transition table, and re-create them at the end (one sorted build and one
+  validating join instead of row-by-row maintenance).
 - `LoadReport`: counts, dropped items, messages and phase timings of a load.
 """
 
@@ -79,7 +81,8 @@ def bulk_transaction(conn: psycopg.Connection) -> Iterator[psycopg.Connection]:
 
 def create_staging(conn: psycopg.Connection, name: str, columns: Sequence[tuple[str, str]]) -> None:
     """Create TEMP table `name` (column, type)… plus `pos`, the 1-based row number in COPY order."""
-    cols: list[sql.Composable] = [sql.SQL("pos bigint GENERATED ALWAYS AS IDENTITY")]
+    # A cached sequence: the same consecutive numbers in one session, a third cheaper COPY.
+    cols: list[sql.Composable] = [sql.SQL("pos bigint GENERATED ALWAYS AS IDENTITY (CACHE 10000)")]
     cols += [sql.SQL("{} {}").format(sql.Identifier(c), sql.SQL(t)) for c, t in columns]
     conn.execute(sql.SQL("DROP TABLE IF EXISTS {}").format(sql.Identifier(name)))
     conn.execute(
@@ -165,42 +168,69 @@ def is_bulk(conn: psycopg.Connection, table: str, rows: int) -> bool:
     return rows >= BULK_ROWS and rows >= (row[0] if row else 0)
 
 
+_INDEXES = """
+SELECT i.indexrelid::regclass::text, pg_get_indexdef(i.indexrelid) FROM pg_index i
+WHERE i.indrelid = %(t)s::regclass AND NOT i.indisprimary
+  AND NOT EXISTS (SELECT 1 FROM pg_constraint c WHERE c.conindid = i.indexrelid)
+  AND (NOT i.indisunique OR %(unique)s)
+"""
+# Unique constraints no foreign key depends on (a referenced one must stay).
+_UNIQUE = """
+SELECT c.conname, pg_get_constraintdef(c.oid) FROM pg_constraint c
+WHERE c.conrelid = %s::regclass AND c.contype = 'u'
+  AND NOT EXISTS (SELECT 1 FROM pg_constraint f WHERE f.contype = 'f' AND f.conindid = c.conindid)
+ORDER BY c.conname
+"""
+_FOREIGN_KEYS = """
+SELECT conname, pg_get_constraintdef(oid) FROM pg_constraint
+WHERE conrelid = %s::regclass AND contype = 'f' ORDER BY conname
+"""
+# AFTER INSERT triggers that capture the inserted rows: the capture costs even when disabled.
+_INSERT_TRIGGERS = """
+SELECT tgname, pg_get_triggerdef(oid) FROM pg_trigger
+WHERE tgrelid = %s::regclass AND NOT tgisinternal AND tgnewtable IS NOT NULL
+  AND tgtype & 4 <> 0 ORDER BY tgname
+"""
+
+
 @contextmanager
 def deferred_indexes(
-    conn: psycopg.Connection, table: str, *, foreign_keys: bool = True
+    conn: psycopg.Connection,
+    table: str,
+    *,
+    foreign_keys: bool = True,
+    unique: bool = False,
+    insert_triggers: bool = False,
 ) -> Iterator[None]:
-    """Drop `table`'s non-unique indexes (and its foreign keys) and re-create them on exit.
+    """Drop `table`'s non-unique indexes and its foreign keys, and re-create them on exit.
 
-    Inside the load's transaction: a failure restores them with everything else. The table
-    is locked (ACCESS EXCLUSIVE) until commit, so readers wait for a bulk load. The DDL
-    re-created is the catalog's own (`pg_get_indexdef`, `pg_get_constraintdef`).
+    `unique`: also its unique constraints and indexes that no foreign key references (the
+    caller has checked the rows: a violation on re-creation is an IntegrityError). The
+    primary key always stays. `insert_triggers`: also its AFTER INSERT triggers with a
+    transition table; they do not fire for the rows inserted meanwhile, so the caller does
+    their work. Inside the load's transaction: a failure restores everything. The table is
+    locked (ACCESS EXCLUSIVE) until commit, so readers wait for a bulk load. The DDL
+    re-created is the catalog's own (`pg_get_indexdef`, `pg_get_constraintdef`,
+    `pg_get_triggerdef`).
     """
-    indexes = conn.execute(
-        "SELECT i.indexrelid::regclass::text, pg_get_indexdef(i.indexrelid) FROM pg_index i"
-        " WHERE i.indrelid = %s::regclass AND NOT i.indisunique AND NOT i.indisprimary",
-        (table,),
-    ).fetchall()
-    fks = (
-        conn.execute(
-            "SELECT conname, pg_get_constraintdef(oid) FROM pg_constraint"
-            " WHERE conrelid = %s::regclass AND contype = 'f'",
-            (table,),
-        ).fetchall()
-        if foreign_keys
-        else []
-    )
+    indexes = conn.execute(_INDEXES, {"t": table, "unique": unique}).fetchall()
+    uniques = conn.execute(_UNIQUE, (table,)).fetchall() if unique else []
+    fks = conn.execute(_FOREIGN_KEYS, (table,)).fetchall() if foreign_keys else []
+    triggers = conn.execute(_INSERT_TRIGGERS, (table,)).fetchall() if insert_triggers else []
     qualified = sql.SQL(table)  # a fixed table name from the loader, e.g. "iia.reachspec"
-    for name, _ in fks:
+    for name, _ in fks + uniques:
         conn.execute(
             sql.SQL("ALTER TABLE {} DROP CONSTRAINT {}").format(qualified, sql.Identifier(name))
         )
     for name, _ in indexes:
         conn.execute(sql.SQL("DROP INDEX {}").format(sql.SQL(name)))
+    for name, _ in triggers:
+        conn.execute(sql.SQL("DROP TRIGGER {} ON {}").format(sql.Identifier(name), qualified))
     yield
     conn.execute("SET LOCAL maintenance_work_mem = '512MB'")
-    for _, definition in indexes:
+    for _, definition in indexes + triggers:
         conn.execute(sql.SQL(definition))
-    for name, definition in fks:
+    for name, definition in uniques + fks:
         conn.execute(
             sql.SQL("ALTER TABLE {} ADD CONSTRAINT {} {}").format(
                 qualified, sql.Identifier(name), sql.SQL(definition)

@@ -192,10 +192,13 @@ def merge_graph(
     """Check the staged graph, then insert it into terrain `terrain_id`.
 
     Row counts and phase timings go into `report`. A bulk load (see `is_bulk`) re-builds the
-    tables' plain indexes and foreign keys once at the end instead of maintaining them.
+    tables' plain indexes, the external-id unique constraint and the foreign keys once at
+    the end instead of maintaining them row by row.
     """
     check_graph(conn, origin, report)
     params = {"tid": terrain_id, "srid": srid}
+    # The reachspec insert hashes the terrain's navpoints twice (by external id): in memory.
+    conn.execute("SET LOCAL work_mem = '256MB'")
     for name, stage, query in (
         ("navpoints", NAVPOINT_STAGE, _INSERT_NAVPOINTS),
         ("reachspecs", REACHSPEC_STAGE, _INSERT_REACHSPECS),
@@ -204,11 +207,17 @@ def merge_graph(
         staged = _staged(conn, stage)
         bulk = is_bulk(conn, table, staged)
         start = time.perf_counter()
-        with deferred_indexes(conn, table) if bulk else nullcontext():
+        # Bulk: (terrain_id, ext_id) is re-built once (the staged ids were checked unique, the
+        # terrain is new); the reachspec insert trigger, which would only clear this
+        # terrain's component cache, is dropped so that it does not capture every new row.
+        deferred = deferred_indexes(conn, table, unique=True, insert_triggers=True)
+        with deferred if bulk else nullcontext():
             with report.timed(f"insert_{name}"):
                 report.counts[name] = conn.execute(query, params).rowcount
             if name == "reachspecs" and report.counts[name] < staged:
                 _raise_unknown(conn, origin)  # the insert's joins dropped a reachspec
+        if bulk and name == "reachspecs":
+            conn.execute("DELETE FROM iia.component_cache WHERE terrain_id = %(tid)s", params)
         conn.execute(sql.SQL("ANALYZE {}").format(sql.SQL(table)))
         elapsed = time.perf_counter() - start - report.seconds[f"insert_{name}"]
         report.seconds[f"index_{name}"] = elapsed  # re-building indexes and keys, analyze

@@ -63,9 +63,12 @@ def square(center: XYZ, half_width: float) -> Box:
     return (x - half_width, y - half_width, x + half_width, y + half_width)
 
 
+# Box queries: the GiST on geom drives, the terrain is a filter (`terrain_id + 0` keeps the
+# planner off the terrain_id btree, which it prefers when terrains share the frame, as UT2004
+# maps do: a scan of the whole terrain, 6x slower; BENCHMARKS.md, bench:box_queries).
 _EDGES_BOX = sql.SQL(
     "SELECT id, source, target, cost, reverse_cost, x1, y1, x2, y2 FROM iia.routing_edge"
-    " WHERE terrain_id = {tid} AND geom && ST_MakeEnvelope({x0}, {y0}, {x1}, {y1}, {srid})"
+    " WHERE terrain_id + 0 = {tid} AND geom && ST_MakeEnvelope({x0}, {y0}, {x1}, {y1}, {srid})"
     " ORDER BY id"
 )
 _EDGES_ALL = sql.SQL(
@@ -99,7 +102,7 @@ SELECT id, x, y, z, dist, turn FROM (
     FROM (
         SELECT n.id, ST_X(n.geom) AS x, ST_Y(n.geom) AS y, ST_Z(n.geom) AS z
         FROM iia.navpoint n
-        WHERE n.terrain_id = %(tid)s
+        WHERE n.terrain_id + 0 = %(tid)s
           AND n.geom && ST_MakeEnvelope(%(x0)s, %(y0)s, %(x1)s, %(y1)s, %(srid)s)
           AND n.id <> %(cur)s
     ) box
