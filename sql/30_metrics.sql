@@ -120,7 +120,8 @@ LANGUAGE sql STABLE PARALLEL SAFE AS $$
            b.next_t IS NULL,
            b.px IS NULL OR b.x <> b.px OR b.y <> b.py OR b.z <> b.pz,
            (b.px IS NULL OR b.x <> b.px OR b.y <> b.py OR b.z <> b.pz) AND b.speed >= p_v_min,
-           coalesce(sqrt((b.x - b.px) ^ 2 + (b.y - b.py) ^ 2 + (b.z - b.pz) ^ 2), 0),
+           coalesce(sqrt((b.x - b.px) * (b.x - b.px) + (b.y - b.py) * (b.y - b.py)
+                        + (b.z - b.pz) * (b.z - b.pz)), 0),
            CASE WHEN b.speed >= p_v_min THEN b.next_t - b.t_ms END,
            CASE WHEN b.yaw IS NOT NULL THEN radians(b.yaw * 45.0 / 8192.0)
                 ELSE atan2(b.vy, b.vx) END,
@@ -132,7 +133,7 @@ LANGUAGE sql STABLE PARALLEL SAFE AS $$
         FROM (
             SELECT o.run_id, o.seq, o.t_ms, ST_X(o.geom) AS x, ST_Y(o.geom) AS y,
                    ST_Z(o.geom) AS z, o.vx, o.vy, o.yaw,
-                   sqrt(o.vx * o.vx + o.vy * o.vy + coalesce(o.vz, 0) ^ 2) AS speed
+                   sqrt(o.vx * o.vx + o.vy * o.vy + coalesce(o.vz * o.vz, 0)) AS speed
             FROM iia.observation o
             WHERE o.run_id = ANY (p_run_ids)
         ) a
@@ -156,97 +157,88 @@ RETURNS TABLE (
 -- JIT off: the row estimate of an array parameter is blind, and compiling the expressions
 -- cost more than evaluating them (0.5 s per call measured).
 LANGUAGE sql STABLE PARALLEL SAFE SET jit = off AS $$
-    -- Three window passes, each over a narrower subset in the same (run_id, seq) order:
-    -- all samples (s), the moving ones (mv: both step vectors of a ChD pair from lag 1 and
-    -- lag 2), and the samples that can end a heading run (fd); the anchored heading-run
-    -- comparison runs sequentially only where the window comparison cannot settle it.
-    WITH s AS MATERIALIZED (
-        SELECT * FROM iia.trace_steps(p_run_ids, p_v_min)
-    ), tot AS (
-        SELECT s.run_id,
+    -- One pipeline, nothing materialized: three window passes over the same rows, each
+    -- partitioned by the subset it needs (all samples; the moving ones; the samples that can
+    -- end a heading run), so each needs only an incremental sort within a run; then one
+    -- grouped aggregate per run.
+    WITH g AS (
+        SELECT d.run_id,
                count(*) AS n_observations,
-               count(*) FILTER (WHERE s.moving) AS n_moving,
-               max(s.t_ms) - min(s.t_ms) AS elapsed_ms,
-               coalesce(sum(s.moving_dt_ms), 0)::bigint AS moving_ms,
-               sum(s.step_length) AS path_length,
-               max(s.x) FILTER (WHERE s.is_first) AS x0, max(s.y) FILTER (WHERE s.is_first) AS y0,
-               max(s.z) FILTER (WHERE s.is_first) AS z0, max(s.x) FILTER (WHERE s.is_last) AS x1,
-               max(s.y) FILTER (WHERE s.is_last) AS y1, max(s.z) FILTER (WHERE s.is_last) AS z1,
-               sum(sin(s.heading_rad)) FILTER (WHERE s.moving) AS s1,
-               sum(cos(s.heading_rad)) FILTER (WHERE s.moving) AS c1,
-               sum(sin(2 * s.heading_rad)) FILTER (WHERE s.moving) AS s2,
-               sum(cos(2 * s.heading_rad)) FILTER (WHERE s.moving) AS c2
-        FROM s
-        GROUP BY s.run_id
-    ), mv AS MATERIALIZED (
-        SELECT m.run_id, m.seq, m.t_ms, m.x, m.y, m.velocity_heading_rad AS hv,
-               m.x - lag(m.x) OVER w AS bdx, m.y - lag(m.y) OVER w AS bdy,
-               lag(m.x) OVER w - lag(m.x, 2) OVER w AS adx,
-               lag(m.y) OVER w - lag(m.y, 2) OVER w AS ady,
-               lag(m.velocity_heading_rad) OVER w AS hv_prev,
-               lead(m.seq) OVER w IS NULL AS last_moving
-        FROM s m
-        WHERE m.moving
-        WINDOW w AS (PARTITION BY m.run_id ORDER BY m.seq)
-    ), turns AS (
-        SELECT c.run_id,
-               coalesce(sum(c.chd) FILTER (WHERE c.chd > radians(p_ccd_jitter_deg)), 0) AS ccd,
-               avg(CASE WHEN c.chd > radians(p_ccd_jitter_deg) THEN c.chd ELSE 0 END
-                   / nullif(c.blen, 0)) FILTER (WHERE c.chd IS NOT NULL) AS mcdd_ratio
+               count(*) FILTER (WHERE d.moving) AS n_moving,
+               max(d.t_ms) - min(d.t_ms) AS elapsed_ms,
+               coalesce(sum(d.moving_dt_ms), 0)::bigint AS moving_ms,
+               sum(d.step_length) AS path_length,
+               max(d.x) FILTER (WHERE d.is_first) AS x0, max(d.y) FILTER (WHERE d.is_first) AS y0,
+               max(d.z) FILTER (WHERE d.is_first) AS z0, max(d.x) FILTER (WHERE d.is_last) AS x1,
+               max(d.y) FILTER (WHERE d.is_last) AS y1, max(d.z) FILTER (WHERE d.is_last) AS z1,
+               sum(sin(d.heading_rad)) FILTER (WHERE d.moving) AS s1,
+               sum(cos(d.heading_rad)) FILTER (WHERE d.moving) AS c1,
+               sum(sin(2 * d.heading_rad)) FILTER (WHERE d.moving) AS s2,
+               sum(cos(2 * d.heading_rad)) FILTER (WHERE d.moving) AS c2,
+               coalesce(sum(d.chd) FILTER (WHERE d.chd > radians(p_ccd_jitter_deg)), 0) AS ccd,
+               avg(CASE WHEN d.chd > radians(p_ccd_jitter_deg) THEN d.chd ELSE 0 END
+                   / nullif(d.blen, 0)) FILTER (WHERE d.chd IS NOT NULL) AS mcdd_ratio,
+               sum(d.nds) FILTER (WHERE d.trivial) AS hrl_s0,
+               count(d.nds) FILTER (WHERE d.trivial) AS hrl_n0,
+               sum(d.ndt) FILTER (WHERE d.trivial) AS hrl_dt0,
+               iia.heading_runs(d.hv, d.x, d.y, d.t_ms::float8, radians(p_hrl_jitter_deg),
+                                CASE WHEN d.trivial THEN 2 WHEN d.brk THEN 1 ELSE 0 END
+                                ORDER BY d.seq)
+                   FILTER (WHERE d.cand AND (NOT d.trivial OR d.term)) AS hr
         FROM (
-            SELECT mv.run_id,
-                   atan2(abs(mv.adx * mv.bdy - mv.ady * mv.bdx),
-                         mv.adx * mv.bdx + mv.ady * mv.bdy) AS chd,
-                   sqrt(mv.bdx ^ 2 + mv.bdy ^ 2) AS blen
-            FROM mv
-        ) c
-        GROUP BY c.run_id
-    ), fd AS MATERIALIZED (
-        -- The samples that can end a heading run: a moving sample whose velocity heading
-        -- repeats the previous one's cannot (the last moving sample stays: it ends a run).
-        -- brk: the sample turns more than 2 x jitter from the previous one, so it starts a
-        -- run whatever that run's anchor was (the anchor lies within the jitter of the
-        -- previous sample: triangle inequality). A brk sample followed by a brk sample (or
-        -- last) is a run of its own, summed here; only the others need the sequential
-        -- aggregate (rare unless headings change by less than 2 x jitter).
-        SELECT f.*,
-               f.brk AND (f.nh IS NULL OR iia.turn_rad(f.hv, f.nh) > radians(2 * p_hrl_jitter_deg))
-                   AS trivial,
-               f.brk AND f.h2 IS NOT NULL
-                   AND iia.turn_rad(f.hp, f.h2) <= radians(2 * p_hrl_jitter_deg) AS term
-        FROM (
-            SELECT e.*,
-                   e.hp IS NULL OR iia.turn_rad(e.hv, e.hp) > radians(2 * p_hrl_jitter_deg) AS brk
+            -- heading-run candidates (see iia.heading_runs_step): brk = turns more than
+            -- 2 x jitter from the previous candidate, so it starts a run whatever that run's
+            -- anchor was; a brk candidate followed by a brk candidate (or none) is a run of
+            -- its own, summed by the window; only the others need the sequential aggregate.
+            SELECT f.*,
+                   f.brk AND (f.nh IS NULL OR iia.turn_rad(f.hv, f.nh) > radians(2 * p_hrl_jitter_deg))
+                       AS trivial,
+                   f.brk AND f.h2 IS NOT NULL
+                       AND iia.turn_rad(f.hp, f.h2) <= radians(2 * p_hrl_jitter_deg) AS term
             FROM (
-                SELECT m.run_id, m.seq, m.t_ms, m.x, m.y, m.hv,
-                       lag(m.hv) OVER w AS hp, lag(m.hv, 2) OVER w AS h2,
-                       lead(m.hv) OVER w AS nh,
-                       sqrt((lead(m.x) OVER w - m.x) ^ 2 + (lead(m.y) OVER w - m.y) ^ 2) AS nds,
-                       lead(m.t_ms) OVER w - m.t_ms AS ndt
-                FROM mv m
-                WHERE m.hv_prev IS NULL OR m.hv <> m.hv_prev OR m.last_moving
-                WINDOW w AS (PARTITION BY m.run_id ORDER BY m.seq)
-            ) e
-        ) f
-    ), fagg AS (
-        SELECT fd.run_id,
-               sum(fd.nds) FILTER (WHERE fd.trivial) AS hrl_s,
-               count(fd.nds) FILTER (WHERE fd.trivial) AS hrl_n,
-               sum(fd.ndt) FILTER (WHERE fd.trivial) AS hrl_dt,
-               iia.heading_runs(fd.hv, fd.x, fd.y, fd.t_ms::float8, radians(p_hrl_jitter_deg),
-                                CASE WHEN fd.trivial THEN 2 WHEN fd.brk THEN 1 ELSE 0 END
-                                ORDER BY fd.seq)
-                   FILTER (WHERE NOT fd.trivial OR fd.term) AS hr
-        FROM fd
-        GROUP BY fd.run_id
-    ), g AS (
-        SELECT tot.*, coalesce(turns.ccd, 0) AS ccd, turns.mcdd_ratio,
-               coalesce(fagg.hrl_s, 0) + coalesce(fagg.hr[1], 0) AS hrl_s,
-               coalesce(fagg.hrl_n, 0) + coalesce(fagg.hr[2], 0) AS hrl_n,
-               coalesce(fagg.hrl_dt, 0) + coalesce(fagg.hr[3], 0) AS hrl_dt
-        FROM tot
-        LEFT JOIN turns ON turns.run_id = tot.run_id
-        LEFT JOIN fagg ON fagg.run_id = tot.run_id
+                SELECT e.*,
+                       e.cand AND (e.hp IS NULL
+                                   OR iia.turn_rad(e.hv, e.hp) > radians(2 * p_hrl_jitter_deg))
+                           AS brk
+                FROM (
+                    SELECT c.*,
+                           CASE WHEN c.cand THEN lag(c.hv) OVER w3 END AS hp,
+                           CASE WHEN c.cand THEN lag(c.hv, 2) OVER w3 END AS h2,
+                           CASE WHEN c.cand THEN lead(c.hv) OVER w3 END AS nh,
+                           CASE WHEN c.cand THEN sqrt((lead(c.x) OVER w3 - c.x) ^ 2
+                                                      + (lead(c.y) OVER w3 - c.y) ^ 2) END AS nds,
+                           CASE WHEN c.cand THEN lead(c.t_ms) OVER w3 - c.t_ms END AS ndt
+                    FROM (
+                        -- moving samples: the ChD of the step pair ending here (lag 1 and
+                        -- lag 2 among the moving samples); candidates: a moving sample
+                        -- whose velocity heading repeats the previous one's cannot end a
+                        -- heading run (the last moving sample stays: it ends one).
+                        SELECT m.*,
+                               CASE WHEN m.moving THEN atan2(abs(m.adx * m.bdy - m.ady * m.bdx),
+                                                             m.adx * m.bdx + m.ady * m.bdy) END
+                                   AS chd,
+                               CASE WHEN m.moving THEN sqrt(m.bdx * m.bdx + m.bdy * m.bdy) END
+                                   AS blen,
+                               m.moving AND (m.hv_prev IS NULL OR m.hv <> m.hv_prev
+                                             OR m.last_moving) AS cand
+                        FROM (
+                            SELECT s.run_id, s.seq, s.t_ms, s.x, s.y, s.z, s.is_first,
+                                   s.is_last, s.moving, s.step_length, s.moving_dt_ms,
+                                   s.heading_rad, s.velocity_heading_rad AS hv,
+                                   s.x - lag(s.x) OVER w2 AS bdx, s.y - lag(s.y) OVER w2 AS bdy,
+                                   lag(s.x) OVER w2 - lag(s.x, 2) OVER w2 AS adx,
+                                   lag(s.y) OVER w2 - lag(s.y, 2) OVER w2 AS ady,
+                                   lag(s.velocity_heading_rad) OVER w2 AS hv_prev,
+                                   lead(s.seq) OVER w2 IS NULL AS last_moving
+                            FROM iia.trace_steps(p_run_ids, p_v_min) s
+                            WINDOW w2 AS (PARTITION BY s.run_id, s.moving ORDER BY s.seq)
+                        ) m
+                    ) c
+                    WINDOW w3 AS (PARTITION BY c.run_id, c.cand ORDER BY c.seq)
+                ) e
+            ) f
+        ) d
+        GROUP BY d.run_id
     )
     SELECT g.run_id, r.terrain_id, r.category, r.subject, r.route_config_id, r.source,
            g.n_observations, g.n_moving, g.elapsed_ms, g.moving_ms,
@@ -265,7 +257,13 @@ LANGUAGE sql STABLE PARALLEL SAFE SET jit = off AS $$
            100 * (g.hrl_s / nullif(g.hrl_n, 0)) / nullif(g.path_length, 0),
            g.hrl_dt / nullif(g.hrl_n, 0),
            g.hrl_n::bigint
-    FROM g
+    FROM (
+        SELECT g.*,
+               coalesce(g.hrl_s0, 0) + coalesce(g.hr[1], 0) AS hrl_s,
+               coalesce(g.hrl_n0, 0) + coalesce(g.hr[2], 0) AS hrl_n,
+               coalesce(g.hrl_dt0, 0) + coalesce(g.hr[3], 0) AS hrl_dt
+        FROM g
+    ) g
     JOIN iia.run r ON r.id = g.run_id
     LEFT JOIN iia.route_config rc ON rc.id = r.route_config_id
     LEFT JOIN LATERAL (
