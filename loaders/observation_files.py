@@ -13,7 +13,7 @@ import psycopg
 
 from loaders.gpx import gpx_rows
 from loaders.observation_formats import csv_rows, ndjson_rows
-from loaders.observations import LoadResult, Row, RunMeta, load_rows
+from loaders.observations import LoadResult, Row, RunMeta, load_rows, with_copy_text
 from loaders.readahead import readahead
 from service.errors import LoadError, NotFound
 
@@ -121,7 +121,12 @@ def load_jobs(
             with (
                 job.path.open("rb") as f,
                 closing(
-                    readahead(rows_of(f, name, fmt, t, run_column=run_column, on_bytes=on_bytes))
+                    readahead(
+                        with_copy_text(
+                            rows_of(f, name, fmt, t, run_column=run_column, on_bytes=on_bytes),
+                            t.srid,
+                        )
+                    )
                 ) as rows,
             ):
                 load_rows(
