@@ -10,8 +10,8 @@ The API is small on purpose:
 - `copy_csv(conn, name, columns, stream, file=...)`: stream a CSV file's bytes through COPY
   unparsed (the server parses); a malformed value becomes a `LoadError` naming the line.
 - `analyze(conn, name)`: statistics for a staging table (autovacuum never sees TEMP tables).
-- `deferred_indexes(conn, table)`: for a bulk load, drop a table's plain indexes, its unique
-  constraints that no foreign key needs, its foreign keys and (on request) its insert
+- `deferred_indexes(conn, table)`: for a bulk load, drop a table's plain indexes, its keys
+  (primary, unique) that no foreign key needs, its foreign keys and (on request) its insert
   triggers with a transition table, and re-create them at the end (one sorted build and one
   validating join instead of row-by-row maintenance).
 - `LoadReport`: counts, dropped items, messages and phase timings of a load.
@@ -170,14 +170,14 @@ def is_bulk(conn: psycopg.Connection, table: str, rows: int) -> bool:
 
 _INDEXES = """
 SELECT i.indexrelid::regclass::text, pg_get_indexdef(i.indexrelid) FROM pg_index i
-WHERE i.indrelid = %(t)s::regclass AND NOT i.indisprimary
+WHERE i.indrelid = %(t)s::regclass
   AND NOT EXISTS (SELECT 1 FROM pg_constraint c WHERE c.conindid = i.indexrelid)
   AND (NOT i.indisunique OR %(unique)s)
 """
-# Unique constraints no foreign key depends on (a referenced one must stay).
+# Unique constraints and the primary key, unless a foreign key depends on them.
 _UNIQUE = """
 SELECT c.conname, pg_get_constraintdef(c.oid) FROM pg_constraint c
-WHERE c.conrelid = %s::regclass AND c.contype = 'u'
+WHERE c.conrelid = %s::regclass AND c.contype IN ('p', 'u')
   AND NOT EXISTS (SELECT 1 FROM pg_constraint f WHERE f.contype = 'f' AND f.conindid = c.conindid)
 ORDER BY c.conname
 """
@@ -204,9 +204,9 @@ def deferred_indexes(
 ) -> Iterator[None]:
     """Drop `table`'s non-unique indexes and its foreign keys, and re-create them on exit.
 
-    `unique`: also its unique constraints and indexes that no foreign key references (the
-    caller has checked the rows: a violation on re-creation is an IntegrityError). The
-    primary key always stays. `insert_triggers`: also its AFTER INSERT triggers with a
+    `unique`: also its primary key, unique constraints and unique indexes that no foreign
+    key references (the caller has checked the rows: a violation on re-creation is an
+    IntegrityError; a referenced key stays and is maintained). `insert_triggers`: also its AFTER INSERT triggers with a
     transition table; they do not fire for the rows inserted meanwhile, so the caller does
     their work. Inside the load's transaction: a failure restores everything. The table is
     locked (ACCESS EXCLUSIVE) until commit, so readers wait for a bulk load. The DDL

@@ -192,8 +192,8 @@ def merge_graph(
     """Check the staged graph, then insert it into terrain `terrain_id`.
 
     Row counts and phase timings go into `report`. A bulk load (see `is_bulk`) re-builds the
-    tables' plain indexes, the external-id unique constraint and the foreign keys once at
-    the end instead of maintaining them row by row.
+    tables' plain indexes, primary keys, the external-id unique key and the foreign keys
+    once at the end instead of maintaining them row by row.
     """
     check_graph(conn, origin, report)
     params = {"tid": terrain_id, "srid": srid}
@@ -207,8 +207,9 @@ def merge_graph(
         staged = _staged(conn, stage)
         bulk = is_bulk(conn, table, staged)
         start = time.perf_counter()
-        # Bulk: (terrain_id, ext_id) is re-built once (the staged ids were checked unique, the
-        # terrain is new); the reachspec insert trigger, which would only clear this
+        # Bulk: the primary key and (terrain_id, ext_id) are re-built once (ids come from the
+        # sequence, the staged ext_ids were checked unique, the terrain is new); (terrain_id,
+        # id) stays, other tables' foreign keys need it. The reachspec insert trigger, which would only clear this
         # terrain's component cache, is dropped so that it does not capture every new row.
         deferred = deferred_indexes(conn, table, unique=True, insert_triggers=True)
         with deferred if bulk else nullcontext():
