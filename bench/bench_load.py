@@ -98,8 +98,9 @@ async def drive(base: str, clients: int, seconds: float) -> dict[str, object]:
 
 def bulk_loader(url: str, stop: threading.Event, out: dict[str, int]) -> None:
     """Load observation logs (1 run of 20,000 samples each) until told to stop."""
+    from loaders.observation_batches import load_rows
     from loaders.observation_formats import csv_rows
-    from loaders.observations import RunMeta, load_rows
+    from loaders.observations import RunMeta
     from service.db import connect
     from service.settings import Settings
 

@@ -12,8 +12,9 @@ from typing import IO
 import psycopg
 
 from loaders.gpx import gpx_rows
+from loaders.observation_batches import load_rows
 from loaders.observation_formats import csv_rows, ndjson_rows
-from loaders.observations import LoadResult, Row, RunMeta, load_rows, with_copy_text
+from loaders.observations import LoadResult, Row, RunMeta, with_copy_text
 from loaders.readahead import readahead
 from service.errors import LoadError, NotFound
 

@@ -1,17 +1,10 @@
-"""Observation logs (SPEC §6) → `iia.observation`, streamed through COPY, each run atomic.
+"""Observation logs (SPEC §6) → `iia.observation`: rows, run outcomes, and the run writer.
 
 Sources are iterators of `Row`s (`loaders.observation_formats` parses CSV and NDJSON,
-`loaders.gpx` GPX). `load_rows` groups consecutive rows by run key and writes each run as
-one unit: the run row, its samples by COPY in chunks (constant memory), and the content
-hash of its normalized samples. A malformed row rolls its run back and the rest of that run
-is skipped; the other runs of the file still load. A run whose hash is stored for the
-terrain already is a duplicate: rolled back and reported with the stored run's id.
-
-Each run is written in its own savepoint, and the runs are committed in batches (at most
-`BATCH_RUNS` runs or `BATCH_ROWS` samples): the stored metrics of a batch are computed in
-one pass at its COMMIT, which for short runs costs less than half of one pass per run. A
-run is stored whole or not at all; a crash loses at most the open batch, and loading the
-same log again stores just what is missing.
+`loaders.gpx` GPX). `RunWriter` validates one run's rows (time order), hashes its
+normalized samples (the content hash that makes loads idempotent) and COPYs them, in chunks
+for long runs (constant memory). `loaders.observation_batches.load_rows` loads a whole log;
+`load_into_run` fills one existing run (the HTTP upload).
 """
 
 from __future__ import annotations
@@ -23,16 +16,11 @@ from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import psycopg
-from psycopg import errors as pgerr
 
 from service.errors import LoadError
 
-#: Samples handed to COPY per statement.
+#: Samples handed to COPY per statement; a shorter run is COPYed with other runs.
 CHUNK_ROWS = 20_000
-#: Runs and samples committed together (few savepoints per transaction: more than 64
-#: subtransactions would slow every other session's snapshot checks).
-BATCH_RUNS = 32
-BATCH_ROWS = 100_000
 
 #: (t_ms, x, y, z, vx, vy, vz | None, yaw | None)
 Record = tuple[int, float, float, float, float, float, float | None, float | None]
@@ -183,6 +171,17 @@ class RunWriter:
 
         Raises LoadError on the first bad row; the caller rolls the transaction back.
         """
+        n, sha, body = self.write_deferred(rows, first, run_id, on_rows)
+        if body is not None:
+            self.copy_bodies([body])
+        return n, sha
+
+    def write_deferred(
+        self, rows: Iterable[Row], first: Row, run_id: int, on_rows: Callable[[int], None]
+    ) -> tuple[int, str, str | None]:
+        """Like `write`, but a run of fewer than CHUNK_ROWS samples is not written: its
+        validated COPY text is returned (count, sha256, text) for the caller to COPY with
+        other runs. A longer run is streamed by COPY in chunks, and the text is None."""
         digest = hashlib.sha256()
         rid = f"{run_id}\t"
         prefix = self.prefix
@@ -207,25 +206,34 @@ class RunWriter:
             rests.append(f"{seq}\t{row.text or copy_text(rec, prefix)}")
             seq += 1
             if len(rests) >= CHUNK_ROWS:
-                self._flush(rests, rid, digest)
+                self.copy_bodies([self._body(rests, rid, digest)])
                 on_rows(len(rests))
                 rests = []
+        body = None
         if rests:
-            self._flush(rests, rid, digest)
+            body = self._body(rests, rid, digest)
             on_rows(len(rests))
+            if seq > len(rests):  # the run was streamed: write its last chunk too
+                self.copy_bodies([body])
+                body = None
         self.last_sha = digest.hexdigest()
-        return seq, self.last_sha
+        return seq, self.last_sha, body
 
-    def _flush(self, rests: list[str], rid: str, digest: Any) -> None:
+    @staticmethod
+    def _body(rests: list[str], rid: str, digest: Any) -> str:
         digest.update("".join(rests).encode())
-        body = "".join([rid + r for r in rests])
+        return "".join([rid + r for r in rests])
+
+    def copy_bodies(self, bodies: Iterable[str]) -> None:
+        """COPY the texts of `write_deferred` (one or many runs) in one statement."""
         with (
             self.conn.cursor() as cur,
             cur.copy(
                 "COPY iia.observation (run_id, seq, t_ms, geom, vx, vy, vz, yaw) FROM STDIN"
             ) as copy,
         ):
-            copy.write(body)
+            for body in bodies:
+                copy.write(body)
 
 
 def _chain(first: Row, rest: Iterable[Row]) -> Iterable[Row]:
@@ -233,7 +241,7 @@ def _chain(first: Row, rest: Iterable[Row]) -> Iterable[Row]:
     yield from rest
 
 
-class _RunRows:
+class RunRows:
     """Iterates the rows of one run key from a shared iterator; remembers the next run's row."""
 
     def __init__(self, it: Any, key: str | None) -> None:
@@ -241,7 +249,7 @@ class _RunRows:
         self.key = key
         self.next_row: Row | None = None
 
-    def __iter__(self) -> _RunRows:
+    def __iter__(self) -> RunRows:
         return self
 
     def __next__(self) -> Row:
@@ -255,171 +263,6 @@ class _RunRows:
         """Skip the rest of this run (after an error)."""
         for _ in self:
             pass
-
-
-def load_rows(
-    conn: psycopg.Connection,
-    terrain_id: int,
-    srid: int,
-    file: str,
-    rows: Iterable[Row],
-    meta: RunMeta,
-    *,
-    ext_key: str | None = None,
-    on_rows: Callable[[int], None] = lambda n: None,
-    result: LoadResult | None = None,
-) -> LoadResult:
-    """Load every run of one log, each run atomic, committed in batches. `conn` must be idle."""
-    result = result if result is not None else LoadResult()
-    writer = RunWriter(conn, terrain_id, srid, file)
-    # Asynchronous commit is safe for these batches: a load is idempotent, so a crash that
-    # loses the last commits is repaired by loading the same log again.
-    conn.execute("SET synchronous_commit = off")
-    conn.commit()
-    try:
-        return _load_all(conn, writer, terrain_id, file, rows, meta, ext_key, on_rows, result)
-    finally:
-        conn.rollback()
-        conn.execute("RESET synchronous_commit")
-        conn.commit()
-
-
-class _Duplicate(Exception):
-    """The run's samples are stored already: its savepoint rolls back (outcome says which)."""
-
-
-class _Batch:
-    """The runs written since the last COMMIT; they count as loaded once it succeeds."""
-
-    def __init__(self, conn: psycopg.Connection) -> None:
-        self.conn = conn
-        self.outcomes: list[RunOutcome] = []
-        self.rows = 0
-
-    def begin(self) -> None:
-        """Open the batch's transaction, so each run's `conn.transaction()` is a savepoint."""
-        if self.conn.info.transaction_status == psycopg.pq.TransactionStatus.IDLE:
-            self.conn.execute("SELECT 1")
-
-    def add(self, outcome: RunOutcome) -> None:
-        self.outcomes.append(outcome)
-        self.rows += outcome.observations
-        if len(self.outcomes) >= BATCH_RUNS or self.rows >= BATCH_ROWS:
-            self.commit()
-
-    def commit(self) -> None:
-        """COMMIT (the batch's metrics are computed here); on failure no run of it is stored."""
-        try:
-            self.conn.commit()
-        except psycopg.Error as exc:
-            self.conn.rollback()
-            reason = f"{type(exc).__name__} at commit: {str(exc).splitlines()[0]}"
-            for o in self.outcomes:
-                o.status, o.run_id, o.observations = "rejected", None, 0
-                o.error = f"{o.file}: not stored ({reason}); load the file again"
-        self.outcomes, self.rows = [], 0
-
-
-def _load_all(
-    conn: psycopg.Connection,
-    writer: RunWriter,
-    terrain_id: int,
-    file: str,
-    rows: Iterable[Row],
-    meta: RunMeta,
-    ext_key: str | None,
-    on_rows: Callable[[int], None],
-    result: LoadResult,
-) -> LoadResult:
-    it = iter(rows)
-    seen: set[str | None] = set()
-    batch = _Batch(conn)
-    row: Row | None = next(it, None)
-    try:
-        while row is not None:
-            group = _RunRows(it, row.key)
-            key = row.key if row.key is not None else ext_key
-            outcome = RunOutcome(file=file, key=key, status="rejected", first_line=row.line)
-            result.runs.append(outcome)
-            batch.begin()
-            try:
-                if row.key in seen:
-                    raise LoadError(
-                        file,
-                        f"the rows of run {row.key!r} are not contiguous; group a log's rows"
-                        " by run",
-                        line=row.line,
-                        field="run",
-                    )
-                seen.add(row.key)
-                with conn.transaction():  # a savepoint: a bad run rolls back alone
-                    _load_one(conn, writer, terrain_id, row, group, meta, key, outcome, on_rows)
-            except _Duplicate:
-                pass
-            except pgerr.UniqueViolation:  # another session stored the same samples first
-                outcome.status = "duplicate"
-                outcome.run_id = stored_run_with_hash(conn, terrain_id, writer.last_sha)
-            except LoadError as exc:
-                outcome.status, outcome.run_id, outcome.observations = "rejected", None, 0
-                outcome.error = exc.message
-                group.drain()
-            if outcome.status == "loaded":
-                batch.add(outcome)
-            row = group.next_row
-        batch.commit()
-    except BaseException:
-        conn.rollback()
-        raise
-    return result
-
-
-def _load_one(
-    conn: psycopg.Connection,
-    writer: RunWriter,
-    terrain_id: int,
-    first: Row,
-    group: _RunRows,
-    meta: RunMeta,
-    key: str | None,
-    outcome: RunOutcome,
-    on_rows: Callable[[int], None],
-) -> None:
-    category, subject, config = meta.category, meta.subject, meta.config
-    if first.meta is not None:
-        category = first.meta[0] or category
-        subject = first.meta[1] or subject
-        config = first.meta[2] or config
-    if not category:
-        raise LoadError(
-            writer.file,
-            "no category: give one (--category) or a category column",
-            line=first.line,
-            field="category",
-        )
-    config_id = writer.config_id(config, first.line)
-    run_id = writer.next_run_id()
-    n, sha = writer.write(group, first, run_id, on_rows)
-    other = stored_run_with_hash(conn, terrain_id, sha)
-    if other is not None:  # the same samples are stored (or loaded earlier in this batch)
-        outcome.status, outcome.observations, outcome.run_id = "duplicate", n, other
-        raise _Duplicate
-    conn.execute(
-        "INSERT INTO iia.run (id, terrain_id, route_config_id, category, subject,"
-        " source, ext_key, content_sha256, notes) OVERRIDING SYSTEM VALUE"
-        " VALUES (%s, %s, %s, %s, %s, %s, %s, %s, %s)",
-        (
-            run_id,
-            terrain_id,
-            config_id,
-            category,
-            subject,
-            meta.source,
-            key,
-            sha,
-            f"loaded from {writer.file}",
-        ),
-    )
-    outcome.status, outcome.run_id, outcome.observations = "loaded", run_id, n
 
 
 def stored_run_with_hash(conn: psycopg.Connection, terrain_id: int, sha: str) -> int | None:
@@ -460,7 +303,7 @@ def load_into_run(
         first = next(it, None)
         if first is None:
             raise LoadError(file, "no observations")
-        group = _RunRows(it, first.key)
+        group = RunRows(it, first.key)
         n, sha = writer.write(group, first, run_id, lambda n: None)
         if group.next_row is not None:
             raise LoadError(

@@ -110,7 +110,7 @@ def test_multi_run_file_bad_run_rejected_others_load(
 def test_runs_committed_in_batches_stay_atomic(db: psycopg.Connection, tmp_path: Path) -> None:
     """Across batch boundaries: a bad run stores nothing, a repeat of a run loaded earlier in
     the same batch is a duplicate of it, and every loaded run has its stored metrics."""
-    from loaders import observations
+    from loaders import observation_batches as observations
 
     name = make_terrain(db)
     n_runs = observations.BATCH_RUNS * 2 + 5

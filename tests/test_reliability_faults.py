@@ -17,8 +17,9 @@ import pytest
 from fastapi.testclient import TestClient
 
 from bench.fuzz_api import seed_database, spawn_service
+from loaders.observation_batches import load_rows
 from loaders.observation_formats import csv_rows
-from loaders.observations import RunMeta, load_rows
+from loaders.observations import RunMeta
 from service.app import create_app
 from service.db import connect
 from service.errors import DomainError
