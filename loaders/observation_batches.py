@@ -260,6 +260,15 @@ def _load_one(
             line=first.line,
             field="category",
         )
+    for name, value, most in (
+        ("category", category, 50),
+        ("subject", subject, 200),
+        ("run", key, 500),
+    ):
+        if value is not None and len(value) > most:
+            raise LoadError(
+                writer.file, f"longer than {most} characters", line=first.line, field=name
+            )
     config_id = writer.config_id(config, first.line)
     run_id = writer.next_run_id()
     n, sha, body = writer.write_deferred(group, first, run_id, on_rows)

@@ -139,6 +139,48 @@ def test_runs_committed_in_batches_stay_atomic(db: psycopg.Connection, tmp_path:
     assert dict((e, p) for e, _, p in stored)[f"r{k}"] == pytest.approx(5 * math.hypot(k + 1, 1))
 
 
+def test_overlong_run_metadata_rejects_its_run_with_the_field(
+    db: psycopg.Connection, tmp_path: Path
+) -> None:
+    name = make_terrain(db)
+    lines = ["run,category,timestamp_ms,x,y,z,vx,vy"]
+    for k, (run, cat) in enumerate((("a", "H1"), ("b", "H" * 51), ("c", "H2"))):
+        lines += [f"{run},{cat},{i * 250},{i + k},0,0,4,0" for i in range(4)]
+    f = tmp_path / "meta.csv"
+    f.write_text("\n".join(lines) + "\n")
+    result = load(db, name, f)
+    assert [r.status for r in result.runs] == ["loaded", "rejected", "loaded"]
+    err = result.runs[1].error or ""
+    assert f"{f}:6" in err and "category" in err and "longer than 50" in err
+
+
+def test_a_batch_the_server_refuses_is_redone_run_by_run(tmp_path: Path) -> None:
+    """The combined write of a batch fails (here: a trigger refuses one run); each run is then
+    written in its own savepoint, so only that run is rejected and the others load."""
+    from tests.conftest import fresh_database
+
+    with fresh_database("iia_batch") as url, psycopg.connect(url) as conn:
+        conn.execute(
+            "CREATE FUNCTION refuse_r2() RETURNS trigger LANGUAGE plpgsql AS $$ BEGIN"
+            " IF NEW.ext_key = 'r2' THEN RAISE EXCEPTION 'refused'; END IF; RETURN NEW; END $$"
+        )
+        conn.execute(
+            "CREATE TRIGGER refuse BEFORE INSERT ON iia.run FOR EACH ROW EXECUTE FUNCTION refuse_r2()"
+        )
+        conn.commit()
+        name = make_terrain(conn)
+        lines = ["run,timestamp_ms,x,y,z,vx,vy"]
+        for k in range(5):
+            lines += [f"r{k},{i * 250},{i * (k + 1)},0,0,{4 * (k + 1)},0" for i in range(4)]
+        f = tmp_path / "refused.csv"
+        f.write_text("\n".join(lines) + "\n")
+        result = load(conn, name, f)
+        assert [r.status for r in result.runs] == ["loaded"] * 2 + ["rejected"] + ["loaded"] * 2
+        assert "refused the run" in (result.runs[2].error or "")
+        assert count_obs(conn, name) == 16
+        assert conn.execute("SELECT count(*) FROM iia.run_metrics").fetchone() == (4,)
+
+
 def _bad(tmp_path: Path, body: str) -> Path:
     f = tmp_path / f"bad-{uuid.uuid4().hex[:6]}.csv"
     f.write_text(body)
