@@ -31,6 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from loaders.observation_files import Job, load_jobs, terrain  # noqa: E402
 from loaders.observations import RunMeta, ewkb_prefix  # noqa: E402
+from service.metrics import refresh_metrics_parallel  # noqa: E402
 from service.migrate import migrate  # noqa: E402
 from service.settings import Settings  # noqa: E402
 
@@ -110,7 +111,8 @@ def layouts(conn: psycopg.Connection, n: int) -> dict[str, float]:
         )
     body = "".join(rows)
     ddl = {
-        "hash partitions (16) + PK (run_id, seq) [chosen]": None,
+        "hash partitions (16) + PK (run_id, seq) [chosen], metrics stored at COMMIT": None,
+        "the same, triggers off (no stored metrics)": None,
         "plain table + BRIN (run_id)": "CREATE INDEX ON {t} USING brin (run_id)",
         "plain table, no index": "",
     }
@@ -128,6 +130,8 @@ def layouts(conn: psycopg.Connection, n: int) -> dict[str, float]:
             if extra:
                 conn.execute(sql.SQL(extra.replace("{t}", "{}")).format(sql.Identifier(target)))
             conn.commit()
+        if label.startswith("the same, triggers off"):
+            conn.execute("SET session_replication_role = replica")
         t0 = time.perf_counter()
         with conn.cursor() as cur:
             stmt = sql.SQL("COPY {} (run_id, seq, t_ms, geom, vx, vy, vz, yaw) FROM STDIN").format(
@@ -138,6 +142,7 @@ def layouts(conn: psycopg.Connection, n: int) -> dict[str, float]:
                     copy.write(body[i : i + (1 << 20)])
         conn.commit()
         out[label] = time.perf_counter() - t0
+        conn.execute("RESET session_replication_role")
         if "." in target:
             conn.execute("DELETE FROM iia.observation WHERE run_id >= 1000000000")
             conn.commit()
@@ -167,7 +172,7 @@ def main() -> None:
 
 
 def run(url: str, args: argparse.Namespace) -> dict[str, float | dict[str, float]]:
-    res: dict[str, float | dict[str, float]] = {}
+    res: dict[str, float | dict[str, float]] = {"load_before": os.getloadavg()[0]}
     with tempfile.TemporaryDirectory() as tmp, psycopg.connect(url) as conn:
         conn.execute("SET statement_timeout = 0")
         log = Path(tmp) / "log.csv"
@@ -203,6 +208,11 @@ def run(url: str, args: argparse.Namespace) -> dict[str, float | dict[str, float
         ).fetchone()
         res["metrics_all_s"] = time.perf_counter() - t0
         assert row is not None and row[0] == args.runs
+        conn.commit()
+        t0 = time.perf_counter()
+        refreshed = refresh_metrics_parallel(url, None, jobs=2)
+        res["metrics_parallel_s"] = time.perf_counter() - t0
+        assert refreshed == args.runs, refreshed
         t0 = time.perf_counter()
         stored = conn.execute(
             sql.SQL("SELECT {} FROM iia.run_metrics").format(sql.SQL(cols))  # cols: a constant
@@ -244,6 +254,7 @@ def run(url: str, args: argparse.Namespace) -> dict[str, float | dict[str, float
             assert m is not None
         res["latency_ms"] = 1000 * float(np.median(lat))
         res["layouts"] = layouts(conn, args.layout_rows)
+    res["load_after"] = os.getloadavg()[0]
     return res
 
 
@@ -251,6 +262,7 @@ def write_section(res: dict[str, float | dict[str, float]], args: argparse.Names
     n = float(res["n"])  # type: ignore[arg-type]
     raw, load = float(res["raw_copy_s"]), float(res["load_s"])  # type: ignore[arg-type]
     mall = float(res["metrics_all_s"])  # type: ignore[arg-type]
+    mpar = float(res["metrics_parallel_s"])  # type: ignore[arg-type]
     rread = float(res["report_read_s"])  # type: ignore[arg-type]
     rrec = float(res["report_recompute_s"])  # type: ignore[arg-type]
     lay = res["layouts"]
@@ -262,20 +274,31 @@ def write_section(res: dict[str, float | dict[str, float]], args: argparse.Names
         "",
         f"Machine: 2 cores (shared), 24 GiB, Debian 12; {dt.date.today().isoformat()}. "
         f"{int(n):,} synthetic observations in {args.runs:,} runs, one multi-run CSV "
-        f"({float(res['file_mb']):.0f} MB).",  # type: ignore[arg-type]
+        f"({float(res['file_mb']):.0f} MB). 1-minute load average before / after the run: "
+        f"{float(res['load_before']):.1f} / {float(res['load_after']):.1f}.",  # type: ignore[arg-type]
+        "",
+        "The load commits runs in batches (32 runs or 100,000 samples; a batch of short runs is "
+        "one duplicate look-up, one COPY and one INSERT) and the stored metrics of each batch "
+        "are computed at its COMMIT, so the load figure includes computing every metric once. "
+        "The SQL metric computation costs about 10 µs per sample on one core (each of its three "
+        "window passes 1-2 µs per sample; a bare one-`lag` window pass over the samples alone "
+        "is 1.3 µs per sample here), which bounds both the load ratio and the metric rate "
+        "(docs/observations.md, Performance).",
         "",
         "| measurement | value |",
         "|---|---|",
         f"| baseline: raw server-side `COPY` of the CSV into an unindexed table | "
         f"{raw:.1f} s, {n / raw:,.0f} obs/s |",
         f"| `iia load observations` (parse, validate, hash, COPY, metrics stored at COMMIT, "
-        "1 transaction per run) | "
+        "committed in batches) | "
         f"{load:.1f} s, {n / load:,.0f} obs/s |",
         f"| ratio load / raw COPY | **{raw / load:.2f}** (aim >= 0.5) |",
         f"| peak RSS of the loading process (before the load: "
         f"{float(res['rss_before_mb']):.0f} MB) | {float(res['rss_peak_mb']):.0f} MB |",  # type: ignore[arg-type]
         f"| metrics of all runs, computed (`iia.compute_run_metrics`, all runs at once) | "
         f"{mall:.1f} s, {n / mall:,.0f} obs/s (aim >= 1,000,000) |",
+        f"| the same, `iia metrics --refresh --jobs 2` (chunks of 500 runs on 2 connections) | "
+        f"{mpar:.1f} s, {n / mpar:,.0f} obs/s; {mall / mpar:.2f}x one statement |",
         f"| metrics of all runs, read from the stored table (`iia.run_metrics`) | "
         f"{float(res['metrics_read_s']):.3f} s |",  # type: ignore[arg-type]
         f"| report-style read: every metric value of the terrain "
