@@ -3,11 +3,12 @@
     .venv/bin/python bench/bench_observations.py [--observations 10000000] [--runs 20000]
 
 In a throwaway database (created and dropped here): a synthetic multi-run CSV log is
-loaded (1) by a raw server-side COPY into an unindexed table — the baseline — and (2) by
-`iia load observations` (parse, validate, hash, COPY into the partitioned table, one
-transaction per run); then the metrics of all runs are computed, and the latency until the
-metrics of one newly loaded run are available is measured. A smaller sample compares COPY
-into three table layouts. Results go to the `observations` section of BENCHMARKS.md.
+loaded (1) by a raw COPY into an unindexed table — the baseline — and (2) by
+`iia load observations` (parse, validate, hash, COPY into the partitioned table, each run
+whole or not at all, committed in batches, metrics stored at each COMMIT); then the metrics
+of all runs are computed in one statement and on two connections, and the latency until
+the metrics of one newly loaded run are available is measured. A smaller sample compares
+COPY into the table layouts. Results go to the `observations` section of BENCHMARKS.md.
 """
 
 from __future__ import annotations

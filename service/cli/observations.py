@@ -39,7 +39,7 @@ def observations_cmd(
     run_column: str = typer.Option("run", "--run-column", help="Run key column of a log."),
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
 ) -> None:
-    """Load observation logs, one transaction per run; a run already stored is skipped."""
+    """Load observation logs, each run whole or not at all; a run already stored is skipped."""
     if source not in ("human", "imported"):
         fail("--source must be human or imported")
     defaults = RunMeta(category or "", subject, config, source)
