@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 from collections.abc import Callable, Iterator
-from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
@@ -14,8 +13,7 @@ import psycopg
 from loaders.gpx import gpx_rows
 from loaders.observation_batches import load_rows
 from loaders.observation_formats import csv_rows, ndjson_rows
-from loaders.observations import LoadResult, Row, RunMeta, with_copy_text
-from loaders.readahead import readahead
+from loaders.observations import LoadResult, Row, RunMeta
 from service.errors import LoadError, NotFound
 
 FORMATS = {".csv": "csv", ".txt": "csv", ".ndjson": "ndjson", ".jsonl": "ndjson", ".gpx": "gpx"}
@@ -119,17 +117,8 @@ def load_jobs(
         name = str(job.path)
         try:
             fmt = file_format(job.path)
-            with (
-                job.path.open("rb") as f,
-                closing(
-                    readahead(
-                        with_copy_text(
-                            rows_of(f, name, fmt, t, run_column=run_column, on_bytes=on_bytes),
-                            t.srid,
-                        )
-                    )
-                ) as rows,
-            ):
+            with job.path.open("rb") as f:
+                rows = rows_of(f, name, fmt, t, run_column=run_column, on_bytes=on_bytes)
                 load_rows(
                     conn,
                     t.id,

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import struct
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
@@ -43,7 +43,6 @@ class Row(NamedTuple):
     key: str | None
     meta: tuple[str | None, str | None, str | None] | None  # category, subject, config
     rec: Record | LoadError
-    text: str | None = None  # the record as COPY text after its seq field (see with_copy_text)
 
 
 @dataclass
@@ -103,17 +102,6 @@ def copy_text(rec: Record, prefix: str) -> str:
     """A record as the COPY text of iia.observation after run_id and seq (EWKB `prefix`)."""
     t, x, y, z, vx, vy, vz, yaw = rec
     return f"{t}\t{prefix}{_XYZ(x, y, z).hex()}\t{vx!r}\t{vy!r}\t{_fmt(vz)}\t{_fmt(yaw)}\n"
-
-
-def with_copy_text(rows: Iterable[Row], srid: int) -> Iterator[Row]:
-    """The rows with their COPY text filled in: run in the read-ahead thread, it moves the
-    formatting off the loading thread (the text, and so the content hash, are the same)."""
-    prefix = ewkb_prefix(srid)
-    for row in rows:
-        if isinstance(row.rec, LoadError):
-            yield row
-        else:
-            yield row._replace(text=copy_text(row.rec, prefix))
 
 
 class RunWriter:
@@ -203,7 +191,7 @@ class RunWriter:
                     field="timestamp_ms",
                 )
             last_t, last_line = t, row.line
-            rests.append(f"{seq}\t{row.text or copy_text(rec, prefix)}")
+            rests.append(f"{seq}\t{copy_text(rec, prefix)}")
             seq += 1
             if len(rests) >= CHUNK_ROWS:
                 self.copy_bodies([self._body(rests, rid, digest)])
