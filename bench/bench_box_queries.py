@@ -15,26 +15,38 @@ Usage: .venv/bin/python bench/bench_box_queries.py [--side 200] [--boxes 300]
 from __future__ import annotations
 
 import argparse
+import os
 import random
 import statistics
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import psycopg
+from psycopg import sql
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+import service.planner.queries as queries  # noqa: E402
 from bench.bench_load_navgraph import SPACING, write_graph  # noqa: E402
 from bench.benchlib import machine, throwaway_database, write_section  # noqa: E402
 from loaders.navgraph import load_navgraph  # noqa: E402
-from service.planner.queries import _CANDIDATES, PlannerDb, square  # noqa: E402
+from service.planner.queries import PlannerDb, square  # noqa: E402
 
 MARK = "box_queries"
 HALF = 2500.0  # box half-width (uu): rl 1500 + a reach of 1000, as in an IIA* segment
 TERRAINS = 5
+#: Index set and query form: the planner's queries filter the terrain after the GiST
+#: (`terrain_id + 0 = …`); "eq" restores the plain `terrain_id = …` they had before 0008.
+MODES = {
+    "plain": (False, False),  # the schema and queries since 0008
+    "plain, terrain_id =": (False, True),  # 0008's indexes with the old queries
+    "composite, terrain_id =": (True, True),  # before 0008
+}
 COMPOSITE = (
     "CREATE INDEX bench_navpoint_tg ON iia.navpoint USING gist (terrain_id, geom)",
     "CREATE INDEX bench_reachspec_tg ON iia.reachspec USING gist (terrain_id, geom)",
@@ -52,6 +64,21 @@ def _set_indexes(conn: psycopg.Connection, composite: bool) -> None:
             conn.execute(ddl)
     conn.execute("ANALYZE iia.navpoint")
     conn.execute("ANALYZE iia.reachspec")
+
+
+@contextmanager
+def _query_form(eq: bool) -> Iterator[None]:
+    """With `eq`, the planner's box queries as before 0008 (`terrain_id = …`), for comparison."""
+    saved = queries._CANDIDATES, queries._EDGES_BOX
+    if eq:
+        queries._CANDIDATES = saved[0].replace("terrain_id + 0 =", "terrain_id =")
+        queries._EDGES_BOX = sql.SQL(
+            saved[1].as_string(None).replace("terrain_id + 0 =", "terrain_id =")
+        )  # type: ignore[arg-type]
+    try:
+        yield
+    finally:
+        queries._CANDIDATES, queries._EDGES_BOX = saved
 
 
 def _plan_index(conn: psycopg.Connection, query: str, params: Any = None) -> str:
@@ -102,7 +129,7 @@ def measure(conn: psycopg.Connection, tid: int, side: int, boxes: int) -> dict[s
     params = dict(tid=tid, cur=0, cx=x, cy=y, cz=0, x0=box[0], y0=box[1], x1=box[2], y1=box[3],
                   srid=0, inner=1500, outer=HALF, heading=0, tmin=0, tmax=180)  # fmt: skip
     out["plans"] = {
-        "candidates": _plan_index(conn, _CANDIDATES, params),
+        "candidates": _plan_index(conn, queries._CANDIDATES, params),
         "edges": _plan_index(conn, db.edges_sql(box)),
     }
     return out
@@ -113,7 +140,7 @@ def main() -> None:
     parser.add_argument("--side", type=int, default=200, help="grid side of each terrain")
     parser.add_argument("--boxes", type=int, default=300)
     args = parser.parse_args()
-    results: dict[str, Any] = {}
+    results: dict[str, Any] = {"load": os.getloadavg()}
     with tempfile.TemporaryDirectory() as tmp, throwaway_database() as url:
         nav, n, m = write_graph(Path(tmp), args.side)
         results.update(n=n, m=m)
@@ -125,11 +152,13 @@ def main() -> None:
                     "SELECT id FROM iia.terrain WHERE name = %s", (f"overlap-{k}",)
                 ).fetchone()[0]))  # type: ignore[index]  # fmt: skip
                 if k in (0, TERRAINS - 1):
-                    for composite in (False, True):
+                    for mode, (composite, eq) in MODES.items():
                         _set_indexes(conn, composite)
-                        key = f"{k + 1}-{'composite' if composite else 'plain'}"
-                        results[key] = measure(conn, tids[0], args.side, args.boxes)
-                        print(key, results[key], flush=True)
+                        with _query_form(eq):
+                            results[f"{k + 1}-{mode}"] = measure(
+                                conn, tids[0], args.side, args.boxes
+                            )
+                        print(mode, k + 1, results[f"{k + 1}-{mode}"], flush=True)
                     _set_indexes(conn, False)
     write(results, args.boxes)
 
@@ -146,15 +175,18 @@ def write(r: dict[str, Any], boxes: int) -> None:
         "percentile in ms (client round trip included): `candidates` = "
         "`PlannerDb.candidates` (window 1500–2500 uu, any turn), `edges` = the box edges "
         "query pgr_aStar runs (all rows fetched), `A*` = a segment `pgr_aStar` in the box. "
-        "`plain`: `gist (geom)` plus a `terrain_id` filter (the schema since migration 0008); "
-        "`composite`: plus the btree_gist `gist (terrain_id, geom)` of migration 0002.",
+        "`plain`: `gist (geom)` and the queries' `terrain_id + 0 = …` filter (the schema "
+        "and queries since migration 0008); `plain, terrain_id =`: the same indexes with the "
+        "queries' old `terrain_id = …` (the planner then reads the whole terrain through the "
+        "`terrain_id` btree when terrains overlap); `composite, terrain_id =`: as before 0008, "
+        "plus the btree_gist `gist (terrain_id, geom)` of migration 0002.",
         "",
         "| terrains in the frame | indexes | candidates ms | edges ms | A* ms | "
         "rows/box (candidates, edges) | index used (candidates; edges) |",
         "|---|---|---|---|---|---|---|",
     ]
     for k in (1, TERRAINS):
-        for kind in ("plain", "composite"):
+        for kind in MODES:
             x = r[f"{k}-{kind}"]
             lines.append(
                 f"| {k} | {kind} | "
@@ -162,7 +194,25 @@ def write(r: dict[str, Any], boxes: int) -> None:
                 + f" | {x['rows']['candidates']:.0f}, {x['rows']['edges']:.0f}"
                 + f" | {x['plans']['candidates']}; {x['plans']['edges']} |"
             )  # fmt: skip
-    lines.append("")
+    new, old = r[f"{TERRAINS}-plain"], r[f"{TERRAINS}-composite, terrain_id ="]
+    lines += [
+        "",
+        f"Load average at the start (1, 5, 15 min): {', '.join(f'{x:.2f}' for x in r['load'])}.",
+        "",
+        f"With one terrain the three are the same. With {TERRAINS} terrains in one frame the "
+        f"plain GiST returns {TERRAINS}× the rows of the box and the terrain filter drops the "
+        f"others: the segment A* takes {new['astar'][0]:.1f} ms against "
+        f"{old['astar'][0]:.1f} ms with the composite index "
+        f"({new['astar'][0] / old['astar'][0] - 1:+.0%}), the edges query "
+        f"{new['edges'][0]:.1f} against {old['edges'][0]:.1f} ms, the candidates "
+        f"{new['candidates'][0]:.1f} against {old['candidates'][0]:.1f} ms. That is the price of "
+        "dropping the composite indexes, which took most of a bulk load's index builds "
+        "(bench:load_navgraph); the plain `terrain_id = …` form would cost far more once "
+        "terrains overlap (the planner's cost model prefers the correlated terrain btree). "
+        "Partitioning the graph tables by terrain would give each terrain its own GiST and "
+        "remove the price; not done yet.",
+        "",
+    ]
     write_section(MARK, lines)
 
 

@@ -32,7 +32,7 @@ MARK = "load_navgraph"
 SPACING = 200.0  # uu between grid neighbours
 #: The previous measurement of this benchmark (before migration 0008 and the faster merge).
 BEFORE: dict[str, Any] = {
-    "date": "2026-12-13", "total": 297.6, "ratio": 0.04,
+    "date": "2026-12-13", "total": 297.6, "raw": 12.4, "ratio": 0.04,
     "phases": {"copy_navpoints": 3.9, "copy_reachspecs": 14.1, "check_navpoints": 3.9,
                "check_reachspecs": 2.7, "insert_navpoints": 22.3, "index_navpoints": 35.9,
                "insert_reachspecs": 56.9, "index_reachspecs": 156.9},
@@ -158,6 +158,11 @@ def write(r: dict[str, Any]) -> None:
     s = r["seconds"]
     nav_t, reach_t = _phase(s, NAV_PHASES), _phase(s, REACH_PHASES)
     small = r["small"]
+    raw_t = r["raw_nav"] + r["raw_reach"]
+    copy_t = _phase(s, ("copy_navpoints", "copy_reachspecs"))
+    check_t = _phase(s, ("check_navpoints", "check_reachspecs"))
+    insert_t = _phase(s, ("insert_navpoints", "insert_reachspecs"))
+    index_t = _phase(s, ("index_navpoints", "index_reachspecs"))
     lines = [
         "## Navgraph loader (bench/bench_load_navgraph.py)",
         "",
@@ -182,17 +187,33 @@ def write(r: dict[str, Any]) -> None:
         "`copy_*` streams the file into a TEMP staging table; `check_*` are the set-wise "
         "validations (missing/duplicate ids, ranges, unknown navpoints); `insert_*` the "
         "INSERT … SELECT into the real tables (3-D length and LineStringZ computed there); "
-        "`index_*` the bulk path's re-builds after the insert: the plain indexes, the "
-        "`(terrain_id, ext_id)` unique key, the foreign keys (one validating join each), the "
+        "`index_*` the bulk path's re-builds after the insert: the plain indexes, the primary "
+        "keys and the `(terrain_id, ext_id)` unique key, the foreign keys (one validating join each), the "
         "reachspec insert trigger (dropped so that it does not capture every new row), and "
         "ANALYZE.",
         "",
         f"Before (same machine and size, {BEFORE['date']}; schema with the btree_gist "
-        "`gist (terrain_id, geom)` indexes of migration 0002, dropped by 0008, and the unique "
-        f"key, trigger capture and hash joins maintained row by row or spilled): "
-        f"{BEFORE['total']:.1f} s, ratio **{BEFORE['ratio']:.2f}**; phases (s): "
+        "`gist (terrain_id, geom)` indexes of migration 0002, dropped by 0008; the primary and "
+        "unique keys maintained row by row, the insert trigger capturing every row, hash "
+        f"joins in 32 MB): {BEFORE['total']:.1f} s against a raw COPY of "
+        f"{BEFORE['raw']:.1f} s (a busier machine), ratio **{BEFORE['ratio']:.2f}**; phases "
+        "(s): "
         + ", ".join(f"{k} {v:.1f}" for k, v in BEFORE["phases"].items())
-        + f". Now {BEFORE['total'] / r['total']:.1f}× faster.",
+        + ". Measured then at 90,601 navpoints and 360,600 reachspecs, the two composite "
+        "indexes took 8.9 s of the 10.7 s of index builds (plain `gist (geom)`: 0.9 s "
+        "reachspec, 0.2 s navpoint): PostgreSQL 15 cannot sort-build btree_gist columns."
+        + f" Now {BEFORE['total'] / r['total']:.1f}× less wall time, the ratio "
+        f"{(r['raw_nav'] + r['raw_reach']) / r['total'] / BEFORE['ratio']:.1f}× higher.",
+        "",
+        f"Why not 0.5: the staging COPY alone takes {copy_t:.1f} s (it is as fast as the raw "
+        f"COPY, ratio {raw_t / copy_t:.2f}), with the set-wise checks {copy_t + check_t:.1f} s "
+        f"(ratio {raw_t / (copy_t + check_t):.2f}); the INSERT … SELECTs into the logged, "
+        f"keyed tables ({insert_t:.1f} s: the joins by external id, the geometries, "
+        "row-at-a-time heap inserts and their WAL, which COPY batches) and the index, key "
+        f"and foreign-key builds ({index_t:.1f} s) "
+        "come on top. Each is needed for a guarantee (checked input, precise errors, "
+        "constraints and indexes in the database); 0.5 would leave about "
+        f"{2 * raw_t - copy_t - check_t:.1f} s for all of them.",
         "",
         f"Row-by-row index maintenance against the bulk path, {small['n']:,} navpoints and "
         f"{small['m']:,} reachspecs (a fresh database each): row-by-row "

@@ -209,8 +209,9 @@ def merge_graph(
         start = time.perf_counter()
         # Bulk: the primary key and (terrain_id, ext_id) are re-built once (ids come from the
         # sequence, the staged ext_ids were checked unique, the terrain is new); (terrain_id,
-        # id) stays, other tables' foreign keys need it. The reachspec insert trigger, which would only clear this
-        # terrain's component cache, is dropped so that it does not capture every new row.
+        # id) stays, other tables' foreign keys need it. The reachspec insert trigger, which
+        # would only clear this terrain's component cache, is dropped so that it does not
+        # capture every new row; its work is done here after the insert.
         deferred = deferred_indexes(conn, table, unique=True, insert_triggers=True)
         with deferred if bulk else nullcontext():
             with report.timed(f"insert_{name}"):
