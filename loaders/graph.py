@@ -212,7 +212,8 @@ def merge_graph(
         # id) stays, other tables' foreign keys need it. The reachspec insert trigger, which
         # would only clear this terrain's component cache, is dropped so that it does not
         # capture every new row; its work is done here after the insert.
-        deferred = deferred_indexes(conn, table, unique=True, insert_triggers=True)
+        triggers = name == "reachspecs"  # only the trigger whose work is known and done below
+        deferred = deferred_indexes(conn, table, unique=True, insert_triggers=triggers)
         with deferred if bulk else nullcontext():
             with report.timed(f"insert_{name}"):
                 report.counts[name] = conn.execute(query, params).rowcount
