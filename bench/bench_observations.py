@@ -315,6 +315,10 @@ def write_section(res: dict[str, float | dict[str, float]], args: argparse.Names
         "| layout | seconds | ratio |",
         "|---|---|---|",
         *[f"| {k} | {v:.2f} | {base / v:.2f} |" for k, v in lay.items()],
+        "",
+        "The chosen layout's COPY alone, triggers off (primary-key maintenance across 16 "
+        f"partitions), runs at {base / lay['the same, triggers off (no stored metrics)']:.2f} "
+        "of the unindexed table's, before any parsing, validation or metric is counted.",
         f"<!-- /bench:{SECTION} -->",
     ]
     path = ROOT / "BENCHMARKS.md"
