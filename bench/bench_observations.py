@@ -190,10 +190,11 @@ def run(url: str, args: argparse.Namespace) -> dict[str, float | dict[str, float
         t = terrain(conn, "b")
         rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         t0 = time.perf_counter()
-        result = load_jobs(conn, t, [Job(log, RunMeta("H1"))])
+        result = load_jobs(conn, t, [Job(log, RunMeta("H1"))], workers=2)
         res["load_s"] = time.perf_counter() - t0
         res["rss_before_mb"] = rss0
         res["rss_peak_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        res["rss_child_mb"] = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
         assert result.count("loaded") == args.runs and result.observations == n, result.as_dict()
         conn.commit()
         conn.autocommit = True
@@ -291,11 +292,12 @@ def write_section(res: dict[str, float | dict[str, float]], args: argparse.Names
         f"| baseline: raw server-side `COPY` of the CSV into an unindexed table | "
         f"{raw:.1f} s, {n / raw:,.0f} obs/s |",
         f"| `iia load observations` (parse, validate, hash, COPY, metrics stored at COMMIT, "
-        "committed in batches) | "
+        "committed in batches; 2 processes, the default `--jobs`) | "
         f"{load:.1f} s, {n / load:,.0f} obs/s |",
         f"| ratio load / raw COPY | **{raw / load:.2f}** (aim >= 0.5) |",
         f"| peak RSS of the loading process (before the load: "
-        f"{float(res['rss_before_mb']):.0f} MB) | {float(res['rss_peak_mb']):.0f} MB |",  # type: ignore[arg-type]
+        f"{float(res['rss_before_mb']):.0f} MB) | {float(res['rss_peak_mb']):.0f} MB; "
+        f"largest loading child process {float(res['rss_child_mb']):.0f} MB |",  # type: ignore[arg-type]
         f"| metrics of all runs, computed (`iia.compute_run_metrics`, all runs at once) | "
         f"{mall:.1f} s, {n / mall:,.0f} obs/s (aim >= 1,000,000) |",
         f"| the same, `iia metrics --refresh --jobs 2` (chunks of 500 runs on 2 connections) | "

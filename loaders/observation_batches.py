@@ -30,6 +30,7 @@ from loaders.observations import (
     RunOutcome,
     RunRows,
     RunWriter,
+    not_contiguous,
     stored_run_with_hash,
 )
 from service.errors import LoadError
@@ -208,13 +209,7 @@ def _load_all(
             pending = None
             try:
                 if row.key in seen:
-                    raise LoadError(
-                        file,
-                        f"the rows of run {row.key!r} are not contiguous; group a log's rows"
-                        " by run",
-                        line=row.line,
-                        field="run",
-                    )
+                    raise not_contiguous(file, row.key, row.line)
                 seen.add(row.key)
                 with conn.transaction():  # a savepoint: a long run that fails rolls back alone
                     pending = _load_one(writer, row, group, meta, key, outcome, on_rows)

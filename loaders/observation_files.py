@@ -108,8 +108,13 @@ def load_jobs(
     *,
     run_column: str = "run",
     on_bytes: Callable[[int], None] | None = None,
+    workers: int = 1,
 ) -> LoadResult:
-    """Load every job; a file that cannot be read or parsed is one rejected entry."""
+    """Load every job; a file that cannot be read or parsed is one rejected entry.
+
+    `workers` > 1: a big multi-run CSV log is loaded by that many processes at once
+    (`loaders.observation_parallel`); other files load serially.
+    """
     from loaders.observations import RunOutcome
 
     result = LoadResult()
@@ -117,6 +122,14 @@ def load_jobs(
         name = str(job.path)
         try:
             fmt = file_format(job.path)
+            if workers > 1 and fmt == "csv" and _parallel(job.path, run_column):
+                from loaders.observation_parallel import load_shared
+
+                shared = load_shared(
+                    conn, t, job, workers=workers, run_column=run_column, on_bytes=on_bytes
+                )
+                result.runs.extend(shared.runs)
+                continue
             with job.path.open("rb") as f:
                 rows = rows_of(f, name, fmt, t, run_column=run_column, on_bytes=on_bytes)
                 load_rows(
@@ -144,3 +157,9 @@ def load_jobs(
                 )
             )
     return result
+
+
+def _parallel(path: Path, run_column: str) -> bool:
+    from loaders.observation_parallel import PARALLEL_BYTES, has_run_column
+
+    return path.stat().st_size >= PARALLEL_BYTES and has_run_column(str(path), run_column)

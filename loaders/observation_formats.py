@@ -14,7 +14,7 @@ import math
 from collections.abc import Callable, Iterator
 from typing import IO, Any
 
-from loaders.observations import Record, Row
+from loaders.observations import Record, Row, not_contiguous
 from service.errors import LoadError
 
 REQUIRED = ("timestamp_ms", "x", "y", "z", "vx", "vy")
@@ -77,8 +77,14 @@ def csv_rows(
     *,
     run_column: str = "run",
     on_bytes: Callable[[int], None] | None = None,
+    share: tuple[int, int] | None = None,
 ) -> Iterator[Row]:
-    """The rows of a CSV log (header line first). A header without the layout is a LoadError."""
+    """The rows of a CSV log (header line first). A header without the layout is a LoadError.
+
+    `share=(k, n)`: only the runs whose position in the file (0, 1, 2, … counting runs of
+    consecutive lines with one key) is k modulo n; the other lines are split for their key
+    only (line numbers stay those of the file). n processes with k = 0 … n-1 share a log.
+    """
     head = stream.readline()
     if not head.strip():
         raise LoadError(file, "empty file: no header line", line=1)
@@ -97,6 +103,9 @@ def csv_rows(
     width = len(names)
     lineno = 1
     done = len(head)
+    mine, of = share if share is not None else (0, 1)
+    group, prev_key, again = -1, object(), False
+    keys: set[str | None] = set()
     for raw in stream:
         lineno += 1
         done += len(raw)
@@ -109,9 +118,22 @@ def csv_rows(
         try:
             p = next(csv.reader([text])) if '"' in text else text.split(",")
         except csv.Error as exc:
-            yield Row(lineno, None, None, LoadError(file, f"not CSV: {exc}", line=lineno))
+            if prev_key is not None:
+                group, prev_key = group + 1, None
+            if group % of == mine:
+                yield Row(lineno, None, None, LoadError(file, f"not CSV: {exc}", line=lineno))
             continue
         key = p[irun].strip() if irun is not None and irun < len(p) else None
+        if key != prev_key:
+            group, prev_key = group + 1, key
+            again = key in keys
+            keys.add(key)
+        if group % of != mine:
+            continue
+        if again and share is not None:  # its earlier rows went to another process
+            yield Row(lineno, key, None, not_contiguous(file, key, lineno))
+            again = False
+            continue
         meta = None
         if has_meta:
             meta = tuple(

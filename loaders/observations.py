@@ -84,6 +84,16 @@ class LoadResult:
         }
 
 
+def not_contiguous(file: str, key: str | None, line: int) -> LoadError:
+    """The error of a run key that comes back after other runs' rows."""
+    return LoadError(
+        file,
+        f"the rows of run {key!r} are not contiguous; group a log's rows by run",
+        line=line,
+        field="run",
+    )
+
+
 def ewkb_prefix(srid: int) -> str:
     """Hex EWKB header of a little-endian PointZ (with the SRID when it is not 0)."""
     if srid:

@@ -181,6 +181,68 @@ def test_a_batch_the_server_refuses_is_redone_run_by_run(tmp_path: Path) -> None
         assert conn.execute("SELECT count(*) FROM iia.run_metrics").fetchone() == (4,)
 
 
+def test_a_big_log_loaded_by_two_processes_gives_the_serial_outcomes(
+    db: psycopg.Connection, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Process k loads the runs at positions k mod 2; merged, the outcomes are the serial
+    load's: a bad run, a key that comes back, a repeated run (wherever it lands)."""
+    import loaders.observation_parallel as par
+
+    lines = ["run,timestamp_ms,x,y,z,vx,vy"]
+    keys = [f"r{k}" for k in range(9)] + ["r3"]  # r3 comes back at the end
+    for k, key in enumerate(keys):
+        src = 2 if k == 6 else k  # run 6 repeats run 2's samples
+        for i in range(5):
+            t = 0 if k == 4 and i == 3 else i * 250  # run 4 goes back in time
+            lines.append(f"{key},{t},{i * (src + 1)},{i % 3},0,{4 * (src + 1)},1")
+    f = tmp_path / "shared.csv"
+    f.write_text("\n".join(lines) + "\n")
+    serial = load(db, make_terrain(db), f)
+    monkeypatch.setattr(par, "PARALLEL_BYTES", 0)
+    name = make_terrain(db)
+    shared = load_jobs(db, terrain(db, name), [Job(f, RunMeta("H1"))], workers=2)
+
+    def view(r: LoadResult) -> list[tuple[object, ...]]:
+        return [(o.key, o.first_line, o.observations if o.status == "loaded" else 0, o.error)
+                for o in r.runs]  # fmt: skip
+
+    assert view(shared) == view(serial)
+    assert [o.status for o in serial.runs].count("rejected") == 2
+    pair = {o.status for o in shared.runs if o.key in ("r2", "r6")}
+    assert pair == {"loaded", "duplicate"}
+    assert count_obs(db, name) == count_obs(db, serial_name(db, serial)) == 7 * 5
+    stored = db.execute(
+        "SELECT count(*) FROM iia.run_metrics m JOIN iia.terrain t ON t.id = m.terrain_id"
+        " WHERE t.name = %s",
+        (name,),
+    ).fetchone()
+    assert stored == (7,)
+
+
+def test_a_bad_header_with_two_processes_is_the_serial_error(
+    db: psycopg.Connection, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import loaders.observation_parallel as par
+
+    f = tmp_path / "nohead.csv"
+    f.write_text("run,timestamp_ms,x,y\nr1,0,1,2\n")
+    serial = load(db, make_terrain(db), f)
+    monkeypatch.setattr(par, "PARALLEL_BYTES", 0)
+    shared = load_jobs(db, terrain(db, make_terrain(db)), [Job(f, RunMeta("H1"))], workers=2)
+    assert [(o.status, o.error) for o in shared.runs] == [(o.status, o.error) for o in serial.runs]
+    assert "missing column(s) z, vx, vy" in (shared.runs[0].error or "")
+
+
+def serial_name(db: psycopg.Connection, result: LoadResult) -> str:
+    rid = next(o.run_id for o in result.runs if o.status == "loaded")
+    row = db.execute(
+        "SELECT t.name FROM iia.terrain t JOIN iia.run r ON r.terrain_id = t.id WHERE r.id = %s",
+        (rid,),
+    ).fetchone()
+    assert row is not None
+    return str(row[0])
+
+
 def _bad(tmp_path: Path, body: str) -> Path:
     f = tmp_path / f"bad-{uuid.uuid4().hex[:6]}.csv"
     f.write_text(body)

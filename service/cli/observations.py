@@ -37,6 +37,9 @@ def observations_cmd(
         None, "--manifest", help="CSV: file, category, subject, config, run."
     ),
     run_column: str = typer.Option("run", "--run-column", help="Run key column of a log."),
+    jobs_n: int = typer.Option(
+        2, "--jobs", min=1, max=64, help="Processes loading a big multi-run CSV log at once."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
 ) -> None:
     """Load observation logs, each run whole or not at all; a run already stored is skipped."""
@@ -61,10 +64,15 @@ def observations_cmd(
             ) as bar:
                 task = bar.add_task("loading", total=total)
                 result = load_jobs(
-                    conn, t, jobs, run_column=run_column, on_bytes=lambda n: bar.advance(task, n)
+                    conn,
+                    t,
+                    jobs,
+                    run_column=run_column,
+                    on_bytes=lambda n: bar.advance(task, n),
+                    workers=jobs_n,
                 )
         else:
-            result = load_jobs(conn, t, jobs, run_column=run_column)
+            result = load_jobs(conn, t, jobs, run_column=run_column, workers=jobs_n)
     _report(result, as_json)
     if result.count("rejected"):
         raise typer.Exit(2)
