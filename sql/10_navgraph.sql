@@ -34,7 +34,10 @@ BEGIN
     WHERE n.terrain_id = p_terrain_id;
 END $$;
 
--- The navpoint nearest to (x, y), by the GiST index's KNN operator; with its distance.
+-- The navpoint nearest to (x, y) in the plane, with its distance. `geom <-> point` is the
+-- 2-D distance and the GiST index of navpoint.geom serves it (KNN), so this is an index
+-- walk, not a scan of the terrain: the left operand must stay the bare column and the right
+-- one constant in the query (the SRID of the terrain's stored points, as the planner uses).
 CREATE OR REPLACE FUNCTION iia.nearest_navpoint(p_terrain_id integer, p_x float8, p_y float8)
 RETURNS TABLE (navpoint_id bigint, ext_id text, distance float8)
 LANGUAGE sql STABLE AS $$
@@ -42,7 +45,9 @@ LANGUAGE sql STABLE AS $$
            ST_Distance(ST_Force2D(n.geom), ST_SetSRID(ST_MakePoint(p_x, p_y), ST_SRID(n.geom)))
     FROM iia.navpoint n
     WHERE n.terrain_id = p_terrain_id
-    ORDER BY ST_Force2D(n.geom) <-> ST_SetSRID(ST_MakePoint(p_x, p_y), ST_SRID(n.geom))
+    ORDER BY n.geom <-> ST_SetSRID(ST_MakePoint(p_x, p_y),
+                                   (SELECT ST_SRID(m.geom) FROM iia.navpoint m
+                                    WHERE m.terrain_id = p_terrain_id LIMIT 1))
     LIMIT 1
 $$;
 

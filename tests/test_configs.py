@@ -95,3 +95,30 @@ def test_bad_configs_store_nothing(graph: str, tmp_path: Path, conn: psycopg.Con
 def test_unknown_terrain(tmp_path: Path, conn: psycopg.Connection) -> None:
     with pytest.raises(NotFound):
         load_configs(conn, "no-such", write(tmp_path, "name,start,destination\na,b,c\n"))
+
+
+def test_nearest_is_in_the_plane_of_its_own_terrain(graph: str, tmp_path: Path,
+                                                     conn: psycopg.Connection) -> None:  # fmt: skip
+    """The snap ignores z and other terrains sharing the frame (as UT2004 maps do)."""
+    other = [{"id": "Other.A", "x": 1, "y": 0, "z": 0}, {"id": "Other.B", "x": 5, "y": 5, "z": 0}]
+    load_navgraph(conn, "cfg-other", dump(tmp_path, other, [{"from": "Other.A", "to": "Other.B"}]))
+    tid = conn.execute("SELECT id FROM iia.terrain WHERE name = %s", (graph,)).fetchone()[0]  # type: ignore[index]  # fmt: skip
+    near = "SELECT ext_id, distance FROM iia.nearest_navpoint(%s, %s, %s)"
+    # Other.A lies at (1, 0) itself, but only this terrain's navpoints count; (300, 400, 0)
+    # and (300, 400, 120.5) are both 1 unit away from (300, 401) in the plane.
+    assert conn.execute(near, (tid, 1, 0)).fetchone() == ("Map.PathNode0", 1)
+    ext, dist = conn.execute(near, (tid, 300, 401)).fetchone()  # type: ignore[misc]
+    assert ext in ("Map.PathNode1", "Map.PathNode2") and dist == 1
+    assert conn.execute(near, (tid, -50.25, 12)).fetchone() == ("Map.PathNode3", 2)
+
+
+def test_nearest_walks_the_gist_index(graph: str, conn: psycopg.Connection) -> None:
+    """Ordered by the GiST's KNN operator, not by sorting the terrain (which it did when the
+    ordering expression was ST_Force2D(geom))."""
+    tid = conn.execute("SELECT id FROM iia.terrain WHERE name = %s", (graph,)).fetchone()[0]  # type: ignore[index]  # fmt: skip
+    conn.execute("SET LOCAL enable_sort = off")
+    conn.execute("SET LOCAL enable_seqscan = off")
+    plan = "\n".join(r[0] for r in conn.execute(
+        "EXPLAIN SELECT * FROM iia.nearest_navpoint(%s, 1.0, 2.0)", (tid,)).fetchall())  # fmt: skip
+    assert "Index Scan using navpoint_geom_gix" in plan and "Order By" in plan, plan
+    assert "Sort" not in plan, plan
