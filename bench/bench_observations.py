@@ -112,7 +112,7 @@ def layouts(conn: psycopg.Connection, n: int) -> dict[str, float]:
         )
     body = "".join(rows)
     ddl = {
-        "hash partitions (16) + PK (run_id, seq) [chosen], metrics stored at COMMIT": None,
+        "hash partitions (16) + PK (run_id, seq) [chosen], triggers on": None,
         "the same, triggers off (no stored metrics)": None,
         "plain table + BRIN (run_id)": "CREATE INDEX ON {t} USING brin (run_id)",
         "plain table, no index": "",
@@ -147,6 +147,10 @@ def layouts(conn: psycopg.Connection, n: int) -> dict[str, float]:
         if "." in target:
             conn.execute("DELETE FROM iia.observation WHERE run_id >= 1000000000")
             conn.commit()
+            # without it the next layout would COPY into a primary key full of dead entries
+            conn.autocommit = True
+            conn.execute("VACUUM iia.observation")
+            conn.autocommit = False
     return out
 
 
@@ -270,6 +274,8 @@ def write_section(res: dict[str, float | dict[str, float]], args: argparse.Names
     lay = res["layouts"]
     assert isinstance(lay, dict)
     base = lay["plain table, no index"]
+    # the layout COPY (triggers off) scaled to the whole load, one connection
+    copy_n = lay["the same, triggers off (no stored metrics)"] * n / args.layout_rows
     lines = [
         f"<!-- bench:{SECTION} -->",
         "## Observations: bulk load and metrics (`bench/bench_observations.py`)",
@@ -282,10 +288,10 @@ def write_section(res: dict[str, float | dict[str, float]], args: argparse.Names
         "The load commits runs in batches (32 runs or 100,000 samples; a batch of short runs is "
         "one duplicate look-up, one COPY and one INSERT) and the stored metrics of each batch "
         "are computed at its COMMIT, so the load figure includes computing every metric once. "
-        "The SQL metric computation costs about 10 µs per sample on one core (each of its three "
-        "window passes 1-2 µs per sample; a bare one-`lag` window pass over the samples alone "
-        "is 1.3 µs per sample here), which bounds both the load ratio and the metric rate "
-        "(docs/observations.md, Performance).",
+        f"The SQL metric computation costs {1e6 * mall / n:.1f} µs per sample on one "
+        "connection in this run (three ordered window passes and one grouped aggregate; "
+        "docs/observations.md, Performance, has where it goes), which bounds both the load "
+        "ratio and the metric rate.",
         "",
         "| measurement | value |",
         "|---|---|",
@@ -321,6 +327,14 @@ def write_section(res: dict[str, float | dict[str, float]], args: argparse.Names
         "The chosen layout's COPY alone, triggers off (primary-key maintenance across 16 "
         f"partitions), runs at {base / lay['the same, triggers off (no stored metrics)']:.2f} "
         "of the unindexed table's, before any parsing, validation or metric is counted.",
+        "",
+        f"Ceiling of the load ratio, from this run's own figures: a load that keeps the metrics "
+        f"current must at least COPY the rows into the layout ({copy_n:.1f} s on one "
+        f"connection at the rate above, {copy_n / 2:.1f} s spread over both cores) and compute "
+        f"the metrics ({mpar:.1f} s on 2 connections), with no parsing or validation at all: "
+        f"{copy_n / 2 + mpar:.1f} s, a ratio of at most **{raw / (copy_n / 2 + mpar):.2f}**. "
+        "The aim of 0.5 is out of reach on this machine while the metrics are computed by SQL "
+        "in the load's transactions.",
         f"<!-- /bench:{SECTION} -->",
     ]
     path = ROOT / "BENCHMARKS.md"
