@@ -1,7 +1,8 @@
 -- Realism metrics of runs (SPEC §7, dissertation §5.4), computed from iia.observation.
 --
--- Each formula is written once, in iia.trace_steps (per sample) and iia.compute_run_metrics
--- (per run, for an array of run ids that filters the observation scan). The contract view
+-- Each formula is written once, in iia.trace_steps_all (per sample; iia.trace_steps and the
+-- view iia.observation_step filter it by run) and iia.compute_run_metrics (per run, for an
+-- array of run ids that filters the observation scan). The contract view
 -- iia.run_metrics reads iia.run_metric (migrations/0005), which triggers keep current at
 -- the defaults through iia.refresh_run_metrics; other parameters are computed on the fly
 -- (iia.run_metrics_for, iia.run_metrics_all).
@@ -30,6 +31,8 @@ DROP VIEW IF EXISTS iia.run_metrics CASCADE;
 DROP FUNCTION IF EXISTS iia.refresh_run_metrics(bigint[]) CASCADE;
 DROP FUNCTION IF EXISTS iia.compute_run_metrics(bigint[], float8, float8, float8) CASCADE;
 DROP FUNCTION IF EXISTS iia.trace_steps(bigint[], float8) CASCADE;
+DROP FUNCTION IF EXISTS iia.trace_steps_all(float8) CASCADE;
+DROP TYPE IF EXISTS iia.trace_step CASCADE;
 DROP VIEW IF EXISTS iia.observation_step CASCADE;
 DROP FUNCTION IF EXISTS iia.run_metrics_for(bigint, float8, float8, float8) CASCADE;
 DROP FUNCTION IF EXISTS iia.run_metrics_all(float8, float8, float8) CASCADE;
@@ -106,14 +109,18 @@ CREATE AGGREGATE iia.heading_runs(float8, float8, float8, float8, float8, intege
     SFUNC = iia.heading_runs_step, STYPE = float8[], FINALFUNC = iia.heading_runs_final
 );
 
--- One row per observation with the per-sample quantities of SPEC §7.
-CREATE FUNCTION iia.trace_steps(p_run_ids bigint[], p_v_min float8)
-RETURNS TABLE (
+-- One row per observation with the per-sample quantities of SPEC §7, over every run. The
+-- planner inlines it (plain SQL, STABLE, no SET), so a condition on run_id, the windows'
+-- partition key, reaches the observation scan (its partitions and primary key): keep it so.
+CREATE TYPE iia.trace_step AS (
     run_id bigint, seq integer, t_ms bigint, x float8, y float8, z float8,
     vx float8, vy float8, speed float8, is_first boolean, is_last boolean, kept boolean,
     moving boolean, step_length float8, moving_dt_ms bigint, heading_rad float8,
     velocity_heading_rad float8
-)
+);
+
+CREATE FUNCTION iia.trace_steps_all(p_v_min float8)
+RETURNS SETOF iia.trace_step
 LANGUAGE sql STABLE PARALLEL SAFE AS $$
     SELECT b.run_id, b.seq, b.t_ms, b.x, b.y, b.z, b.vx, b.vy, b.speed,
            b.px IS NULL,
@@ -135,10 +142,15 @@ LANGUAGE sql STABLE PARALLEL SAFE AS $$
                    ST_Z(o.geom) AS z, o.vx, o.vy, o.yaw,
                    sqrt(o.vx * o.vx + o.vy * o.vy + coalesce(o.vz * o.vz, 0)) AS speed
             FROM iia.observation o
-            WHERE o.run_id = ANY (p_run_ids)
         ) a
         WINDOW w AS (PARTITION BY a.run_id ORDER BY a.seq)
     ) b
+$$;
+
+-- The same for the runs `p_run_ids`.
+CREATE FUNCTION iia.trace_steps(p_run_ids bigint[], p_v_min float8)
+RETURNS SETOF iia.trace_step LANGUAGE sql STABLE PARALLEL SAFE AS $$
+    SELECT * FROM iia.trace_steps_all(p_v_min) s WHERE s.run_id = ANY (p_run_ids)
 $$;
 
 -- Per-run metrics of the runs `p_run_ids` with explicit parameters (v_min in units/s,
@@ -312,8 +324,9 @@ SELECT run_id, terrain_id, category, subject, route_config_id, source, n_observa
        nrd_angular_deviation, nrd_skew, nrd_kurtosis, hrl, fcd, heading_runs
 FROM iia.run_metric;
 
--- Per-run metrics of every run with explicit parameters, computed on the fly (filter it by
--- run_id: the condition reaches the observation scan).
+-- Per-run metrics of every run with explicit parameters, computed on the fly. A condition
+-- on its result filters after computing every run: for some runs call
+-- iia.compute_run_metrics(run_ids, ...) or iia.run_metrics_for(run_id, ...).
 CREATE FUNCTION iia.run_metrics_all(p_v_min float8, p_ccd_jitter_deg float8,
                                     p_hrl_jitter_deg float8)
 RETURNS SETOF iia.run_metrics LANGUAGE sql STABLE AS $$
@@ -321,9 +334,10 @@ RETURNS SETOF iia.run_metrics LANGUAGE sql STABLE AS $$
                                           p_ccd_jitter_deg, p_hrl_jitter_deg)
 $$;
 
--- Per-sample quantities at the default v_min (for inspection and ad-hoc queries).
+-- Per-sample quantities at the default v_min (for inspection and ad-hoc queries); a
+-- condition on run_id reaches the observation scan, so one run costs one run.
 CREATE VIEW iia.observation_step AS
-SELECT * FROM iia.trace_steps(ARRAY(SELECT r.id FROM iia.run r), 1.0);
+SELECT * FROM iia.trace_steps_all(1.0);
 
 -- Metrics of one run with explicit parameters, computed on the fly.
 CREATE FUNCTION iia.run_metrics_for(p_run_id bigint, p_v_min float8 DEFAULT 1.0,
@@ -341,6 +355,7 @@ DECLARE
     v text := md5(concat_ws('|',
         pg_get_functiondef('iia.compute_run_metrics(bigint[], float8, float8, float8)'::regprocedure),
         pg_get_functiondef('iia.trace_steps(bigint[], float8)'::regprocedure),
+        pg_get_functiondef('iia.trace_steps_all(float8)'::regprocedure),
         pg_get_functiondef('iia.heading_runs_step(float8[], float8, float8, float8, float8, float8, integer)'::regprocedure),
         pg_get_functiondef('iia.heading_runs_final(float8[])'::regprocedure),
         pg_get_functiondef('iia.turn_rad(float8, float8)'::regprocedure),

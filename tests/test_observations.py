@@ -74,6 +74,24 @@ def test_sample_trace_steps_and_headings(db: psycopg.Connection) -> None:
     assert steps[1][4] == pytest.approx(math.sqrt(96.54**2 + 65.27**2 + 2.16**2))
 
 
+def test_observation_step_of_one_run_reads_one_run(db: psycopg.Connection) -> None:
+    """A run_id condition on the view reaches the observation scan (the function is inlined
+    and run_id is the windows' partition key): the rows are those of that run's own window,
+    and the plan reads the primary key instead of computing every run and filtering."""
+    name = make_terrain(db)
+    rid = load(db, name, SAMPLE).runs[0].run_id
+    other = load(db, make_terrain(db), SAMPLE).runs[0].run_id  # the same samples, a new run
+    cols = "SELECT seq, is_first, is_last, kept, moving, step_length, moving_dt_ms, heading_rad"
+    view = cols + " FROM iia.observation_step WHERE run_id = %s ORDER BY seq"
+    func = cols + " FROM iia.trace_steps(ARRAY[%s]::bigint[], 1.0) ORDER BY seq"
+    for run in (rid, other):
+        got = db.execute(view, (run,)).fetchall()  # type: ignore[call-overload]
+        assert got == db.execute(func, (run,)).fetchall()  # type: ignore[call-overload]
+        assert got[0][1] and got[-1][2] and not any(r[1] for r in got[1:])
+    plan = "\n".join(r[0] for r in db.execute("EXPLAIN " + view, (rid,)).fetchall())  # type: ignore[call-overload]  # fmt: skip
+    assert "Function Scan" not in plan and "Index Cond: (run_id = " in plan, plan
+
+
 def test_loading_twice_stores_once(db: psycopg.Connection) -> None:
     name = make_terrain(db)
     first = load(db, name, SAMPLE)
