@@ -1,18 +1,23 @@
-"""Runs for observations: create a run, post its samples (CSV / NDJSON), follow a route."""
+"""Runs for observations: create a run, post its samples (CSV / NDJSON), read them back,
+follow a route."""
 
 from __future__ import annotations
 
 import tempfile
+from collections.abc import Iterator
 from typing import Any, Literal
 
-from fastapi import APIRouter, Path, Request, status
+from fastapi import APIRouter, Path, Query, Request, status
 from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, Field
 
 from loaders.observation_formats import csv_rows, ndjson_rows
 from loaders.observations import load_into_run
 from service.api.deps import Conn, WriteAccess
+from service.db import translate_errors
 from service.errors import InvalidInput, NotFound, PayloadTooLarge
+from service.export import MEDIA_TYPES, Format, check_run, observation_chunks
 from service.follow import follow_run
 
 router = APIRouter(tags=["observations"])
@@ -137,6 +142,58 @@ async def post_observations(request: Request, conn: Conn, run_id: int = RunId) -
     finally:
         spool.close()
     return outcome.as_dict()
+
+
+@router.get(
+    "/runs/{run_id}/observations",
+    response_class=StreamingResponse,
+    responses={
+        200: {
+            "description": "The samples in time order; header X-Observations: their number.",
+            "content": {
+                "text/csv": {
+                    "example": "timestamp_ms,x,y,z,vx,vy,vz,yaw\n0,0.0,0.0,0.0,440.0,0.0,,\n"
+                },
+                "application/x-ndjson": {},
+            },
+        },
+        404: {"description": "no such run"},
+    },
+)
+def get_observations(
+    request: Request,
+    run_id: int = RunId,
+    fmt: Format = Query("csv", alias="format", description="csv or ndjson."),
+) -> StreamingResponse:
+    """The run's stored samples (`timestamp_ms, x, y, z, vx, vy, vz, yaw`), streamed: a
+    followed route as the trajectory of a synthetic character. Loading the export again
+    into the run's terrain finds it already stored."""
+    pool = request.app.state.pool
+    with translate_errors():
+        conn = pool.getconn()
+    try:
+        with translate_errors():
+            n = check_run(conn, run_id)
+    except BaseException:
+        pool.putconn(conn)
+        raise
+
+    def body() -> Iterator[str]:
+        # the connection is the stream's until its last chunk (or the client goes away)
+        try:
+            with translate_errors():
+                yield from observation_chunks(conn, run_id, fmt)
+        finally:
+            pool.putconn(conn)
+
+    return StreamingResponse(
+        body(),
+        media_type=MEDIA_TYPES[fmt],
+        headers={
+            "X-Observations": str(n),
+            "Content-Disposition": f'attachment; filename="run-{run_id}.{fmt}"',
+        },
+    )
 
 
 @router.post("/runs/{run_id}/follow", dependencies=[WriteAccess])

@@ -1,8 +1,9 @@
-"""`iia load observations`, `iia follow` and `iia metrics`."""
+"""`iia load observations`, `iia export`, `iia follow` and `iia metrics`."""
 
 from __future__ import annotations
 
 import csv
+import os
 import sys
 from pathlib import Path
 
@@ -93,6 +94,33 @@ def _report(result: LoadResult, as_json: bool) -> None:
             err_console.print(f"[red]rejected:[/] {r.error}", highlight=False, soft_wrap=True)
 
 
+def export_cmd(
+    run: int = typer.Option(..., "--run", help="Id of the run."),
+    fmt: str = typer.Option("csv", "--format", help="csv or ndjson."),
+    out: Path = typer.Option(None, "--out", help="File to write; default standard output."),  # noqa: B008
+) -> None:
+    """Write a run's observations (timestamp_ms, x, y, z, vx, vy, vz, yaw) as CSV or NDJSON."""
+    from service.export import check_run, observation_chunks
+
+    if fmt not in ("csv", "ndjson"):
+        fail(f"--format must be csv or ndjson, not {fmt!r}")
+    with cli_connection() as conn:
+        n = check_run(conn, run)
+        stream = out.open("w", encoding="utf-8", newline="") if out else sys.stdout
+        try:
+            for chunk in observation_chunks(conn, run, fmt):  # type: ignore[arg-type]
+                stream.write(chunk)
+            stream.flush()
+        except BrokenPipeError:  # `iia export … | head`: the reader has all it wanted
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            return
+        finally:
+            if out:
+                stream.close()
+    if out:
+        err_console.print(f"{n} observations of run {run} written to {out}", highlight=False)
+
+
 def follow_cmd(
     run: int = typer.Option(..., "--run", help="Id of a planned run (IIA* or A*)."),
     speed: float = typer.Option(None, "--speed", help="Units/s; default the terrain's."),
@@ -168,5 +196,6 @@ def register(root: typer.Typer) -> None:
     from service.cli import load
 
     load.app.command("observations")(observations_cmd)
+    root.command("export")(export_cmd)
     root.command("follow")(follow_cmd)
     root.command("metrics")(metrics_cmd)
