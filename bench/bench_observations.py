@@ -112,8 +112,9 @@ def layouts(conn: psycopg.Connection, n: int) -> dict[str, float]:
         )
     body = "".join(rows)
     ddl = {
-        "hash partitions (16) + PK (run_id, seq) [chosen], triggers on": None,
-        "the same, triggers off (no stored metrics)": None,
+        # the metric triggers off: these rows have no iia.run, and the metrics are measured
+        # on their own above
+        "hash partitions (16) + PK (run_id, seq) [chosen], triggers off": None,
         "plain table + BRIN (run_id)": "CREATE INDEX ON {t} USING brin (run_id)",
         "plain table, no index": "",
     }
@@ -131,7 +132,7 @@ def layouts(conn: psycopg.Connection, n: int) -> dict[str, float]:
             if extra:
                 conn.execute(sql.SQL(extra.replace("{t}", "{}")).format(sql.Identifier(target)))
             conn.commit()
-        if label.startswith("the same, triggers off"):
+        if label.endswith("triggers off"):
             conn.execute("SET session_replication_role = replica")
         t0 = time.perf_counter()
         with conn.cursor() as cur:
@@ -154,11 +155,35 @@ def layouts(conn: psycopg.Connection, n: int) -> dict[str, float]:
     return out
 
 
+def jobs_speedup(conn: psycopg.Connection, tmp: Path, n_obs: int, n_runs: int) -> dict[str, float]:
+    """Seconds to load one smaller multi-run log with 1 and with 2 processes, each into a
+    new terrain (the same file, so the same work), in alternating order, best of 2."""
+    log = tmp / "jobs.csv"
+    write_log(log, n_obs, n_runs, seed=7)
+    best: dict[str, float] = {}
+    for k, workers in enumerate((1, 2, 1, 2)):
+        name = f"jobs-{k}"
+        conn.execute(
+            "INSERT INTO iia.terrain (name, unit_m, walk_speed) VALUES (%s, 1, 440)", (name,)
+        )
+        conn.commit()
+        t0 = time.perf_counter()
+        result = load_jobs(conn, terrain(conn, name), [Job(log, RunMeta("H1"))], workers=workers)
+        dt = time.perf_counter() - t0
+        conn.commit()
+        assert result.count("loaded") == n_runs, result.as_dict()
+        best[str(workers)] = min(best.get(str(workers), dt), dt)
+    best["n"] = float((n_obs // n_runs) * n_runs)
+    return best
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--observations", type=int, default=10_000_000)
     ap.add_argument("--runs", type=int, default=20_000)
     ap.add_argument("--layout-rows", type=int, default=1_000_000)
+    ap.add_argument("--jobs-observations", type=int, default=2_000_000)
+    ap.add_argument("--jobs-runs", type=int, default=4_000)
     args = ap.parse_args()
     admin = admin_url()
     name = f"iia_bench_obs_{uuid.uuid4().hex[:8]}"
@@ -260,6 +285,7 @@ def run(url: str, args: argparse.Namespace) -> dict[str, float | dict[str, float
             assert m is not None
         res["latency_ms"] = 1000 * float(np.median(lat))
         res["layouts"] = layouts(conn, args.layout_rows)
+        res["jobs"] = jobs_speedup(conn, Path(tmp), args.jobs_observations, args.jobs_runs)
     res["load_after"] = os.getloadavg()[0]
     return res
 
@@ -272,10 +298,12 @@ def write_section(res: dict[str, float | dict[str, float]], args: argparse.Names
     rread = float(res["report_read_s"])  # type: ignore[arg-type]
     rrec = float(res["report_recompute_s"])  # type: ignore[arg-type]
     lay = res["layouts"]
-    assert isinstance(lay, dict)
+    jobs = res["jobs"]
+    assert isinstance(lay, dict) and isinstance(jobs, dict)
     base = lay["plain table, no index"]
     # the layout COPY (triggers off) scaled to the whole load, one connection
-    copy_n = lay["the same, triggers off (no stored metrics)"] * n / args.layout_rows
+    chosen = lay["hash partitions (16) + PK (run_id, seq) [chosen], triggers off"]
+    copy_n = chosen * n / args.layout_rows
     lines = [
         f"<!-- bench:{SECTION} -->",
         "## Observations: bulk load and metrics (`bench/bench_observations.py`)",
@@ -304,6 +332,9 @@ def write_section(res: dict[str, float | dict[str, float]], args: argparse.Names
         f"| peak RSS of the loading process (before the load: "
         f"{float(res['rss_before_mb']):.0f} MB) | {float(res['rss_peak_mb']):.0f} MB; "
         f"largest loading child process {float(res['rss_child_mb']):.0f} MB |",  # type: ignore[arg-type]
+        f"| the same loader on {jobs['n']:,.0f} observations ({args.jobs_runs:,} runs): "
+        f"1 process / 2 processes (`--jobs 1` / `--jobs 2`), best of 2 each | "
+        f"{jobs['1']:.1f} s / {jobs['2']:.1f} s: **{jobs['1'] / jobs['2']:.2f}x** |",
         f"| metrics of all runs, computed (`iia.compute_run_metrics`, all runs at once) | "
         f"{mall:.1f} s, {n / mall:,.0f} obs/s (aim >= 1,000,000) |",
         f"| the same, `iia metrics --refresh --jobs 2` (chunks of 500 runs on 2 connections) | "
@@ -325,7 +356,7 @@ def write_section(res: dict[str, float | dict[str, float]], args: argparse.Names
         *[f"| {k} | {v:.2f} | {base / v:.2f} |" for k, v in lay.items()],
         "",
         "The chosen layout's COPY alone, triggers off (primary-key maintenance across 16 "
-        f"partitions), runs at {base / lay['the same, triggers off (no stored metrics)']:.2f} "
+        f"partitions), runs at {base / chosen:.2f} "
         "of the unindexed table's, before any parsing, validation or metric is counted.",
         "",
         f"Ceiling of the load ratio, from this run's own figures: a load that keeps the metrics "
