@@ -14,9 +14,7 @@ import math
 import os
 import platform
 import re
-import socket
 import statistics
-import subprocess
 import sys
 import time
 import uuid
@@ -35,6 +33,7 @@ from psycopg.conninfo import conninfo_to_dict, make_conninfo
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from bench.benchlib import live_service  # noqa: E402
 from loaders.osm import load_osm  # noqa: E402
 from service.localdb import LocalCluster  # noqa: E402
 from service.migrate import migrate  # noqa: E402
@@ -64,37 +63,6 @@ def throwaway_database() -> Iterator[str]:
             conn.execute(
                 sql.SQL("DROP DATABASE IF EXISTS {} WITH (FORCE)").format(sql.Identifier(name))
             )
-
-
-@contextmanager
-def server(url: str) -> Iterator[str]:
-    """`iia serve` on a free loopback port; stopped (by its pid) on exit."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    env = {**os.environ, "IIA_DATABASE_URL": url, "IIA_POOL_MAX_SIZE": "16"}
-    proc = subprocess.Popen(
-        [str(ROOT / ".venv/bin/iia"), "serve", "--host", "127.0.0.1", "--port", str(port)],
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    base = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                if httpx.get(f"{base}/ready", timeout=2).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            if time.monotonic() > deadline:
-                raise RuntimeError("iia serve did not come up")
-            time.sleep(0.2)
-        yield base
-    finally:
-        proc.terminate()
-        proc.wait(timeout=20)
 
 
 def pct(values: list[float], q: float) -> float:
@@ -252,7 +220,7 @@ def main() -> None:
             "grid10k": (g10.id, grid_bodies(35, 24)),
             "grid100k": (g100.id, grid_bodies(143, 24)),
         }
-        with server(url) as base:
+        with live_service(url, ready="/ready", IIA_POOL_MAX_SIZE="16") as base:
             for name, (_, bodies) in terrains.items():
                 http_load(base, name, bodies[:2], 1)  # warm up (component cache, plans)
                 results[name] = {c: http_load(base, name, bodies, c) for c in CLIENTS}

@@ -1,4 +1,5 @@
-"""Shared by the benchmarks: a throwaway database, the machine line, and BENCHMARKS.md sections."""
+"""Shared by the benchmarks (and the tests that run a live service): a throwaway database,
+a live `iia serve`, the machine line, and BENCHMARKS.md sections."""
 
 from __future__ import annotations
 
@@ -6,11 +7,17 @@ import datetime as dt
 import os
 import platform
 import re
+import subprocess
+import sys
+import tempfile
+import time
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
+import httpx
 import psycopg
 from psycopg import sql
 from psycopg.conninfo import conninfo_to_dict, make_conninfo
@@ -65,3 +72,58 @@ def write_section(mark: str, lines: list[str]) -> None:
     else:
         text = text.rstrip("\n") + "\n\n" + block + "\n"
     path.write_text(text)
+
+
+def spawn_service(
+    url: str, *, ready: str = "/health", timeout_s: float = 60, **env: str
+) -> tuple[subprocess.Popen[bytes], str]:
+    """Start `iia serve` (uvicorn) on the database `url` in a subprocess on a free loopback
+    port, with `env` added to the environment; wait until `ready` answers 200. Returns the
+    process and its base URL; a service that does not come up is a RuntimeError with the
+    end of its stderr."""
+    from service.localdb import free_port
+
+    port = free_port()
+    errors = tempfile.TemporaryFile()  # noqa: SIM115  # a file, not a pipe: it never fills
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "service.cli.main", "serve", "--host", "127.0.0.1",
+         "--port", str(port)],
+        env=dict(os.environ, IIA_DATABASE_URL=url, **env),
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=errors,
+    )  # fmt: skip
+    base = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            if httpx.get(base + ready, timeout=2).status_code == 200:
+                return proc, base
+        except httpx.TransportError:
+            pass
+        if proc.poll() is not None or time.monotonic() > deadline:
+            stop_service(proc)
+            errors.seek(0)
+            tail = errors.read()[-2000:].decode("utf-8", "replace")
+            raise RuntimeError(f"the service did not start:\n{tail}")
+        time.sleep(0.2)
+
+
+def stop_service(proc: subprocess.Popen[bytes]) -> None:
+    """Terminate a spawned service, killing it if it does not stop within 10 s."""
+    proc.terminate()
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=10)
+
+
+@contextmanager
+def live_service(url: str, **kwargs: Any) -> Iterator[str]:
+    """`spawn_service(url, **kwargs)`, stopped on exit; its base URL."""
+    proc, base = spawn_service(url, **kwargs)
+    try:
+        yield base
+    finally:
+        stop_service(proc)

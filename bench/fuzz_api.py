@@ -15,13 +15,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
 import sys
 import time
 from collections import Counter
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,6 +26,8 @@ from typing import Any
 import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from bench.benchlib import live_service  # noqa: E402
 
 SECTION = "fuzz_api"
 
@@ -197,51 +196,8 @@ def seed_database(url: str, name: str = "grid") -> None:
         assert resp.status_code == 201, resp.text
 
 
-def spawn_service(url: str, **env: str) -> tuple[subprocess.Popen[bytes], str]:
-    """Start `iia serve` (uvicorn) in a subprocess on a free 127.0.0.1 port; wait until it
-    answers /health; the process and its base URL."""
-    from service.localdb import free_port
-
-    port = free_port()
-    environ = dict(os.environ, IIA_DATABASE_URL=url, **env)
-    exe = Path(sys.executable).parent / "iia"
-    proc = subprocess.Popen(
-        [str(exe), "serve", "--host", "127.0.0.1", "--port", str(port)],
-        env=environ,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    base = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 30
-    while True:
-        try:
-            if httpx.get(base + "/health", timeout=1).status_code == 200:
-                return proc, base
-        except httpx.TransportError:
-            pass
-        if proc.poll() is not None or time.monotonic() > deadline:
-            proc.kill()
-            raise RuntimeError("the service did not start")
-        time.sleep(0.2)
-
-
-@contextmanager
-def live_service(url: str, **env: str) -> Iterator[str]:
-    """`spawn_service`, terminated on exit; its base URL."""
-    proc, base = spawn_service(url, **env)
-    try:
-        yield base
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
-
-
 def main() -> None:
-    from benchlib import machine, throwaway_database, write_section
+    from bench.benchlib import machine, throwaway_database, write_section
 
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--per-operation", type=int, default=120)

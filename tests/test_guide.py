@@ -8,15 +8,13 @@ import os
 import re
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
-import httpx
 import pytest
 
+from bench.benchlib import live_service
 from service import PROJECT_DIR
-from service.localdb import free_port
 from tests.conftest import fresh_database
 
 GUIDE = PROJECT_DIR / "docs" / "guide.md"
@@ -39,30 +37,8 @@ def live() -> Iterator[tuple[str, dict[str, str]]]:
     with fresh_database("iia_guide") as url:
         env = dict(os.environ, IIA_DATABASE_URL=url)
         env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
-        port = free_port()
-        server = subprocess.Popen(
-            [sys.executable, "-m", "service.cli.main", "serve", "--port", str(port)],
-            env=env,
-            cwd=PROJECT_DIR,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE,
-        )
-        base = f"http://127.0.0.1:{port}"
-        try:
-            deadline = time.monotonic() + 30
-            while True:
-                try:
-                    if httpx.get(f"{base}/health", timeout=1).status_code == 200:
-                        break
-                except httpx.HTTPError:
-                    pass
-                assert server.poll() is None, server.stderr.read() if server.stderr else ""
-                assert time.monotonic() < deadline, "the service did not start"
-                time.sleep(0.2)
+        with live_service(url, timeout_s=30) as base:
             yield base, env
-        finally:
-            server.terminate()
-            server.wait(timeout=20)
 
 
 def test_guide_has_the_documented_examples() -> None:

@@ -16,7 +16,8 @@ import psycopg
 import pytest
 from fastapi.testclient import TestClient
 
-from bench.fuzz_api import seed_database, spawn_service
+from bench.benchlib import spawn_service
+from bench.fuzz_api import seed_database
 from loaders.observation_batches import load_rows
 from loaders.observation_formats import csv_rows
 from loaders.observations import RunMeta
