@@ -13,7 +13,7 @@ import tempfile
 import time
 import uuid
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import Any
 
@@ -96,11 +96,9 @@ def spawn_service(
     base = f"http://127.0.0.1:{port}"
     deadline = time.monotonic() + timeout_s
     while True:
-        try:
+        with suppress(httpx.TransportError):  # not listening yet
             if httpx.get(base + ready, timeout=2).status_code == 200:
                 return proc, base
-        except httpx.TransportError:
-            pass
         if proc.poll() is not None or time.monotonic() > deadline:
             stop_service(proc)
             errors.seek(0)
