@@ -1,83 +1,93 @@
-"""How human-like generated routes are, against the human runs of a category.
+"""Can you tell them apart? Generators against the human walks of a category.
 
-Per generator (A*, default IIA*, each parameter profile) on the same route configurations:
-per metric the configuration-weighted KS distance to the humans, the share of runs inside
-the human band (bands of `service.stats.bands` from the category's stored runs), and a
-classifier two-sample test: a cross-validated logistic regression that tries to tell human
-from generated runs by their metric vectors, reported as ROC AUC (0.5: indistinguishable,
-1: always told apart). `realism_report` generates temporary runs (deleted again);
-`stored_realism` compares runs already stored (cheap, for the report).
+`realism_report` generates, beside every human walk (on any terrain, see
+`service.calibration.walks`), `runs_per_walk` runs of each generator on the report's
+terrain — A* and the dissertation's IIA*, both walked by the dissertation's constant-speed
+follower, and each named parameter profile — plans them with pgRouting, walks and measures
+them in memory through the same measurement as the humans, and compares them with the
+humans (`service.realism_stats.compare`): per metric the KS and Anderson–Darling distances,
+the per-metric classifier AUC and the shares inside the dissertation's CI bands and inside
+the tolerance bands; the classifier AUC with its confidence interval over all metrics; and
+the humans' own leave-one-out share as the ceiling. Nothing is stored.
+
+`stored_realism` compares runs already stored on a terrain (the report's realism table).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import psycopg
 from psycopg.rows import dict_row
 
-from service.calibrate import FollowOptions, Generator, comparable, distances, human_rows
+from service.calibration.factory import Connect, Generator, RunFactory, run_factory
+from service.calibration.inmemory import ConstantWalker, Measurer, Walker
+from service.calibration.objective import comparable
+from service.calibration.pairs import Pair, pairs_for
+from service.calibration.walks import Walk, load_walks, usable
 from service.errors import InvalidInput
 from service.planner.params import IIAParams
-from service.profiles import profile_params
-from service.stats.bands import VALIDATED_METRICS, Band, reference_profile
+from service.profiles import get_profile, profile_params
+from service.realism_stats import FEATURES, compare, human_ceiling, matrix
+from service.stats.bands import Band, bands_from_values
 
-#: The metric vector of the classifier and the metrics with a KS distance.
-FEATURES: tuple[str, ...] = ("cd", "ccd_per_sl", "nrd_r", "hrl")
-
-Rows = Mapping[int, Sequence[Mapping[str, Any]]]
+Rows = Sequence[Mapping[str, float]]
 
 
-def classifier_auc(human: np.ndarray, generated: np.ndarray, seed: int = 0) -> float | None:
-    """Cross-validated ROC AUC of a logistic regression (standardised features) telling the
-    rows of `human` from those of `generated`; None when a class has fewer than 2 rows."""
-    from sklearn.linear_model import LogisticRegression
-    from sklearn.metrics import roc_auc_score
-    from sklearn.model_selection import StratifiedKFold, cross_val_predict
-    from sklearn.pipeline import make_pipeline
-    from sklearn.preprocessing import StandardScaler
-
-    human = human[~np.isnan(human).any(axis=1)]
-    generated = generated[~np.isnan(generated).any(axis=1)]
-    folds = min(5, len(human), len(generated))
-    if folds < 2:
-        return None
-    x = np.vstack([human, generated])
-    y = np.concatenate([np.ones(len(human)), np.zeros(len(generated))])
-    model = make_pipeline(StandardScaler(), LogisticRegression(max_iter=1000))
-    cv = StratifiedKFold(n_splits=folds, shuffle=True, random_state=seed)
-    proba = cross_val_predict(model, x, y, cv=cv, method="predict_proba")[:, 1]
-    return float(roc_auc_score(y, proba))
+def ci_bands(category: str, human: Rows) -> dict[str, Band]:
+    """The dissertation's bands (the 95 % interval of the mean or median, SPEC §8 methods)
+    of the human values of the compared metrics."""
+    values = {category: {m: [float(r[m]) for r in human] for m in FEATURES}}
+    bands, _ = bands_from_values(values, categories=(category,), metrics=FEATURES)
+    return bands
 
 
-def _vectors(rows: Rows) -> np.ndarray:
-    vals = [comparable(r) for g in rows.values() for r in g]
-    return np.array([[v[m] for m in FEATURES] for v in vals], dtype=float).reshape(
-        -1, len(FEATURES)
-    )
-
-
-def compare(
-    humans: Rows, generated: Rows, bands: Mapping[str, Band], seed: int = 0
+def compare_generators(
+    category: str,
+    human: Rows,
+    generated: Sequence[tuple[str, Rows, dict[str, Any]]],
+    *,
+    seed: int = 0,
+    repeats: int = 10,
 ) -> dict[str, Any]:
-    """KS distances, shares inside the human bands and the classifier AUC of one generator."""
-    runs = [r for g in generated.values() for r in g]
-    in_band: dict[str, float | None] = {}
-    for m in VALIDATED_METRICS:
-        band = bands.get(m)
-        vals = [r[m] for r in runs if r.get(m) is not None]
-        in_band[m] = None if band is None or not vals else sum(map(band.contains, vals)) / len(vals)
-    usable = [m for m in VALIDATED_METRICS if m in bands]
-    all_in = [all(r.get(m) is not None and bands[m].contains(r[m]) for m in usable) for r in runs]
+    """The comparison of each (label, metric rows, extra) with the human rows: bands of
+    both kinds, the humans' ceiling and one entry per generator."""
+    h = matrix(human)
+    bands = ci_bands(category, human)
+    ceiling = human_ceiling(h)
+    out = []
+    for label, rows, extra in generated:
+        entry = compare(h, matrix(rows), ci_bands=bands, seed=seed, repeats=repeats)
+        out.append({"generator": label, **extra, **entry})
     return {
-        "runs": len(runs),
-        "ks": distances(humans, generated, FEATURES),
-        "in_band": in_band,
-        "in_all_bands": (sum(all_in) / len(all_in)) if all_in and usable else None,
-        "auc": classifier_auc(_vectors(humans), _vectors(generated), seed),
+        "features": list(FEATURES),
+        "ci_bands": {m: [b.lower, b.upper] for m, b in bands.items()},
+        "tolerance": ceiling,
+        "generators": out,
     }
+
+
+def profile_generator(
+    conn: psycopg.Connection, factory: RunFactory, name: str, walker: Walker | None = None
+) -> Generator:
+    """The generator of a stored parameter profile (its IIA* parameters on the factory's
+    terrain, walked by `walker`, default the dissertation's follower)."""
+    params = profile_params(conn, name, factory.tid, IIAParams())
+    conn.commit()
+    return Generator(f"profile {name}", factory.resolve(params), walker or ConstantWalker())
+
+
+def heldout_walks(conn: psycopg.Connection, profile: str) -> list[int]:
+    """The run ids of the walks a calibrated profile held out (InvalidInput if none)."""
+    fit = get_profile(conn, profile).get("fit") or {}
+    conn.commit()
+    held = fit.get("walks_heldout") or []
+    if not held:
+        raise InvalidInput(f"profile {profile!r} has no held-out walks", field="heldout_of")
+    return [int(i) for i in held]
 
 
 def realism_report(
@@ -86,104 +96,182 @@ def realism_report(
     category: str,
     profiles: Sequence[str] = (),
     *,
-    runs_per_config: int = 30,
+    human_terrains: Sequence[str] = (),
+    runs_per_walk: int = 2,
     seed: int = 0,
     configs: Sequence[str] | None = None,
-    follow: FollowOptions | None = None,
+    measurer: Measurer | None = None,
+    walker: Walker | None = None,
+    walks: Sequence[int] | None = None,
+    repeats: int = 10,
+    connect: Connect | None = None,
+    workers: int = 1,
+    figure: Path | None = None,
 ) -> dict[str, Any]:
-    """Generate A*, default IIA* and each profile's runs on the configurations with human runs
-    and compare each with the humans; the generated runs are deleted again."""
-    gen = Generator(conn, terrain, follow)
-    refs = gen.configs(configs)
-    humans = human_rows(conn, gen.tid, category, [c.id for c in refs])
-    usable = [c for c in refs if humans[c.id]]
-    if not usable:
-        raise InvalidInput(
-            f"terrain {terrain!r} has no runs of category {category!r} on these configurations",
-            field="human_category",
+    """A*, the dissertation's IIA* and each profile against the category's human walks
+    (only the run ids `walks` when given); nothing is stored. `figure`: also draw the
+    distributions there (PNG)."""
+    measurer = measurer or Measurer()
+    dissertation = ConstantWalker()
+    with run_factory(conn, terrain, connect=connect, workers=workers) as factory:
+        humans = [
+            w
+            for t in human_terrains or [terrain]
+            for w in load_walks(conn, t, category, measurer, configs=configs)
+        ]
+        if walks is not None:
+            wanted = set(walks)
+            humans = [w for w in humans if w.run_id in wanted]
+        humans, _ = usable(humans)
+        pairs, unmatched = pairs_for(conn, factory.db, humans, runs_per_walk, seed)
+        humans = [w for w in humans if w not in unmatched]
+        if len(humans) < 2:
+            raise InvalidInput(
+                f"fewer than 2 walks of category {category!r} to compare with", field="walks"
+            )
+        gens = [
+            Generator("A*", None, dissertation),
+            Generator("IIA* (dissertation)", factory.resolve(IIAParams()), dissertation),
+        ]
+        gens += [profile_generator(conn, factory, name, walker) for name in profiles]
+        generated = []
+        for g in gens:
+            rows = factory.measure(g, _pairs_of(pairs, humans), seed, measurer)
+            extra = {"params": None if g.params is None else g.params.as_dict()}
+            extra["walker"] = g.walker.describe()
+            generated.append((g.label, rows, extra))
+        seconds = dict(factory.seconds)
+    human_rows = [w.metrics for w in humans]
+    out = compare_generators(category, human_rows, generated, seed=seed, repeats=repeats)
+    if figure is not None:
+        from service.report.realism_figures import distribution_figure
+
+        distribution_figure(
+            human_rows, [(label, rows) for label, rows, _ in generated], out, figure
         )
-    humans = {c.id: humans[c.id] for c in usable}
-    bands = reference_profile(conn, [gen.tid], categories=(category,)).bands
-    candidates: list[tuple[str, IIAParams | None]] = [("A*", None), ("IIA* default", IIAParams())]
-    for name in profiles:
-        candidates.append((f"profile {name}", profile_params(conn, name, gen.tid, IIAParams())))
-    conn.commit()
-    out = []
-    for label, params in candidates:
-        resolved = None if params is None else gen.resolve(params)
-        rows = gen.generate(resolved, usable, runs_per_config, seed)
-        entry = {"generator": label, **compare(humans, rows, bands, seed)}
-        if resolved is not None:
-            entry["params"] = resolved.as_dict()
-        out.append(entry)
     return {
         "terrain": terrain,
         "human_category": category,
-        "configs": [c.name for c in usable],
-        "human_runs": sum(len(v) for v in humans.values()),
-        "runs_per_config": runs_per_config,
+        "human_terrains": list(human_terrains or [terrain]),
+        "measurement": measurer.name,
+        "human_runs": len(humans),
+        "unmatched": [w.run_id for w in unmatched],
+        "pairs": "route configuration" if all(p.config_id for p in pairs) else "SL-matched",
+        "runs_per_walk": runs_per_walk,
         "seed": seed,
-        "bands": {m: [b.lower, b.upper] for m, b in bands.items() if m in VALIDATED_METRICS},
-        "features": list(FEATURES),
-        "generators": out,
-        "seconds": gen.seconds,
+        **out,
+        "seconds": seconds,
     }
 
 
-def stored_realism(
+def _pairs_of(pairs: Sequence[Pair], walks: Sequence[Walk]) -> list[Pair]:
+    keep = {w.run_id for w in walks}
+    return [p for p in pairs if p.walk in keep]
+
+
+def stored_samples(
     conn: psycopg.Connection, tid: int, humans: Sequence[str] = ("H1", "H2", "H3", "H4")
-) -> list[dict[str, Any]] | None:
-    """The comparison of the stored generated runs of a terrain (BOT; IIA by the profile it
-    was planned with) with its stored human runs; None when there are no human runs or no
-    parameter profile usable on the terrain."""
-    has_profile = conn.execute(
-        "SELECT 1 FROM iia.param_profile WHERE terrain_id IS NULL OR terrain_id = %s LIMIT 1",
-        (tid,),
-    ).fetchone()
-    if has_profile is None:
-        return None
+) -> tuple[list[dict[str, float]], dict[str, list[dict[str, float]]]] | None:
+    """The comparable metrics of a terrain's stored human runs and of its stored generated
+    runs by generator (BOT as A*; IIA by the profile it was planned with); None when there
+    are fewer than 2 human runs or no generated ones."""
+    unit = conn.execute("SELECT unit_m FROM iia.terrain WHERE id = %s", (tid,)).fetchone()
+    assert unit is not None
     with conn.cursor(row_factory=dict_row) as cur:
         rows = cur.execute(
             "SELECT m.*, r.params->>'profile' AS profile FROM iia.run_metrics m"
             " JOIN iia.run r ON r.id = m.run_id WHERE m.terrain_id = %s ORDER BY m.run_id",
             (tid,),
         ).fetchall()
-    human: dict[int, list[dict[str, Any]]] = {}
-    groups: dict[str, dict[int, list[dict[str, Any]]]] = {}
+    human: list[dict[str, float]] = []
+    groups: dict[str, list[dict[str, float]]] = {}
     for r in rows:
-        cfg = int(r["route_config_id"]) if r["route_config_id"] is not None else -1
+        values = comparable(r, float(unit[0]))
         if r["category"] in humans:
-            human.setdefault(cfg, []).append(r)
+            human.append(values)
         elif r["category"] in ("BOT", "IIA"):
             label = "A*" if r["category"] == "BOT" else f"IIA* {r['profile'] or 'default'}"
-            groups.setdefault(label, {}).setdefault(cfg, []).append(r)
-    if not human or not groups:
+            groups.setdefault(label, []).append(values)
+    if len(human) < 2 or not groups:
         return None
-    bands = reference_profile(conn, [tid], categories=tuple(humans)).bands
-    return [{"generator": g, **compare(human, groups[g], bands)} for g in sorted(groups)]
+    return human, groups
 
 
-def realism_table(conn: psycopg.Connection, tid: int) -> Any:
-    """The report's realism table (a `service.report.tables.Table`) of the stored runs, or
-    None when `stored_realism` has nothing to compare."""
-    from service.report.tables import Table
-
-    found = stored_realism(conn, tid)
+def stored_realism(conn: psycopg.Connection, tid: int) -> dict[str, Any] | None:
+    """`compare_generators` of the stored runs of a terrain (`stored_samples`), or None."""
+    found = stored_samples(conn, tid)
     if found is None:
         return None
+    human, groups = found
+    generated: list[tuple[str, Rows, dict[str, Any]]] = [(g, groups[g], {}) for g in sorted(groups)]
+    return compare_generators("human", human, generated, repeats=5)
+
+
+def realism_rows(found: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """One flat row per generator: AUC with its interval, the giveaway metric, KS and AD
+    per metric, the shares inside all bands of each kind."""
     rows = []
-    for e in found:
-        row: dict[str, Any] = {"generator": e["generator"], "runs": e["runs"], "auc": e["auc"]}
-        row.update({f"ks_{m}": e["ks"][m] for m in FEATURES})
-        row.update({f"in_band_{m}": e["in_band"][m] for m in VALIDATED_METRICS})
-        row["in_all_bands"] = e["in_all_bands"]
+    for e in found["generators"]:
+        auc = e["auc"] or {}
+        row: dict[str, Any] = {
+            "generator": e["generator"],
+            "runs": e["runs"],
+            "auc": auc.get("auc"),
+            "auc_ci": None if not auc else f"{auc['lower']:.2f}–{auc['upper']:.2f}",
+            "giveaway": e["giveaway"],
+        }
+        for m in FEATURES:
+            row[f"ks_{m}"] = e["metrics"][m]["ks"]
+        for m in FEATURES:
+            row[f"ad_{m}"] = e["metrics"][m]["ad"]
+        row["in_tolerance_bands"] = e["in_all_tolerance_bands"]
+        row["in_ci_bands"] = e["in_all_ci_bands"]
         rows.append(row)
-    columns = ["generator", "runs", *(f"ks_{m}" for m in FEATURES), "auc"]
-    columns += [*(f"in_band_{m}" for m in VALIDATED_METRICS), "in_all_bands"]
-    note = (
-        "Stored generated runs against the stored human runs (H1-H4): configuration-weighted"
-        " KS distance per metric (ccd_per_sl = CCD / straight-line distance), AUC of a"
-        " cross-validated logistic regression telling human from generated runs (0.5:"
-        " indistinguishable), and the share of runs inside the human bands (docs/calibration.md)."
+    return rows
+
+
+def realism_note(ceiling: float | None, what: str) -> str:
+    """The explanation under a realism table."""
+    return (
+        f"{what}: classifier AUC (cross-validated logistic regression on the standardised"
+        " metrics and their squares; 0.5: indistinguishable, 1: always told apart) with its"
+        " 95 % interval, the metric whose own AUC is highest (giveaway), KS and"
+        " Anderson–Darling distances per metric (ccd_per_sl = CCD per metre of straight"
+        " line), and the shares of runs inside all tolerance bands (the central 95 % of the"
+        " human runs; the humans' own leave-one-out share, the ceiling, is "
+        + ("–" if ceiling is None else f"{ceiling:.2f}")
+        + ") and inside all CI bands (the dissertation's intervals; docs/calibration.md)."
     )
-    return Table("realism", "Realism of the generated runs", columns, rows, note)
+
+
+def realism_section(conn: psycopg.Connection, tid: int, out_dir: Path) -> tuple[Any, list[Path]]:
+    """The report's realism table (a `service.report.tables.Table`) of the stored runs and
+    its figure `realism.png`; (None, []) when `stored_samples` has nothing to compare."""
+    from service.report.realism_figures import distribution_figure
+    from service.report.tables import Table
+
+    samples = stored_samples(conn, tid)
+    if samples is None:
+        return None, []
+    human, groups = samples
+    generated: list[tuple[str, Rows, dict[str, Any]]] = [(g, groups[g], {}) for g in sorted(groups)]
+    found = compare_generators("human", human, generated, repeats=5)
+    rows = realism_rows(found)
+    note = realism_note(
+        found["tolerance"]["leave_one_out_all"],
+        "Stored generated runs against the stored human runs (H1-H4)",
+    )
+    table = Table("realism", "Realism of the generated runs", list(rows[0]), rows, note)
+    figure = distribution_figure(
+        human, [(g, groups[g]) for g in sorted(groups)], found, out_dir / "realism.png"
+    )
+    return table, [figure]
+
+
+def walk_summary(walks: Sequence[Walk]) -> dict[str, Any]:
+    """Counts and the straight-line range of a set of walks."""
+    sl = np.array([w.sl_m for w in walks]) if walks else np.zeros(0)
+    return {
+        "walks": len(walks),
+        "sl_m": None if not len(sl) else [float(sl.min()), float(np.median(sl)), float(sl.max())],
+    }

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from typing import Any
 
+import psycopg
 import typer
 from pydantic import ValidationError
 
@@ -90,20 +92,41 @@ def profile_delete(name: str = typer.Argument(..., help="Profile name.")) -> Non
     typer.echo(f"deleted profile {name}")
 
 
+def _worker_connection() -> psycopg.Connection:
+    """Another connection to the same database, for a planning worker."""
+    from service.settings import Settings
+
+    url = Settings().resolved_database_url()
+    return psycopg.connect(url, connect_timeout=10, application_name="iia-calibrate")
+
+
+_HUMAN_TERRAIN = typer.Option(
+    None,
+    "--human-terrain",
+    help="Terrain(s) of the human runs (repeat or comma-separate): another terrain or a"
+    " trace-only one; default: --terrain. Generated runs then go on pairs matching the"
+    " walks' straight lines.",
+)
+_RUNS_PER_WALK = typer.Option(2, "--runs-per-walk", min=1, max=100, help="Generated runs per walk.")
+_WORKERS = typer.Option(2, "--workers", min=1, max=16, help="Connections planning in parallel.")
+_SEED = typer.Option(0, "--seed", min=0, help="Same seed, same result.")
+
+
 def calibrate_command(
-    terrain: str = typer.Option(..., "--terrain", help="The terrain's name."),
+    terrain: str = typer.Option(..., "--terrain", help="The terrain to plan on."),
     category: str = typer.Option(..., "--human-category", help="The human category to fit."),
     profile: str = typer.Option(..., "--profile", help="Name of the profile to save."),
+    human_terrains: list[str] = _HUMAN_TERRAIN,
     configs: list[str] = typer.Option(
-        None,
-        "--configs",
-        help="Route configurations (repeat or comma-separate); default: all"
-        " with two or more runs of the category.",
+        None, "--configs", help="Only human walks of these route configurations."
     ),
     budget: int = typer.Option(100, "--budget", min=5, help="Objective evaluations."),
-    seed: int = typer.Option(0, "--seed", min=0, help="Same seed, same profile."),
-    runs_per_config: int = typer.Option(30, "--runs-per-config", min=1, max=1000),
+    seed: int = _SEED,
+    runs_per_walk: int = _RUNS_PER_WALK,
     holdout: float = typer.Option(1 / 3, "--holdout", min=0, max=0.9, help="Share held out."),
+    holdout_by: str = typer.Option(
+        "run", "--holdout-by", help="Hold out whole runs, subjects (all legs of a walk) or configs."
+    ),
     max_segments: int = typer.Option(
         500,
         "--max-segments",
@@ -112,25 +135,32 @@ def calibrate_command(
         help="Segment cap of the generated routes"
         " (a lower cap bounds the cost of wandering parameters; stored with the profile).",
     ),
+    workers: int = _WORKERS,
     as_json: bool = _JSON,
 ) -> None:
-    """Fit td, fov_deg, rl, inc and goal_weight to the human runs of a category; save the result
-    as a parameter profile with its fit statistics (docs/calibration.md)."""
+    """Fit td, fov_deg, rl, inc and goal_weight to the human walks of a category; save the
+    result as a parameter profile with its fit statistics (docs/calibration.md)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from service.calibrate import CalibrationOptions, calibrate
+    from service.calibration.walks import HOLDOUT_BY
     from service.planner.params import IIAParams
     from service.profiles import ProfileBody, check_name, save_profile
 
     check_name(profile)
+    if holdout_by not in HOLDOUT_BY:
+        fail(f"--holdout-by must be one of {', '.join(HOLDOUT_BY)}", 2)
     opts = CalibrationOptions(
         category=category,
+        human_terrains=tuple(_names(human_terrains) or ()),
         configs=_names(configs),
         budget=budget,
         seed=seed,
-        runs_per_config=runs_per_config,
+        runs_per_walk=runs_per_walk,
         holdout=holdout,
+        holdout_by=holdout_by,  # type: ignore[arg-type]
         max_segments=max_segments,
+        workers=workers,
     )
     columns = (
         TextColumn("[progress.description]{task.description}"),
@@ -144,11 +174,11 @@ def calibrate_command(
         def progress(done: int, total: int, best: float) -> None:
             bar.update(task, completed=done, total=total, description=f"best {best:.3f}")
 
-        result = calibrate(conn, terrain, opts, progress)
+        result = calibrate(conn, terrain, opts, progress, connect=_worker_connection)
         body = ProfileBody(
             params=IIAParams.model_validate(result.params),
             terrain=terrain,
-            description=f"calibrated to {category} on {terrain} (seed {seed}, budget {budget})",
+            description=f"calibrated to {category} (seed {seed}, budget {budget})",
             fit=result.fit,
         )
         save_profile(conn, profile, body)
@@ -165,45 +195,74 @@ def calibrate_command(
         + ", ".join(f"{k}={v:.4g}" for k, v in result.params.items())
         + f"; objective train {fit['objective_train']:.3f}"
         + (f", held-out {held:.3f}" if held is not None else "")
-        + f" (defaults {fit['objective_default_train']:.3f}); {fit['evaluations']} evaluations"
+        + f" (start {fit['objective_start_train']:.3f}); {fit['evaluations']} evaluations;"
+        + f" {len(fit['walks_train'])} walks fitted, {len(fit['walks_heldout'])} held out"
     )
 
 
 def realism_command(
-    terrain: str = typer.Option(..., "--terrain", help="The terrain's name."),
+    terrain: str = typer.Option(..., "--terrain", help="The terrain to plan on."),
     category: str = typer.Option(..., "--human-category", help="The human category."),
     profiles: list[str] = typer.Option(
         None, "--profiles", help="Parameter profiles to compare (repeat or comma-separate)."
     ),
-    configs: list[str] = typer.Option(None, "--configs", help="Route configurations."),
-    runs_per_config: int = typer.Option(30, "--runs-per-config", min=1, max=1000),
-    seed: int = typer.Option(0, "--seed", min=0),
+    human_terrains: list[str] = _HUMAN_TERRAIN,
+    configs: list[str] = typer.Option(
+        None, "--configs", help="Only human walks of these route configurations."
+    ),
+    heldout_of: str | None = typer.Option(
+        None, "--heldout-of", help="Only the walks this calibrated profile held out."
+    ),
+    runs_per_walk: int = _RUNS_PER_WALK,
+    seed: int = _SEED,
+    figure: Path | None = typer.Option(  # noqa: B008
+        None, "--figure", help="Also draw the distributions into this PNG file."
+    ),
+    workers: int = _WORKERS,
     as_json: bool = _JSON,
 ) -> None:
-    """A*, default IIA* and each profile against the human runs of a category: per metric the
-    KS distance and the share inside the human band, and a classifier AUC (0.5: human-like)."""
-    from service.realism import realism_report
+    """Can you tell them apart? A*, the dissertation's IIA* and each profile against the
+    human walks of a category: classifier AUC with its interval, the metric that gives each
+    generator away, KS and Anderson–Darling distances, and the shares inside the human
+    bands (tolerance and CI) beside the humans' own ceiling (docs/calibration.md)."""
+    from service.realism import heldout_walks, realism_report, realism_rows
 
     with cli_connection() as conn:
+        walks = heldout_walks(conn, heldout_of) if heldout_of else None
         out = realism_report(
             conn,
             terrain,
             category,
             _names(profiles) or (),
-            runs_per_config=runs_per_config,
+            human_terrains=tuple(_names(human_terrains) or ()),
+            runs_per_walk=runs_per_walk,
             seed=seed,
             configs=_names(configs),
+            walks=walks,
+            connect=_worker_connection,
+            workers=workers,
+            figure=figure,
         )
     if as_json:
         print_json(out)
         return
-    typer.echo(f"{out['human_runs']} runs of {category} on {', '.join(out['configs'])}")
-    for g in out["generators"]:
-        ks = ", ".join(f"{m} {v:.2f}" for m, v in g["ks"].items())
-        auc = "–" if g["auc"] is None else f"{g['auc']:.2f}"
-        share = g["in_all_bands"]
-        inside = "–" if share is None else f"{100 * share:.0f} %"
-        typer.echo(f"{g['generator']}: AUC {auc}; KS {ks}; inside all bands {inside}")
+    tol = out["tolerance"]
+    ceiling = tol["leave_one_out_all"]
+    typer.echo(
+        f"{out['human_runs']} walks of {category} ({', '.join(out['human_terrains'])});"
+        f" generated on {terrain} ({out['pairs']} pairs, {runs_per_walk} per walk);"
+        f" humans inside all their own tolerance bands (leave-one-out):"
+        f" {'–' if ceiling is None else f'{100 * ceiling:.0f} %'}"
+    )
+    for row in realism_rows(out):
+        ks = ", ".join(f"{m} {row[f'ks_{m}']:.2f}" for m in out["features"])
+        auc = "–" if row["auc"] is None else f"{row['auc']:.2f} [{row['auc_ci']}]"
+        inside = row["in_tolerance_bands"]
+        share = "–" if inside is None else f"{100 * inside:.0f} %"
+        typer.echo(
+            f"{row['generator']}: AUC {auc}, given away by {row['giveaway']}; KS {ks};"
+            f" inside all tolerance bands {share}"
+        )
 
 
 def register(root: typer.Typer) -> None:

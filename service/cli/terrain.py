@@ -1,12 +1,14 @@
-"""`iia terrain list|show`."""
+"""`iia terrain list|show|create`."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import typer
 from rich.console import Console
 from rich.table import Table
 
-from service.cli.common import cli_connection, print_json
+from service.cli.common import cli_connection, fail, print_json
 from service.terrains import list_terrains, terrain_info
 
 app = typer.Typer(help="Inspect the stored terrains.")
@@ -44,6 +46,35 @@ def show(name: str, as_json: bool = typer.Option(False, "--json", help="Print JS
         return
     for key, value in info.items():
         typer.echo(f"{key:>18}: {value}")
+
+
+@app.command()
+def create(
+    name: str,
+    srid: int | None = typer.Option(None, "--srid", help="EPSG code of a projected CRS (metres)."),
+    utm_from: Path | None = typer.Option(  # noqa: B008
+        None, "--utm-from", help="A GPX file: use the UTM zone of its first track point."
+    ),
+    walk_speed: float = typer.Option(1.4, "--walk-speed", help="Walking speed, m/s."),
+    description: str | None = typer.Option(None, "--description"),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+) -> None:
+    """Create an empty, trace-only terrain (no navigation graph) for GPS walks recorded
+    elsewhere; load them with `iia load observations` and cut them with `iia legs`."""
+    from service.trace_terrains import create_trace_terrain, utm_of_gpx
+
+    if (srid is None) == (utm_from is None):
+        fail("give --srid or --utm-from", 2)
+    with cli_connection() as conn:
+        code = srid if srid is not None else utm_of_gpx(utm_from)  # type: ignore[arg-type]
+        out = create_trace_terrain(
+            conn, name, code, walk_speed_m_s=walk_speed, description=description
+        )
+        conn.commit()
+    if as_json:
+        print_json(out)
+        return
+    typer.echo(f"created trace-only terrain {name!r} in EPSG:{code}")
 
 
 def register(root: typer.Typer) -> None:

@@ -54,15 +54,17 @@ def write_report(conn: psycopg.Connection, terrain: str, out_dir: Path) -> list[
         tables.mann_whitney_table(conn, tid, groups, VALIDATED_METRICS),
         *tables.per_run_tables(conn, tid),
     ]
-    from service.realism import realism_table  # only when human runs and profiles exist
+    from service.realism import realism_section  # only when human and generated runs exist
 
-    if (realism := realism_table(conn, tid)) is not None:
+    realism, realism_figs = realism_section(conn, tid, out)
+    if realism is not None:
         table_list.append(realism)
     for t in table_list:
         written += tables.write_table(t, out)
     figs = figures.route_figures(conn, info, out)
     figs += figures.heading_histograms(conn, info, out)
     figs += figures.interval_charts(stat_rows, profiles, info, out, BAND_METRICS)
+    figs += realism_figs
     written += figs
     index = out / "report.md"
     parts = [f"# Route realism report – {info['name']}", ""]

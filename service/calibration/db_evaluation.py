@@ -1,0 +1,94 @@
+"""The database evaluation of a calibration before the in-memory one: every run stored,
+followed into `iia.observation` (`service.follow.follow_run`, whose commit computes the
+metrics by SQL), read back from `iia.run_metrics` and deleted again.
+
+Kept as the baseline of bench/bench_calibrate.py (the ratio of the in-memory evaluation to
+this one) and as a cross-check: on the same pairs, seeds and constant-speed walker it gives
+the same metrics as the in-memory evaluation (tests/test_calibrate.py).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import psycopg
+from psycopg.rows import dict_row
+
+from service.calibration.factory import RunFactory
+from service.calibration.inmemory import ConstantWalker
+from service.calibration.objective import comparable
+from service.calibration.pairs import Pair, run_seed
+from service.planner.params import ResolvedParams
+from service.runs import store_run
+
+#: Category of the temporary runs of a database evaluation (deleted when it ends).
+TEMP_CATEGORY = "CALIBRATION"
+
+
+def db_evaluate(
+    factory: RunFactory,
+    pairs: Sequence[Pair],
+    params: ResolvedParams | None,
+    seed: int,
+    walker: ConstantWalker,
+    seconds: dict[str, float] | None = None,
+) -> list[dict[str, float]]:
+    """The comparable metrics of one run per pair, planned, stored, followed into the
+    database, measured there and deleted; `seconds` collects where the time went."""
+    from service.follow import follow_run
+
+    conn: psycopg.Connection = factory.conn
+    sec = seconds if seconds is not None else {}
+    ids: list[int] = []
+    try:
+        for p in pairs:
+            t0 = time.perf_counter()
+            plan = factory.plan(p, params, seed)
+            stored: dict[str, Any] = {"algorithm": "astar" if params is None else "iia"}
+            if params is not None:
+                stored.update(params.as_dict())
+            run_id = store_run(
+                conn,
+                terrain_id=factory.tid,
+                srid=factory.db.frame.srid,
+                category=TEMP_CATEGORY,
+                source="astar" if params is None else "iia",
+                route_config_id=p.config_id,
+                params=stored,
+                seed=None if params is None else run_seed(seed, p.key),
+                plan=plan,
+            )
+            ids.append(run_id)
+            t1 = time.perf_counter()
+            speed = None if walker.speed_m_s is None else walker.speed_m_s / factory.units.unit_m
+            follow_run(
+                conn,
+                run_id,
+                speed=speed,
+                dt_ms=walker.dt_ms,
+                jitter_ms=walker.jitter_ms,
+                smooth_radius=walker.smooth_radius_m / factory.units.unit_m,
+                seed=run_seed(seed, "walk/" + p.key),
+            )
+            t2 = time.perf_counter()
+            sec["planning"] = sec.get("planning", 0.0) + t1 - t0
+            sec["following"] = sec.get("following", 0.0) + t2 - t1
+        t0 = time.perf_counter()
+        with conn.cursor(row_factory=dict_row) as cur:
+            rows = cur.execute(
+                "SELECT * FROM iia.run_metrics WHERE run_id = ANY(%s)", (ids,)
+            ).fetchall()
+        conn.commit()
+        sec["metrics"] = sec.get("metrics", 0.0) + time.perf_counter() - t0
+    finally:
+        if ids:
+            t0 = time.perf_counter()
+            conn.rollback()
+            conn.execute("DELETE FROM iia.run WHERE id = ANY(%s)", (ids,))
+            conn.commit()
+            sec["cleanup"] = sec.get("cleanup", 0.0) + time.perf_counter() - t0
+    by_id = {int(r["run_id"]): r for r in rows}
+    unit = factory.units.unit_m
+    return [comparable(by_id[i], unit) for i in ids]

@@ -1,0 +1,87 @@
+"""The searched parameters of a calibration, their bounds and their starting point.
+
+Two stages (docs/calibration.md, "Search"): the *route* stage searches the IIA* parameters
+(td, fov_deg, rl, inc, goal_weight) with the walker fixed; the *walk* stage then searches the
+walker's parameters with the best route parameters fixed, so its evaluations reuse the
+cached plans and cost only walking and measuring. Distances are in terrain units, bounded
+relative to the terrain's converted defaults d.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from service.planner.params import ResolvedParams
+
+#: The IIA* parameters of the route stage, in the order of the optimiser's vector.
+ROUTE_PARAMS: tuple[str, ...] = ("td", "fov_deg", "rl", "inc", "goal_weight")
+
+
+@dataclass(frozen=True)
+class Dim:
+    """One searched parameter: bounds and the value the search starts from."""
+
+    name: str
+    lower: float
+    upper: float
+    start: float
+
+    def clip(self, v: float) -> float:
+        return float(min(max(v, self.lower), self.upper))
+
+
+def route_dims(defaults: ResolvedParams, start: ResolvedParams) -> list[Dim]:
+    """The route stage's parameters: bounds relative to the terrain's defaults `defaults`
+    (td and rl 0.25–3×, inc 0–3×, fov_deg 20–180°, goal_weight 0–1), starting at `start`."""
+    bounds = {
+        "td": (0.25 * defaults.td, 3.0 * defaults.td),
+        "fov_deg": (20.0, 180.0),
+        "rl": (0.25 * defaults.rl, 3.0 * defaults.rl),
+        "inc": (0.0, 3.0 * defaults.inc),
+        "goal_weight": (0.0, 1.0),
+    }
+    out = []
+    for name in ROUTE_PARAMS:
+        lo, hi = bounds[name]
+        d = Dim(name, lo, hi, lo)
+        out.append(replace(d, start=d.clip(float(getattr(start, name)))))
+    return out
+
+
+def route_params(
+    base: ResolvedParams, dims: Sequence[Dim], x: Sequence[float] | np.ndarray
+) -> ResolvedParams:
+    """`base` with the route stage's values `x` (in the order of `dims`)."""
+    values: dict[str, Any] = {d.name: float(v) for d, v in zip(dims, x, strict=True)}
+    return replace(base, **values)
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One stage of the search: its parameters and how a vector becomes an objective."""
+
+    name: str
+    dims: list[Dim]
+    budget: int
+    objective: Callable[[np.ndarray], float]
+
+    @property
+    def bounds(self) -> list[tuple[float, float]]:
+        return [(d.lower, d.upper) for d in self.dims]
+
+    @property
+    def x0(self) -> np.ndarray:
+        return np.array([d.start for d in self.dims], dtype=float)
+
+
+def split_budget(budget: int, stages: int) -> list[int]:
+    """Evaluations per stage: all to the route stage alone; with a walk stage, two thirds
+    to the route stage (its evaluations plan) and the rest to the walk stage."""
+    if stages == 1:
+        return [budget]
+    walk = max(5, budget // 3)
+    return [budget - walk, walk]
