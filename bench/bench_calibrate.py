@@ -1,19 +1,20 @@
-"""Calibration on the Altona OSM terrain: wall time, evaluations per minute, where time goes.
+"""Calibration on the Altona OSM terrain with real walks: budget 100, and the in-memory
+evaluation against the database evaluation it replaced, in the same run.
 
-A throwaway database gets the Altona terrain and its 8 route configurations. There are no
-real human runs on Altona, so a stand-in population is generated with known goal-aware
-parameters (fov 75°, goal_weight 0.6, the converted default td/rl/inc), 30 runs per
-configuration, category H1. `iia calibrate` then runs with 2 of the 8 configurations held
-out, i.e. 6 training configurations × 30 runs per evaluation. The full size (100
-evaluations) would take far longer than 15 minutes here, so a measured number of
-evaluations (default 10) is run and the full size extrapolated linearly (the cost of an
-evaluation does not depend on how many came before; it does depend on the parameters, so
-the extrapolation is only as good as the sampled parameters are typical).
+A throwaway database gets the Altona terrain and its route configurations, and the three
+shipped GPS walks (data/gpx: Hamburg, Lübeck, Stockholm), each on a trace-only terrain,
+cut into legs of 400 m (`iia legs`). Then:
 
-Baseline, same run: the same kind of run through the public service path
-(`service.routing.plan_and_store`, which also reads the stored run back, + `follow_run`).
+1. Baseline, same run: one evaluation of the same parameters on the same SL-matched pairs
+   (every leg's first run), once in memory (plan with pgRouting, walk and measure in
+   memory; a fresh factory, so nothing is cached) and once through the database as
+   before (store the run, follow it into iia.observation, compute the metrics by SQL
+   at commit, read them, delete). Ratio = database seconds / in-memory seconds.
+2. `calibrate` with budget 100 on Altona against the legs (2 planning workers, 2 runs per
+   leg, a third of the legs held out), its wall time and where the time went, and the
+   realism of the result on the held-out legs.
 
-Usage: .venv/bin/python bench/bench_calibrate.py [evaluations]
+Usage: .venv/bin/python bench/bench_calibrate.py [budget]
 """
 
 from __future__ import annotations
@@ -27,127 +28,121 @@ import psycopg
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.benchlib import ROOT, machine, throwaway_database, write_section  # noqa: E402
-from service.calibrate import (  # noqa: E402
-    CalibrationOptions,
-    Generator,
-    calibrate,
-    generate_population,
-)
+from service.calibrate import CalibrationOptions, calibrate  # noqa: E402
+from service.calibration.db_evaluation import db_evaluate  # noqa: E402
+from service.calibration.factory import Generator, run_factory  # noqa: E402
+from service.calibration.inmemory import ConstantWalker, Measurer  # noqa: E402
+from service.calibration.pairs import pairs_for  # noqa: E402
+from service.calibration.walks import load_walks  # noqa: E402
 from service.planner.params import IIAParams  # noqa: E402
 
 TERRAIN = "altona-bench"
-HUMANS = IIAParams(fov_deg=75.0, goal_weight=0.6)
-RUNS = 30
-FULL_BUDGET = 100
-#: Segment cap of the generated runs: the defaults (goal_weight 0) wander for hundreds of
-#: segments on Altona (a first attempt with the cap of 500 made 48 runs in 6 minutes).
+WALKS = ("hamburg", "luebeck", "stockholm")
+CATEGORY = "LEGS"
+PROBE = IIAParams(fov_deg=75.0, goal_weight=0.6, max_segments=40)
 MAX_SEGMENTS = 40
 
 
-def main(evaluations: int) -> None:
+def load(conn: psycopg.Connection) -> list[str]:
+    """Altona with its configurations and the three walks cut into legs; the walk terrains."""
     from loaders.configs import load_configs
+    from loaders.observation_files import Job, load_jobs, terrain
+    from loaders.observations import RunMeta
     from loaders.osm import load_osm
+    from service.legs import LegOptions, cut_legs
+    from service.trace_terrains import create_trace_terrain, utm_of_gpx
 
+    load_osm(conn, TERRAIN, ROOT / "data/osm/altona-walkable.overpass.json")
+    load_configs(conn, TERRAIN, ROOT / "data/altona-configs.csv")
+    conn.commit()
+    names = []
+    for w in WALKS:
+        gpx = ROOT / "data" / "gpx" / f"{w}-walk.gpx"
+        name = f"{w}-walks"
+        create_trace_terrain(conn, name, utm_of_gpx(gpx))
+        conn.commit()
+        load_jobs(conn, terrain(conn, name), [Job(gpx, RunMeta("WALK", w))])
+        cut_legs(conn, name, "WALK", CATEGORY, LegOptions(leg_m=400.0))
+        conn.commit()
+        names.append(name)
+    return names
+
+
+def main(budget: int) -> None:
     with throwaway_database() as url, psycopg.connect(url) as conn:
-        load_osm(conn, TERRAIN, ROOT / "data/osm/altona-walkable.overpass.json")
-        load_configs(conn, TERRAIN, ROOT / "data/altona-configs.csv")
-        conn.commit()
         t0 = time.perf_counter()
-        n_humans = generate_population(conn, TERRAIN, HUMANS, RUNS, category="H1", seed=2013)
-        t_humans = time.perf_counter() - t0
+        walk_terrains = load(conn)
+        t_load = time.perf_counter() - t0
+        measurer, walker = Measurer(), ConstantWalker()
+        walks = [w for t in walk_terrains for w in load_walks(conn, t, CATEGORY, measurer)]
 
-        # baseline: runs through the public service path
-        from service.follow import follow_run
-        from service.routing import RouteRequest, plan_and_store
+        # 1. one evaluation in memory and through the database, on the same pairs
+        with run_factory(conn, TERRAIN) as factory:
+            pairs, _ = pairs_for(conn, factory.db, walks, 1, 0)
+            params = factory.resolve(PROBE)
+            t0 = time.perf_counter()
+            memory = factory.measure(Generator("probe", params, walker), pairs, 0, measurer)
+            t_memory = time.perf_counter() - t0
+            mem_sec = dict(factory.seconds)
+        with run_factory(conn, TERRAIN) as factory:
+            db_sec: dict[str, float] = {}
+            t0 = time.perf_counter()
+            stored = db_evaluate(factory, pairs, params, 0, walker, db_sec)
+            t_db = time.perf_counter() - t0
+        worst = max(abs(a[m] - b[m]) for a, b in zip(memory, stored, strict=True) for m in a)
 
-        base_ids, t0 = [], time.perf_counter()
-        for i in range(20):
-            req = RouteRequest(
-                config="altona-1", seed=i, params=IIAParams(fov_deg=75, goal_weight=0.3)
-            )
-            run = plan_and_store(conn, TERRAIN, req)
-            conn.commit()
-            follow_run(conn, int(run["run_id"]))
-            base_ids.append(int(run["run_id"]))
-        t_base = (time.perf_counter() - t0) / 20
-        gen = Generator(conn, TERRAIN)
-        cfg = gen.configs(["altona-1"])
-        t0 = time.perf_counter()
-        gen.generate(gen.resolve(IIAParams(fov_deg=75, goal_weight=0.3)), cfg, 20, 0)
-        t_gen = (time.perf_counter() - t0) / 20
-        conn.execute("DELETE FROM iia.run WHERE id = ANY(%s)", (base_ids,))
-        conn.commit()
-
+        # 2. calibration, budget `budget`
         opts = CalibrationOptions(
-            "H1",
-            budget=evaluations,
+            CATEGORY,
+            human_terrains=tuple(walk_terrains),
+            budget=budget,
             seed=1,
-            runs_per_config=RUNS,
-            holdout=0.25,
+            runs_per_walk=2,
             max_segments=MAX_SEGMENTS,
+            start=IIAParams(goal_weight=0.5),
+            workers=2,
         )
         t0 = time.perf_counter()
-        result = calibrate(conn, TERRAIN, opts)
+        result = calibrate(conn, TERRAIN, opts, connect=lambda: psycopg.connect(url))
         wall = time.perf_counter() - t0
         fit, sec = result.fit, result.seconds
+        left = conn.execute(
+            "SELECT count(*) FROM iia.run WHERE category <> %s AND category <> 'WALK'", (CATEGORY,)
+        ).fetchone()
 
-        # the metric share of "following": recompute the metrics of one evaluation's runs
-        gen2 = Generator(conn, TERRAIN)
-        train = gen2.configs(fit["configs_train"])
-        kept = gen2.generate(gen2.resolve(IIAParams(**result.params)), train, RUNS, 1, keep=True)
-        ids = [int(r["run_id"]) for rows in kept.values() for r in rows]
-        t0 = time.perf_counter()
-        conn.execute("SELECT iia.refresh_run_metrics(%s)", (ids,))
-        conn.commit()
-        t_metrics_eval = time.perf_counter() - t0
-        conn.execute("DELETE FROM iia.run WHERE id = ANY(%s)", (ids,))
-        conn.commit()
-        left = conn.execute("SELECT count(*) FROM iia.run WHERE category <> 'H1'").fetchone()
-
-    n_eval = fit["evaluations"]
-    extra = 2  # held-out evaluations of the best and of the defaults (2 configurations each)
-    evals_equiv = n_eval + 1 + extra * 2 / 6  # + the re-evaluation of the best on train
-    per_eval = wall / evals_equiv
-    full = per_eval * (FULL_BUDGET + 1 + extra * 2 / 6)
-    gen_s = sec["planning"] + sec["following"] + sec["metrics"] + sec["cleanup"]
     lines = [
         "## Calibration (bench/bench_calibrate.py)",
         "",
-        f"Machine: {machine()}. Altona OSM terrain, 8 route configurations, 2 held out:",
-        f"6 training configurations x {RUNS} runs = {6 * RUNS} followed IIA* runs per evaluation.",
-        f"Stand-in humans (no real human runs exist on Altona): {n_humans} runs of IIA* with"
-        f" fov 75 deg, goal_weight 0.6, converted default td/rl/inc ({t_humans:.0f} s).",
-        f"Segment cap of the generated runs: {MAX_SEGMENTS} (with the cap of 500 the wandering"
-        " default parameters made 48 runs in 6 minutes; a lower cap bounds hopeless vectors).",
+        f"Machine: {machine()}. Altona OSM terrain; humans: the three shipped GPS walks"
+        f" (Hamburg, Lübeck, Stockholm), each on a trace-only terrain, cut into legs of 400 m:"
+        f" {len(walks)} legs ({t_load:.0f} s to load). Generated runs on Altona pairs whose"
+        " straight line matches each leg's; walker: the constant-speed follower; measurement:"
+        f" {measurer.name}.",
         "",
-        f"Measured: {n_eval} evaluations (differential evolution, population {fit['population']})"
-        f" + re-evaluation of the best + held-out evaluations: **{wall:.0f} s wall**,"
-        f" {per_eval:.1f} s per evaluation, **{60 / per_eval:.2f} evaluations per minute**.",
-        f"Extrapolated (linear, not measured): {FULL_BUDGET} evaluations ~ **{full / 60:.0f} min**.",
+        f"**One evaluation, same run** ({len(pairs)} runs of fov 75°, goal_weight 0.6, cap"
+        f" {MAX_SEGMENTS}, the same pairs and seeds): in memory **{t_memory:.1f} s** (planning"
+        f" {mem_sec['planning']:.1f}, walking {mem_sec['following']:.2f}, measuring"
+        f" {mem_sec['measuring']:.2f}); through the database as before **{t_db:.1f} s**"
+        f" (planning + storing {db_sec.get('planning', 0):.1f}, following and SQL metrics at"
+        f" commit {db_sec.get('following', 0):.1f}, reading {db_sec.get('metrics', 0):.2f},"
+        f" deleting {db_sec.get('cleanup', 0):.1f}): **ratio {t_db / t_memory:.1f}x**. The"
+        f" metrics of both agree to {worst:.1e}.",
         "",
-        "| where the time goes | s | share |",
-        "|---|---|---|",
-        f"| planning (plan_iia + store_run) | {sec['planning']:.1f} | {sec['planning'] / gen_s:.0%} |",
-        f"| following (follow_run incl. its commit, which computes the metrics) | {sec['following']:.1f} | {sec['following'] / gen_s:.0%} |",
-        f"| reading metrics (iia.run_metrics) | {sec['metrics']:.2f} | {sec['metrics'] / gen_s:.1%} |",
-        f"| deleting the temporary runs | {sec['cleanup']:.1f} | {sec['cleanup'] / gen_s:.0%} |",
-        "",
-        f"Metrics alone, recomputed for one evaluation's {len(ids)} runs with"
-        f" iia.refresh_run_metrics: {t_metrics_eval:.2f} s ({t_metrics_eval / per_eval:.0%} of an"
-        " evaluation; part of the following row above).",
-        f"Baseline (same run): a run through the public path plan_and_store + follow_run takes"
-        f" {1000 * t_base:.0f} ms, through the calibration's generator {1000 * t_gen:.0f} ms"
-        f" (ratio {t_gen / t_base:.2f}); both on altona-1.",
-        f"Fit after {n_eval} evaluations: objective train {fit['objective_train']:.3f}"
-        f" (defaults {fit['objective_default_train']:.3f}), held-out {fit['objective_heldout']:.3f}"
-        f" (defaults {fit['objective_default_heldout']:.3f}); runs left behind: {left[0] if left else '?'}.",
-        "Calibrated: "
-        + ", ".join(f"{k} {v:.3g}" for k, v in result.params.items())
-        + " (truth: fov 75, goal_weight 0.6, td 85.7, rl 28.6, inc 7.6).",
+        f"**Calibration, budget {budget}** ({fit['evaluations']} evaluations, 2 planning"
+        f" workers, {opts.runs_per_walk} runs per leg, {len(fit['walks_train'])} legs fitted,"
+        f" {len(fit['walks_heldout'])} held out): **{wall / 60:.1f} min wall**"
+        f" ({wall / max(fit['evaluations'], 1):.1f} s per evaluation); {fit['counts']['plans']}"
+        f" plans ({fit['counts']['cache_hits']} cache hits), planning {sec['planning']:.0f} s"
+        f" summed over the workers, walking {sec['following']:.0f} s, measuring"
+        f" {sec['measuring']:.0f} s. Objective (sum of 4 KS distances) train"
+        f" {fit['objective_train']:.2f} (start {fit['objective_start_train']:.2f}), held-out"
+        f" {fit['objective_heldout']:.2f} (start {fit['objective_start_heldout']:.2f}); runs"
+        f" left behind: {left[0] if left else '?'}.",
+        "Calibrated: " + ", ".join(f"{k} {v:.3g}" for k, v in result.params.items()) + ".",
     ]
     write_section("calibrate", lines)
     print("\n".join(lines))
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 10)
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 100)

@@ -18,7 +18,7 @@ import math
 import random
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import psycopg
 
@@ -67,19 +67,25 @@ class Walk:
         return f"run{self.run_id}"
 
 
-_WALKS = """
+_SELECT = """
 SELECT r.id, r.route_config_id, rc.name, r.subject,
-       ST_X(ns.geom), ST_Y(ns.geom), ST_Z(ns.geom), ST_X(nd.geom), ST_Y(nd.geom), ST_Z(nd.geom)
+       ST_X(ns.geom), ST_Y(ns.geom), ST_Z(ns.geom), ST_X(nd.geom), ST_Y(nd.geom), ST_Z(nd.geom),
+       t.id, t.unit_m
 FROM iia.run r
+JOIN iia.terrain t ON t.id = r.terrain_id
 LEFT JOIN iia.route_config rc ON rc.id = r.route_config_id
 LEFT JOIN iia.navpoint ns ON ns.id = coalesce(rc.start_id, r.start_id)
 LEFT JOIN iia.navpoint nd ON nd.id = coalesce(rc.dest_id, r.dest_id)
-WHERE r.terrain_id = %s AND r.category = %s
-  AND (%s::text[] IS NULL OR rc.name = ANY(%s::text[]))
-  AND EXISTS (SELECT 1 FROM iia.observation o WHERE o.run_id = r.id)
-ORDER BY r.id
-LIMIT %s
 """
+_HAS_OBSERVATIONS = " AND EXISTS (SELECT 1 FROM iia.observation o WHERE o.run_id = r.id)"
+_BY_CATEGORY = (
+    _SELECT
+    + "WHERE r.terrain_id = %s AND r.category = %s"
+    + " AND (%s::text[] IS NULL OR rc.name = ANY(%s::text[]))"
+    + _HAS_OBSERVATIONS
+    + " ORDER BY r.id LIMIT %s"
+)
+_BY_ID = _SELECT + "WHERE r.id = ANY(%s)" + _HAS_OBSERVATIONS + " ORDER BY r.id"
 
 
 def load_walks(
@@ -93,11 +99,8 @@ def load_walks(
     """The category's runs with observations on `terrain` (only those of `configs` when
     given), measured in memory; InvalidInput when there are none."""
     tid = terrain_id(conn, terrain)
-    row = conn.execute("SELECT unit_m FROM iia.terrain WHERE id = %s", (tid,)).fetchone()
-    assert row is not None
-    unit_m = float(row[0])
     names = None if configs is None else list(configs)
-    rows = conn.execute(_WALKS, (tid, category, names, names, MAX_WALKS + 1)).fetchall()
+    rows = conn.execute(_BY_CATEGORY, (tid, category, names, names, MAX_WALKS + 1)).fetchall()
     if len(rows) > MAX_WALKS:
         raise InvalidInput(
             f"category {category!r} on terrain {terrain!r} has more than {MAX_WALKS} runs;"
@@ -110,6 +113,22 @@ def load_walks(
             + (" on these route configurations" if configs else ""),
             field="human_category",
         )
+    return _measured(conn, rows, measurer)
+
+
+def runs_as_walks(
+    conn: psycopg.Connection, run_ids: Sequence[int], measurer: Measurer
+) -> list[Walk]:
+    """Stored runs of any kind (runs without observations left out), measured in memory
+    like walks: how a stored generated run is measured through a measurement profile."""
+    if len(run_ids) > MAX_WALKS:
+        raise InvalidInput(f"more than {MAX_WALKS} runs to measure", field="runs")
+    return _measured(conn, conn.execute(_BY_ID, (list(run_ids),)).fetchall(), measurer)
+
+
+def _measured(
+    conn: psycopg.Connection, rows: Sequence[Sequence[Any]], measurer: Measurer
+) -> list[Walk]:
     traces = load_traces(conn, [int(r[0]) for r in rows])
     conn.commit()
     walks = []
@@ -120,7 +139,7 @@ def load_walks(
             ends = ((r[4], r[5], r[6]), (r[7], r[8], r[9]))
         else:
             ends = (_xyz(trace, 0), _xyz(trace, -1))
-        walks.append(measure_walk(trace, r, tid, unit_m, ends, measurer))
+        walks.append(measure_walk(trace, r, int(r[10]), float(r[11]), ends, measurer))
     return walks
 
 

@@ -1,4 +1,5 @@
-"""`iia demo`: the dissertation's experiment on the Altona terrain, with progress bars."""
+"""`iia demo`: the dissertation's experiment on the Altona terrain beside the realistic
+walker and real GPS walks, with progress bars."""
 
 from __future__ import annotations
 
@@ -12,7 +13,24 @@ from service.cli.common import batch_connection, err_console
 
 def demo(
     out: Path = typer.Option(Path("demo-report"), "--out", help="Report directory."),
-    seeds: int = typer.Option(30, "--seeds", min=1, max=1000, help="IIA* seeds per configuration."),
+    seeds: int = typer.Option(
+        30, "--seeds", min=0, max=1000, help="Runs of the realistic profile per configuration."
+    ),
+    dissertation_seeds: int = typer.Option(
+        5,
+        "--dissertation-seeds",
+        min=0,
+        max=1000,
+        help="Runs of the dissertation's IIA* per configuration (about 2 s of planning each).",
+    ),
+    profile: str = typer.Option(
+        "realistic-walker",
+        "--profile",
+        help="The realistic profile (installed from data/profiles).",
+    ),
+    walks: bool = typer.Option(
+        True, "--walks/--no-walks", help="Compare with the shipped GPS walks (data/gpx)."
+    ),
     base_seed: int = typer.Option(2013, "--seed", min=0, help="First seed; seeds are consecutive."),
     configs: int | None = typer.Option(
         None, "--configs", min=1, help="Use only the first N route configurations."
@@ -21,11 +39,14 @@ def demo(
     humans: Path | None = typer.Option(
         None, "--humans", help="Manifest CSV of human observation logs to load and compare."
     ),
-    goal_weight: float = typer.Option(0.0, "--goal-weight", min=0, max=1),
-    td: float | None = typer.Option(None, "--td", min=0),
+    goal_weight: float = typer.Option(
+        0.0, "--goal-weight", min=0, max=1, help="Of the dissertation's IIA* (its default 0)."
+    ),
+    td: float | None = typer.Option(None, "--td", min=0, help="Of the dissertation's IIA*."),
     workers: int = typer.Option(2, "--workers", min=1, max=16, help="Parallel connections."),
 ) -> None:
-    """Plan A* and IIA* routes for every route configuration, follow, measure, assess, report."""
+    """A*, the dissertation's IIA* and the realistic profile on every route configuration of
+    Altona: plan, follow, measure, assess, report, and compare with real GPS walks."""
     from service.demo import DemoOptions, run_demo
     from service.planner.params import IIAParams
 
@@ -33,6 +54,9 @@ def demo(
         out=out,
         terrain=terrain,
         seeds=seeds,
+        dissertation_seeds=dissertation_seeds,
+        profile=profile,
+        walks=walks,
         base_seed=base_seed,
         configs=configs,
         params=IIAParams(goal_weight=goal_weight, td=td),

@@ -12,8 +12,8 @@ from service.settings import Settings
 
 
 def example_request(host: str, port: int) -> str:
-    """A curl command that plans an IIA* route on the demo terrain."""
-    body = json.dumps({"config": "altona-3", "algorithm": "iia", "seed": 3})
+    """A curl command that plans a route of the shipped realistic walker on the demo terrain."""
+    body = json.dumps({"config": "altona-3", "profile": "realistic-walker", "seed": 3})
     return (
         f"curl -s -X POST http://{host}:{port}/terrains/altona/routes "
         f"-H 'Content-Type: application/json' -d {shlex.quote(body)}"
@@ -28,9 +28,10 @@ def up(
     ),
 ) -> None:
     """Start the database (unless IIA_DATABASE_URL is set), migrate, load the demo terrains
-    (Altona with route configurations; Helsinki with buildings as obstacles) and serve."""
+    (Altona with route configurations; Helsinki with buildings as obstacles), the shipped
+    realistic profile and GPS walks, and serve."""
     from service.db import connect
-    from service.demo_data import ensure_demo_terrains
+    from service.demo_data import ensure_demo_terrains, ensure_demo_walks, ensure_shipped_profiles
     from service.localdb import LocalCluster
     from service.migrate import migrate
     from service.terrains import terrain_info
@@ -43,6 +44,9 @@ def up(
         with connect(settings) as conn:
             for message in ensure_demo_terrains(conn):
                 err_console.print(message, highlight=False)
+            for name in ensure_shipped_profiles(conn):
+                err_console.print(f"installed parameter profile {name!r} (data/profiles)")
+            ensure_demo_walks(conn)
             info = terrain_info(conn, "altona")
     err_console.print(
         f"terrain altona: {info['navpoints']} navpoints, {info['reachspecs']} reachspecs, "
