@@ -31,11 +31,11 @@ from psycopg import sql
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import service.planner.queries as queries  # noqa: E402
-from bench.bench_load_navgraph import SPACING, write_graph  # noqa: E402
-from bench.benchlib import machine, throwaway_database, write_section  # noqa: E402
-from loaders.navgraph import load_navgraph  # noqa: E402
-from service.planner.queries import PlannerDb, square  # noqa: E402
+import service.planner.queries as queries
+from bench.bench_load_navgraph import SPACING, write_graph
+from bench.benchlib import machine, throwaway_database, write_section
+from loaders.navgraph import load_navgraph
+from service.planner.queries import PlannerDb, square
 
 MARK = "box_queries"
 HALF = 2500.0  # box half-width (uu): rl 1500 + a reach of 1000, as in an IIA* segment

@@ -26,14 +26,14 @@ import psycopg
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.benchlib import ROOT, machine, throwaway_database, write_section  # noqa: E402
-from service.calibrate import (  # noqa: E402
+from bench.benchlib import ROOT, machine, throwaway_database, write_section
+from service.calibrate import (
     CalibrationOptions,
     Generator,
     calibrate,
     generate_population,
 )
-from service.planner.params import IIAParams  # noqa: E402
+from service.planner.params import IIAParams
 
 TERRAIN = "altona-bench"
 HUMANS = IIAParams(fov_deg=75.0, goal_weight=0.6)

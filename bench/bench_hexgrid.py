@@ -17,9 +17,9 @@ import psycopg
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.benchlib import ROOT, machine, throwaway_database, write_section  # noqa: E402
-from loaders.hexgrid import build_hexgrid  # noqa: E402
-from loaders.osm import load_osm  # noqa: E402
+from bench.benchlib import ROOT, machine, throwaway_database, write_section
+from loaders.hexgrid import build_hexgrid
+from loaders.osm import load_osm
 
 MARK = "hexgrid"
 HELSINKI = ROOT.parent / "shared" / "data" / "osm" / "helsinki-centre.osm.pbf"

@@ -23,7 +23,7 @@ import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.benchlib import live_service, machine, throwaway_database, write_section  # noqa: E402
+from bench.benchlib import live_service, machine, throwaway_database, write_section
 
 SECTION = "load"
 GRID = 30  # 30 × 30 grid terrain, 10 units apart

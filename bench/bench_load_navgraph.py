@@ -23,10 +23,10 @@ import psycopg
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import loaders.graph  # noqa: E402
-from bench.benchlib import machine, throwaway_database, write_section  # noqa: E402
-from loaders.copy import CHUNK  # noqa: E402
-from loaders.navgraph import load_navgraph  # noqa: E402
+import loaders.graph
+from bench.benchlib import machine, throwaway_database, write_section
+from loaders.copy import CHUNK
+from loaders.navgraph import load_navgraph
 
 MARK = "load_navgraph"
 SPACING = 200.0  # uu between grid neighbours

@@ -28,9 +28,9 @@ import psycopg
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.bench_load_navgraph import SPACING, write_graph  # noqa: E402
-from bench.benchlib import machine, throwaway_database, write_section  # noqa: E402
-from loaders.navgraph import load_navgraph  # noqa: E402
+from bench.bench_load_navgraph import SPACING, write_graph
+from bench.benchlib import machine, throwaway_database, write_section
+from loaders.navgraph import load_navgraph
 
 MARK = "nearest"
 

@@ -30,11 +30,11 @@ from psycopg import sql
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from loaders.observation_files import Job, load_jobs, terrain  # noqa: E402
-from loaders.observations import RunMeta, ewkb_prefix  # noqa: E402
-from service.metrics import refresh_metrics_parallel  # noqa: E402
-from service.migrate import migrate  # noqa: E402
-from service.settings import Settings  # noqa: E402
+from loaders.observation_files import Job, load_jobs, terrain
+from loaders.observations import RunMeta, ewkb_prefix
+from service.metrics import refresh_metrics_parallel
+from service.migrate import migrate
+from service.settings import Settings
 
 ROOT = Path(__file__).resolve().parent.parent
 SECTION = "observations"

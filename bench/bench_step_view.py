@@ -24,10 +24,10 @@ import psycopg
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.bench_observations import write_log  # noqa: E402
-from bench.benchlib import machine, throwaway_database, write_section  # noqa: E402
-from loaders.observation_files import Job, load_jobs, terrain  # noqa: E402
-from loaders.observations import RunMeta  # noqa: E402
+from bench.bench_observations import write_log
+from bench.benchlib import machine, throwaway_database, write_section
+from loaders.observation_files import Job, load_jobs, terrain
+from loaders.observations import RunMeta
 
 MARK = "step_view"
 NEW = """SELECT count(*), sum(step_length), sum(heading_rad) FILTER (WHERE moving)

@@ -84,7 +84,7 @@ def spawn_service(
     from service.localdb import free_port
 
     port = free_port()
-    errors = tempfile.TemporaryFile()  # noqa: SIM115  # a file, not a pipe: it never fills
+    errors = tempfile.TemporaryFile()  # a file, not a pipe: it never fills
     proc = subprocess.Popen(
         [sys.executable, "-m", "service.cli.main", "serve", "--host", "127.0.0.1",
          "--port", str(port)],

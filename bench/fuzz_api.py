@@ -27,7 +27,7 @@ import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.benchlib import live_service  # noqa: E402
+from bench.benchlib import live_service
 
 SECTION = "fuzz_api"
 

@@ -10,11 +10,11 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
-from service.db import connect  # noqa: E402
-from service.planner.params import IIAParams  # noqa: E402
-from service.routing import RouteRequest, plan_and_store  # noqa: E402
+from service.db import connect
+from service.planner.params import IIAParams
+from service.routing import RouteRequest, plan_and_store
 
 SETTINGS = [
     ("A* (BOT)", "astar", IIAParams()),

@@ -313,7 +313,7 @@ def test_ndjson_loads_like_csv(db: psycopg.Connection, tmp_path: Path) -> None:
 
 
 def test_gpx_walk_length_matches_geodesic(db: psycopg.Connection) -> None:
-    from xml.etree.ElementTree import parse  # noqa: S405 - a trusted test fixture
+    from xml.etree.ElementTree import parse
 
     from pyproj import Geod
 

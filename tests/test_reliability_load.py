@@ -71,5 +71,5 @@ def test_a_long_query_is_cancelled_by_the_statement_timeout(database_url: str) -
 def test_the_pool_checks_connections_and_times_out() -> None:
     s = Settings(database_url="postgresql://u:p@127.0.0.1:1/x", pool_timeout_s=1.5)  # type: ignore[arg-type]
     pool = make_pool(s)
-    assert pool._check is ConnectionPool.check_connection  # noqa: SLF001 (configuration check)
+    assert pool._check is ConnectionPool.check_connection
     assert pool.timeout == 1.5 and pool.max_size == s.pool_max_size

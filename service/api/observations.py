@@ -127,7 +127,7 @@ async def post_observations(request: Request, conn: Conn, run_id: int = RunId) -
             "Content-Type must be text/csv or application/x-ndjson", field="content-type"
         )
     limit = request.app.state.settings.max_body_bytes
-    spool = tempfile.SpooledTemporaryFile(max_size=SPOOL_BYTES)  # noqa: SIM115
+    spool = tempfile.SpooledTemporaryFile(max_size=SPOOL_BYTES)
     try:
         size = 0
         async for chunk in request.stream():

@@ -28,13 +28,13 @@ PROGRESS_BYTES = 8 << 20
 
 
 def observations_cmd(
-    files: list[Path] = typer.Argument(None, help="CSV, NDJSON or GPX logs."),  # noqa: B008
+    files: list[Path] = typer.Argument(None, help="CSV, NDJSON or GPX logs."),
     terrain_name: str = typer.Option(..., "--terrain", help="Terrain the runs belong to."),
     category: str = typer.Option(None, "--category", help="Category of the runs (H1, BOT…)."),
     subject: str = typer.Option(None, "--subject", help="Subject of the runs."),
     config: str = typer.Option(None, "--config", help="Route configuration name."),
     source: str = typer.Option("human", "--source", help="human or imported."),
-    manifest: Path = typer.Option(  # noqa: B008
+    manifest: Path = typer.Option(
         None, "--manifest", help="CSV: file, category, subject, config, run."
     ),
     run_column: str = typer.Option("run", "--run-column", help="Run key column of a log."),
@@ -97,7 +97,7 @@ def _report(result: LoadResult, as_json: bool) -> None:
 def export_cmd(
     run: int = typer.Option(..., "--run", help="Id of the run."),
     fmt: str = typer.Option("csv", "--format", help="csv or ndjson."),
-    out: Path = typer.Option(None, "--out", help="File to write; default standard output."),  # noqa: B008
+    out: Path = typer.Option(None, "--out", help="File to write; default standard output."),
 ) -> None:
     """Write a run's observations (timestamp_ms, x, y, z, vx, vy, vz, yaw) as CSV or NDJSON."""
     from service.export import check_run, observation_chunks

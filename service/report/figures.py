@@ -13,13 +13,13 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import psycopg  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import psycopg
+from matplotlib.figure import Figure
 
-from service.stats.bands import BandProfile  # noqa: E402
-from service.stats.descriptive import category_sort_key  # noqa: E402
+from service.stats.bands import BandProfile
+from service.stats.descriptive import category_sort_key
 
 OSM_ATTRIBUTION = "© OpenStreetMap contributors, ODbL"
 UNIT_LABEL = {0.01905: "uu", 1.0: "m"}
