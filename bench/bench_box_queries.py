@@ -74,7 +74,7 @@ def _query_form(eq: bool) -> Iterator[None]:
         queries._CANDIDATES = saved[0].replace("terrain_id + 0 =", "terrain_id =")
         queries._EDGES_BOX = sql.SQL(
             saved[1].as_string(None).replace("terrain_id + 0 =", "terrain_id =")
-        )  # type: ignore[arg-type]
+        )
     try:
         yield
     finally:

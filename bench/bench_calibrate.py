@@ -94,7 +94,9 @@ def main(evaluations: int) -> None:
         # the metric share of "following": recompute the metrics of one evaluation's runs
         gen2 = Generator(conn, TERRAIN)
         train = gen2.configs(fit["configs_train"])
-        kept = gen2.generate(gen2.resolve(IIAParams(**result.params)), train, RUNS, 1, keep=True)
+        kept = gen2.generate(
+            gen2.resolve(IIAParams.model_validate(result.params)), train, RUNS, 1, keep=True
+        )
         ids = [int(r["run_id"]) for rows in kept.values() for r in rows]
         t0 = time.perf_counter()
         conn.execute("SELECT iia.refresh_run_metrics(%s)", (ids,))

@@ -17,6 +17,7 @@ import statistics
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import httpx
@@ -59,7 +60,17 @@ def _pct(xs: list[float], q: float) -> float:
     return s[min(len(s) - 1, int(q * len(s)))]
 
 
-async def drive(base: str, clients: int, seconds: float) -> dict[str, object]:
+@dataclass
+class Drive:
+    """What `drive` saw: per-request latencies (ms), status counts, errors, wall time (s)."""
+
+    latencies: list[float]
+    statuses: dict[int, int]
+    errors: list[str]
+    wall: float
+
+
+async def drive(base: str, clients: int, seconds: float) -> Drive:
     latencies: list[float] = []
     statuses: dict[int, int] = {}
     errors: list[str] = []
@@ -92,7 +103,7 @@ async def drive(base: str, clients: int, seconds: float) -> dict[str, object]:
         t0 = time.monotonic()
         await asyncio.gather(*(client_loop(k, client) for k in range(clients)))
         wall = time.monotonic() - t0
-    return {"latencies": latencies, "statuses": statuses, "errors": errors, "wall": wall}
+    return Drive(latencies, statuses, errors, wall)
 
 
 def bulk_loader(url: str, stop: threading.Event, out: dict[str, int]) -> None:
@@ -130,7 +141,8 @@ def main() -> None:
         env = {"IIA_POOL_MAX_SIZE": "16", "IIA_POOL_TIMEOUT_S": "10"}
         with live_service(url, **env) as base:
             baseline = asyncio.run(drive(base, 1, 10))
-            stop, loaded = threading.Event(), {}  # type: ignore[var-annotated]
+            stop = threading.Event()
+            loaded: dict[str, int] = {}
             loader = threading.Thread(target=bulk_loader, args=(url, stop, loaded))
             loader.start()
             loaded_t0 = time.monotonic()
@@ -140,15 +152,13 @@ def main() -> None:
                 stop.set()
                 loader.join()
             load_wall = time.monotonic() - loaded_t0
-    lat: list[float] = res["latencies"]  # type: ignore[assignment]
-    base_lat: list[float] = baseline["latencies"]  # type: ignore[assignment]
-    statuses: dict[int, int] = res["statuses"]  # type: ignore[assignment]
+    lat, base_lat, statuses = res.latencies, baseline.latencies, res.statuses
     n = len(lat)
     bad = n - statuses.get(201, 0)
     p = {q: _pct(lat, q) for q in (0.5, 0.95, 0.99)}
     b = {q: _pct(base_lat, q) for q in (0.5, 0.95, 0.99)}
-    rate = n / float(res["wall"])  # type: ignore[arg-type]
-    base_rate = len(base_lat) / float(baseline["wall"])  # type: ignore[arg-type]
+    rate = n / res.wall
+    base_rate = len(base_lat) / baseline.wall
     summary = [
         "## Load (`bench/bench_load.py`)",
         "",
@@ -159,10 +169,10 @@ def main() -> None:
         "| run | clients | s | routes | errors (non-201) | 503 | routes/s | p50 ms | p95 ms |"
         " p99 ms |",
         "|---|---|---|---|---|---|---|---|---|---|",
-        f"| baseline (no bulk load) | 1 | {baseline['wall']:.0f} | {len(base_lat)} | "
-        f"{len(base_lat) - baseline['statuses'].get(201, 0)} | 0 | {base_rate:.1f} | "  # type: ignore[attr-defined]
+        f"| baseline (no bulk load) | 1 | {baseline.wall:.0f} | {len(base_lat)} | "
+        f"{len(base_lat) - baseline.statuses.get(201, 0)} | 0 | {base_rate:.1f} | "
         f"{b[0.5]:.0f} | {b[0.95]:.0f} | {b[0.99]:.0f} |",
-        f"| load + bulk observation load | {args.clients} | {res['wall']:.0f} | {n} | {bad} | "
+        f"| load + bulk observation load | {args.clients} | {res.wall:.0f} | {n} | {bad} | "
         f"{statuses.get(503, 0)} | {rate:.1f} | {p[0.5]:.0f} | {p[0.95]:.0f} | {p[0.99]:.0f} |",
         "",
         f"During the run the bulk loader stored {loaded.get('runs', 0)} runs / "
@@ -171,7 +181,7 @@ def main() -> None:
         f"{p[0.5] / b[0.5]:.1f} (2 cores shared by the service, the database and the loader).",
     ]
     print("\n".join(summary))
-    print("statuses", statuses, "errors", res["errors"][:5], "median", statistics.median(lat))
+    print("statuses", statuses, "errors", res.errors[:5], "median", statistics.median(lat))
     if args.write:
         write_section(SECTION, summary)
     sys.exit(1 if bad else 0)

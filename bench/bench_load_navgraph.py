@@ -18,12 +18,12 @@ import tempfile
 import time
 from pathlib import Path
 from typing import Any
+from unittest import mock
 
 import psycopg
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import loaders.graph
 from bench.benchlib import machine, throwaway_database, write_section
 from loaders.copy import CHUNK
 from loaders.navgraph import load_navgraph
@@ -138,14 +138,15 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         small, sn, sm = write_graph(Path(tmp), args.side // 10 * 3 + 1)  # ~1/10 of the navpoints
         results["small"] = {"n": sn, "m": sm}
-        real_is_bulk = loaders.graph.is_bulk
         for mode, bulk in (("rowwise", False), ("bulk", True)):
-            loaders.graph.is_bulk = lambda *_a, _b=bulk: _b  # type: ignore[misc]
-            with throwaway_database() as url:
+            # force the loader's choice between the row-wise and the bulk path
+            with (
+                mock.patch("loaders.graph.is_bulk", return_value=bulk),
+                throwaway_database() as url,
+            ):
                 results["small"][mode] = run_loader(url, "small", small)
                 if bulk:
                     results["small"]["index_builds"] = index_builds(url)
-        loaders.graph.is_bulk = real_is_bulk
         print(results["small"], flush=True)
     write(results)
 

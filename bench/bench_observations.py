@@ -49,9 +49,9 @@ def admin_url() -> str:
 
 
 def with_db(url: str, name: str) -> str:
-    from psycopg.conninfo import conninfo_to_dict, make_conninfo
+    from psycopg.conninfo import make_conninfo
 
-    return make_conninfo(**{**conninfo_to_dict(url), "dbname": name})
+    return make_conninfo(url, dbname=name)
 
 
 def write_log(path: Path, n_obs: int, n_runs: int, seed: int = 1) -> None:
@@ -69,7 +69,7 @@ def write_log(path: Path, n_obs: int, n_runs: int, seed: int = 1) -> None:
             x, y = np.cumsum(vx * 0.25, axis=1), np.cumsum(vy * 0.25, axis=1)
             z = np.cumsum(rng.normal(0, 0.5, (k, per)), axis=1)
             t = 1_288_187_592_014 + np.cumsum(rng.integers(240, 260, (k, per)), axis=1)
-            lines = []
+            lines: list[str] = []
             for r in range(k):
                 key = f"r{start + r}"
                 lines.extend(
@@ -291,12 +291,13 @@ def run(url: str, args: argparse.Namespace) -> dict[str, float | dict[str, float
 
 
 def write_section(res: dict[str, float | dict[str, float]], args: argparse.Namespace) -> None:
-    n = float(res["n"])  # type: ignore[arg-type]
-    raw, load = float(res["raw_copy_s"]), float(res["load_s"])  # type: ignore[arg-type]
-    mall = float(res["metrics_all_s"])  # type: ignore[arg-type]
-    mpar = float(res["metrics_parallel_s"])  # type: ignore[arg-type]
-    rread = float(res["report_read_s"])  # type: ignore[arg-type]
-    rrec = float(res["report_recompute_s"])  # type: ignore[arg-type]
+    num = {k: float(v) for k, v in res.items() if isinstance(v, int | float)}
+    n = num["n"]
+    raw, load = num["raw_copy_s"], num["load_s"]
+    mall = num["metrics_all_s"]
+    mpar = num["metrics_parallel_s"]
+    rread = num["report_read_s"]
+    rrec = num["report_recompute_s"]
     lay = res["layouts"]
     jobs = res["jobs"]
     assert isinstance(lay, dict) and isinstance(jobs, dict)
@@ -310,8 +311,8 @@ def write_section(res: dict[str, float | dict[str, float]], args: argparse.Names
         "",
         f"Machine: 2 cores (shared), 24 GiB, Debian 12; {dt.date.today().isoformat()}. "
         f"{int(n):,} synthetic observations in {args.runs:,} runs, one multi-run CSV "
-        f"({float(res['file_mb']):.0f} MB). 1-minute load average before / after the run: "
-        f"{float(res['load_before']):.1f} / {float(res['load_after']):.1f}.",  # type: ignore[arg-type]
+        f"({num['file_mb']:.0f} MB). 1-minute load average before / after the run: "
+        f"{num['load_before']:.1f} / {num['load_after']:.1f}.",
         "",
         "The load commits runs in batches (32 runs or 100,000 samples; a batch of short runs is "
         "one duplicate look-up, one COPY and one INSERT) and the stored metrics of each batch "
@@ -330,8 +331,8 @@ def write_section(res: dict[str, float | dict[str, float]], args: argparse.Names
         f"{load:.1f} s, {n / load:,.0f} obs/s |",
         f"| ratio load / raw COPY | **{raw / load:.2f}** (aim >= 0.5) |",
         f"| peak RSS of the loading process (before the load: "
-        f"{float(res['rss_before_mb']):.0f} MB) | {float(res['rss_peak_mb']):.0f} MB; "
-        f"largest loading child process {float(res['rss_child_mb']):.0f} MB |",  # type: ignore[arg-type]
+        f"{num['rss_before_mb']:.0f} MB) | {num['rss_peak_mb']:.0f} MB; "
+        f"largest loading child process {num['rss_child_mb']:.0f} MB |",
         f"| the same loader on {jobs['n']:,.0f} observations ({args.jobs_runs:,} runs): "
         f"1 process / 2 processes (`--jobs 1` / `--jobs 2`), best of 2 each | "
         f"{jobs['1']:.1f} s / {jobs['2']:.1f} s: **{jobs['1'] / jobs['2']:.2f}x** |",
@@ -340,13 +341,13 @@ def write_section(res: dict[str, float | dict[str, float]], args: argparse.Names
         f"| the same, `iia metrics --refresh --jobs 2` (chunks of 500 runs on 2 connections) | "
         f"{mpar:.1f} s, {n / mpar:,.0f} obs/s; {mall / mpar:.2f}x one statement |",
         f"| metrics of all runs, read from the stored table (`iia.run_metrics`) | "
-        f"{float(res['metrics_read_s']):.3f} s |",  # type: ignore[arg-type]
+        f"{num['metrics_read_s']:.3f} s |",
         f"| report-style read: every metric value of the terrain "
         f"(`iia.terrain_metric_values`) from the table | {rread:.3f} s |",
         f"| the same values recomputed from the observations | {rrec:.1f} s |",
         f"| ratio recompute / table read | **{rrec / rread:,.0f}x** |",
         f"| metrics of one newly loaded run (500 obs), median of 5 | "
-        f"{float(res['latency_ms']):.1f} ms (aim <= 100) |",  # type: ignore[arg-type]
+        f"{num['latency_ms']:.1f} ms (aim <= 100) |",
         "",
         f"COPY of the same {args.layout_rows:,} observation rows into each layout "
         "(ratio to the unindexed table):",

@@ -21,6 +21,7 @@ import uuid
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +29,7 @@ import httpx
 import networkx as nx
 import psycopg
 from psycopg import sql
-from psycopg.conninfo import conninfo_to_dict, make_conninfo
+from psycopg.conninfo import make_conninfo
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -57,7 +58,7 @@ def throwaway_database() -> Iterator[str]:
     with psycopg.connect(admin, autocommit=True) as conn:
         conn.execute(sql.SQL("CREATE DATABASE {}").format(sql.Identifier(name)))
     try:
-        yield make_conninfo(**{**conninfo_to_dict(admin), "dbname": name})
+        yield make_conninfo(admin, dbname=name)
     finally:
         with psycopg.connect(admin, autocommit=True) as conn:
             conn.execute(
@@ -123,8 +124,8 @@ def segment_ratio(url: str, tid: int, limit: int = 12) -> dict[str, float]:
         db = PlannerDb(conn, tid)
         box_ms, all_ms = [], []
         for f, t, *box in rows:
-            box_ms.append(timed(lambda f=f, t=t, box=box: db.astar(f, t, tuple(box))))
-            all_ms.append(timed(lambda f=f, t=t: db.astar(f, t, None)))
+            box_ms.append(timed(partial(db.astar, f, t, tuple(box))))
+            all_ms.append(timed(partial(db.astar, f, t, None)))
     return {
         "box": statistics.median(box_ms),
         "whole": statistics.median(all_ms),
@@ -143,7 +144,7 @@ def astar_vs_networkx(url: str, tid: int, pairs: list[tuple[str, str]]) -> dict[
                 "SELECT id, ST_X(geom), ST_Y(geom) FROM iia.navpoint WHERE terrain_id = %s", (tid,)
             )
         }
-        ids = dict(
+        ids: dict[str, int] = dict(
             conn.execute(
                 "SELECT ext_id, id FROM iia.navpoint WHERE terrain_id = %s", (tid,)
             ).fetchall()
@@ -154,14 +155,12 @@ def astar_vs_networkx(url: str, tid: int, pairs: list[tuple[str, str]]) -> dict[
         for a, b in pairs:
             s, t = int(ids[a]), int(ids[b])
             pa, pb = db.position(s), db.position(t)
-            pg_ms.append(
-                timed(lambda s=s, t=t, pa=pa, pb=pb: shortest_path(db, s, t, pa, pb, margin))
-            )
+            pg_ms.append(timed(partial(shortest_path, db, s, t, pa, pb, margin)))
 
             def h(u: int, v: int) -> float:
                 return math.dist(pos[u], pos[v])
 
-            nx_ms.append(timed(lambda s=s, t=t: nx.astar_path(g, s, t, heuristic=h)))
+            nx_ms.append(timed(partial(nx.astar_path, g, s, t, heuristic=h)))
     return {
         "pg": statistics.median(pg_ms),
         "nx": statistics.median(nx_ms),

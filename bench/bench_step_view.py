@@ -40,7 +40,7 @@ def timed(conn: psycopg.Connection, query: str, runs: list[int]) -> tuple[list[f
     ms, rows = [], []
     for rid in runs:
         t0 = time.perf_counter()
-        rows.append(conn.execute(query, (rid,)).fetchone())  # type: ignore[call-overload]
+        rows.append(conn.execute(query, (rid,)).fetchone())
         ms.append((time.perf_counter() - t0) * 1000.0)
     return ms, rows
 

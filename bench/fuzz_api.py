@@ -92,10 +92,13 @@ def fuzz(
 ) -> FuzzResult:
     """Generate `per_operation` requests for every operation of the OpenAPI document."""
     import schemathesis
+    from schemathesis.core.result import Err
 
     schema = schemathesis.openapi.from_dict(schema_doc)
     result = FuzzResult()
     for item in schema.get_all_operations():
+        if isinstance(item, Err):
+            raise item.err()
         op = item.ok()
         before = result.requests
         _fuzz_operation(op, client, per_operation, seed, result, on_request)

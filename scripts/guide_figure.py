@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import Literal
 
 import matplotlib
 
@@ -16,7 +17,7 @@ from service.db import connect
 from service.planner.params import IIAParams
 from service.routing import RouteRequest, plan_and_store
 
-SETTINGS = [
+SETTINGS: list[tuple[str, Literal["iia", "astar"], IIAParams]] = [
     ("A* (BOT)", "astar", IIAParams()),
     ("IIA*, dissertation defaults", "iia", IIAParams()),
     ("IIA*, TD = 250 m", "iia", IIAParams(td=250)),

@@ -37,9 +37,9 @@ def _admin_url() -> str:
 
 
 def _with_db(url: str, dbname: str) -> str:
-    from psycopg.conninfo import conninfo_to_dict, make_conninfo
+    from psycopg.conninfo import make_conninfo
 
-    return make_conninfo(**{**conninfo_to_dict(url), "dbname": dbname})
+    return make_conninfo(url, dbname=dbname)
 
 
 @contextmanager

@@ -76,7 +76,7 @@ def _trace(
     step = SPEED * DT_MS / 1000.0
     carry = 0.0
     for a, b in zip(pts[:-1], pts[1:], strict=True):
-        seg = np.linalg.norm(b - a)
+        seg = float(np.linalg.norm(b - a))
         pos = step - carry
         while pos <= seg:
             p = a + (b - a) * pos / seg

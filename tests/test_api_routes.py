@@ -60,7 +60,9 @@ def split_grid(database_url: str) -> Grid:
 
 
 def _post(client: TestClient, terrain: str, body: dict[str, object]) -> httpx.Response:
-    return client.post(f"/terrains/{terrain}/routes", json=body)
+    # starlette types TestClient against httpx2, so mypy sees its methods as untyped
+    resp: httpx.Response = client.post(f"/terrains/{terrain}/routes", json=body)
+    return resp
 
 
 def test_post_route_stores_a_run_that_get_returns(client: TestClient, grid: Grid) -> None:

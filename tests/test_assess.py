@@ -108,8 +108,12 @@ def test_bands_from_values_span_the_category_intervals() -> None:
 # --- reference profiles from stored runs ----------------------------------------------------
 
 
+#: A terrain with stored runs: the connection, the terrain, its run ids by category.
+World = tuple[psycopg.Connection, Terrain, dict[str, list[int]]]
+
+
 @pytest.fixture(scope="module")
-def world(database_url: str) -> Iterator[tuple[psycopg.Connection, Terrain, dict]]:
+def world(database_url: str) -> Iterator[World]:
     with psycopg.connect(database_url) as conn:
         terrain = create_terrain(conn)
         runs = populate(conn, terrain, per_category=6, seed=21)
@@ -132,7 +136,7 @@ def _t_bounds(x: list[float], conf: float = 0.95) -> tuple[float, float]:
     return a.mean() - half, a.mean() + half
 
 
-def test_reference_bands_are_computed_from_stored_runs(world: tuple) -> None:
+def test_reference_bands_are_computed_from_stored_runs(world: World) -> None:
     conn, t, _ = world
     prof = reference_profile(conn, [t.id])
     for metric in ("ccd", "nrd_r", "hrl"):
@@ -144,7 +148,7 @@ def test_reference_bands_are_computed_from_stored_runs(world: tuple) -> None:
     assert prof.bands["mcdd"].upper == pytest.approx(max(m) * (1 + z))
 
 
-def test_bands_follow_new_reference_runs(world: tuple, database_url: str) -> None:
+def test_bands_follow_new_reference_runs(world: World, database_url: str) -> None:
     conn, t, _ = world
     before = reference_profile(conn, [t.id]).bands["ccd"]
     with psycopg.connect(database_url) as other:
@@ -159,7 +163,7 @@ def test_bands_follow_new_reference_runs(world: tuple, database_url: str) -> Non
     assert reference_profile(conn, [t.id]).bands["ccd"].upper == pytest.approx(before.upper)
 
 
-def test_assess_stored_runs_against_reference_bands(world: tuple) -> None:
+def test_assess_stored_runs_against_reference_bands(world: World) -> None:
     conn, t, runs = world
     prof = reference_profile(conn, [t.id])
     bot = assess_run(conn, runs["BOT"][0], "reference")
@@ -178,7 +182,7 @@ def test_assess_stored_runs_against_reference_bands(world: tuple) -> None:
     assert bot["profile"]["name"] == "reference" and bot["category"] == "BOT"
 
 
-def test_joint_bonferroni_bands_are_wider(world: tuple) -> None:
+def test_joint_bonferroni_bands_are_wider(world: World) -> None:
     conn, t, runs = world
     res = assess_run(conn, runs["H2"][0], "reference")
     joint = res["joint"]
@@ -195,7 +199,7 @@ def test_joint_bonferroni_bands_are_wider(world: tuple) -> None:
     assert pub["joint"]["available"] is False
 
 
-def test_classification_counts_match_single_assessments(world: tuple) -> None:
+def test_classification_counts_match_single_assessments(world: World) -> None:
     conn, t, runs = world
     prof = reference_profile(conn, [t.id])
     table = classification_table(conn, [t.id], prof)
@@ -213,7 +217,7 @@ def test_classification_counts_match_single_assessments(world: tuple) -> None:
     assert cell[("cd", "BOT")]["assessed_human"] == 0
 
 
-def test_unknown_run_and_profile(world: tuple) -> None:
+def test_unknown_run_and_profile(world: World) -> None:
     conn, _, runs = world
     from service.errors import NotFound
 
@@ -223,7 +227,7 @@ def test_unknown_run_and_profile(world: tuple) -> None:
         assess_run(conn, runs["H1"][0], "guess")
 
 
-def test_cli_and_api_assessment(world: tuple, database_url: str) -> None:
+def test_cli_and_api_assessment(world: World, database_url: str) -> None:
     conn, t, runs = world
     rid = runs["H3"][1]
     r = CliRunner().invoke(app, ["assess", "--run", str(rid), "--json"])

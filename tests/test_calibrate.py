@@ -44,7 +44,7 @@ def terrain(database_url: str) -> int:
 def test_weighted_ks_is_scipy_ks_for_one_group_and_weighs_groups_equally() -> None:
     rng = np.random.default_rng(3)
     a, b = rng.normal(0, 1, 40), rng.normal(0.5, 1.3, 25)
-    assert weighted_ks([a], [b]) == pytest.approx(ks_2samp(a, b).statistic)
+    assert weighted_ks([a.tolist()], [b.tolist()]) == pytest.approx(ks_2samp(a, b).statistic)
     # group 1 has 1 value in a but 3 in b; with equal group weights the samples are equal
     assert weighted_ks([[1.0], [5.0, 6.0]], [[1.0, 1.0, 1.0], [5.0, 6.0]]) == 0.0
     # pooled without weights they differ: F_a(1) = 1/3, F_b(1) = 3/5
@@ -88,7 +88,9 @@ def test_calibration_fits_held_out_configurations_like_the_truth(
 
         everywhere = gen.configs()
         all_humans = human_rows(conn, terrain, "H1", [c.id for c in everywhere])
-        fitted = gen.generate(gen.resolve(IIAParams(**result.params)), everywhere, 8, 11)
+        fitted = gen.generate(
+            gen.resolve(IIAParams.model_validate(result.params)), everywhere, 8, 11
+        )
         default = gen.generate(gen.resolve(IIAParams()), everywhere, 8, 11)
         auc_fit = classifier_auc(_vectors(all_humans), _vectors(fitted))
         auc_default = classifier_auc(_vectors(all_humans), _vectors(default))

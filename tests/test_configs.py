@@ -44,7 +44,7 @@ def test_by_id_and_replace(graph: str, tmp_path: Path, conn: psycopg.Connection)
     report = load_configs(conn, graph, path)
     assert report.counts == {"configs": 2, "created": 2, "replaced": 0}
     assert configs(conn, graph)["r1"] == ("Map.PathNode0", "Map.PathNode2")
-    ids = dict(conn.execute(IDS, (graph,)).fetchall())
+    ids: dict[str, int] = dict(conn.execute(IDS, (graph,)).fetchall())
     again = write(tmp_path, "name,start,destination\nr3,Map.PathNode1,Map.PathNode0\n"
                   "r1,Map.PathNode2,Map.PathNode3\n", "again.csv")  # fmt: skip
     before = counts(conn)
@@ -56,7 +56,8 @@ def test_by_id_and_replace(graph: str, tmp_path: Path, conn: psycopg.Connection)
     assert report.counts == {"configs": 2, "created": 1, "replaced": 1}
     stored = configs(conn, graph)
     assert stored["r1"] == ("Map.PathNode2", "Map.PathNode3") and "r3" in stored
-    assert dict(conn.execute(IDS, (graph,)).fetchall())["r1"] == ids["r1"]
+    ids_after: dict[str, int] = dict(conn.execute(IDS, (graph,)).fetchall())
+    assert ids_after["r1"] == ids["r1"]  # replaced in place: the id stays
 
 
 def test_by_coordinates_snaps_to_nearest(graph: str, tmp_path: Path,

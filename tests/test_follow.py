@@ -31,13 +31,13 @@ def planned_run(db: psycopg.Connection, route: list[tuple[float, float, float]] 
     ids = []
     for gx in range(5):
         for gy in range(4):
-            ids.append(
-                db.execute(
-                    "INSERT INTO iia.navpoint (terrain_id, ext_id, geom) VALUES"
-                    " (%s, %s, ST_MakePoint(%s, %s, 0)) RETURNING id",
-                    (tid, f"g{gx}_{gy}", 100.0 * gx, 100.0 * gy),
-                ).fetchone()[0]
-            )  # type: ignore[index]
+            row = db.execute(
+                "INSERT INTO iia.navpoint (terrain_id, ext_id, geom) VALUES"
+                " (%s, %s, ST_MakePoint(%s, %s, 0)) RETURNING id",
+                (tid, f"g{gx}_{gy}", 100.0 * gx, 100.0 * gy),
+            ).fetchone()
+            assert row is not None
+            ids.append(row[0])
     by_xy = {(100.0 * gx, 100.0 * gy): ids[gx * 4 + gy] for gx in range(5) for gy in range(4)}
     nav = [by_xy[(x, y)] for x, y, _ in route]
     wkt = "LINESTRING Z (" + ", ".join(f"{x} {y} {z}" for x, y, z in route) + ")"

@@ -64,7 +64,9 @@ def test_first_segment_and_cancelling_vectors() -> None:
 
 
 def _plan(conn: psycopg.Connection, grid: Grid, seed: int, **params: Any) -> dict[str, Any]:
-    req = RouteRequest(start=A, destination=B, seed=seed, params=params)
+    req = RouteRequest.model_validate(
+        {"start": A, "destination": B, "seed": seed, "params": params}
+    )
     return plan_and_store(conn, grid.name, req)
 
 
@@ -80,7 +82,8 @@ def _xyz(conn: psycopg.Connection, tid: int) -> dict[str, tuple[float, float, fl
 def test_goal_weight_zero_is_the_default_iia(
     seed: int, grid: Grid, conn: psycopg.Connection
 ) -> None:
-    default = plan_and_store(conn, grid.name, RouteRequest(start=A, destination=B, seed=seed))
+    req = RouteRequest.model_validate({"start": A, "destination": B, "seed": seed})
+    default = plan_and_store(conn, grid.name, req)
     zero = _plan(conn, grid, seed, goal_weight=0.0)
     assert default["params"]["goal_weight"] == 0.0
     assert zero["navpoints"] == default["navpoints"]
@@ -127,7 +130,8 @@ def test_spec_properties_hold_for_every_goal_weight(
             prev, cur = xyz[before["walked"][-2]], xyz[before["walked"][-1]]
             expected = reference_heading(prev, cur, xyz[B], w)
             assert s["heading_deg"] == pytest.approx(expected, abs=1e-9)
-    astar = plan_and_store(conn, grid.name, RouteRequest(algorithm="astar", start=A, destination=B))
+    req = RouteRequest.model_validate({"algorithm": "astar", "start": A, "destination": B})
+    astar = plan_and_store(conn, grid.name, req)
     iia = _plan(conn, grid, 9, goal_weight=w, td=grid.diameter + 1)
     assert iia["navpoints"] == astar["navpoints"]
 
@@ -137,6 +141,6 @@ def test_goal_awareness_shortens_the_wandering(grid: Grid, conn: psycopg.Connect
     # destination, while w = 0 keeps the last move's direction (and may walk past it)
     def mean_length(w: float) -> float:
         routes = [_plan(conn, grid, s, goal_weight=w, fov_deg=60.0, td=1500.0) for s in range(6)]
-        return sum(r["length"] for r in routes) / len(routes)
+        return sum(float(r["length"]) for r in routes) / len(routes)
 
     assert mean_length(1.0) < 0.8 * mean_length(0.0)

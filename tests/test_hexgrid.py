@@ -43,7 +43,7 @@ def square_terrain(conn: psycopg.Connection, tmp_path: Path, name: str) -> None:
     load_configs(conn, name, cfg)
 
 
-def grid_facts(conn: psycopg.Connection, name: str, clearance: float = 0) -> dict[str, object]:
+def grid_facts(conn: psycopg.Connection, name: str, clearance: float = 0) -> dict[str, float]:
     row = conn.execute("""
         WITH t AS (SELECT id FROM iia.terrain WHERE name = %(n)s),
         deg AS (SELECT n.id, count(r.id) AS d FROM iia.navpoint n

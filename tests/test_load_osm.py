@@ -132,7 +132,7 @@ def _pbf_buildings() -> tuple[int, int, int]:
     multipolygon relations."""
     counts = [0, 0, 0]
 
-    class H(osmium.SimpleHandler):  # type: ignore[misc]
+    class H(osmium.SimpleHandler):
         def way(self, w: osmium.osm.Way) -> None:
             if "building" in w.tags:
                 counts[0] += 1

@@ -190,8 +190,8 @@ def test_parallel_refresh_recomputes_every_run_in_chunks(
     name = new_terrain(db)
     files = [zigzag_csv(tmp_path / f"z{k}.csv", 12 + k, phase=k / 5) for k in range(7)]
     result = load_jobs(db, terrain(db, name), [Job(f, RunMeta("H1")) for f in files])
-    rids = [r.run_id for r in result.runs]
-    assert result.count("loaded") == 7
+    rids = [r.run_id for r in result.runs if r.run_id is not None]
+    assert result.count("loaded") == 7 == len(rids)
     want = {rid: stored(db, rid) for rid in rids}
     db.execute("DELETE FROM iia.run_metric WHERE run_id = ANY(%s)", (rids,))
     db.commit()

@@ -85,10 +85,10 @@ def test_observation_step_of_one_run_reads_one_run(db: psycopg.Connection) -> No
     view = cols + " FROM iia.observation_step WHERE run_id = %s ORDER BY seq"
     func = cols + " FROM iia.trace_steps(ARRAY[%s]::bigint[], 1.0) ORDER BY seq"
     for run in (rid, other):
-        got = db.execute(view, (run,)).fetchall()  # type: ignore[call-overload]
-        assert got == db.execute(func, (run,)).fetchall()  # type: ignore[call-overload]
+        got = db.execute(view, (run,)).fetchall()
+        assert got == db.execute(func, (run,)).fetchall()
         assert got[0][1] and got[-1][2] and not any(r[1] for r in got[1:])
-    plan = "\n".join(r[0] for r in db.execute("EXPLAIN " + view, (rid,)).fetchall())  # type: ignore[call-overload]  # fmt: skip
+    plan = "\n".join(r[0] for r in db.execute("EXPLAIN " + view, (rid,)).fetchall())
     assert "Function Scan" not in plan and "Index Cond: (run_id = " in plan, plan
 
 
@@ -273,6 +273,7 @@ def test_bad_input_is_rejected_with_line_and_field(
 ) -> None:
     name = make_terrain(db)
     rows = [f"{i * 250},{i},0,0,4,0" for i in range(1500)]
+    want: tuple[str, ...]
     if case == "missing":
         f, want = _bad(tmp_path, "timestamp_ms,x,y,vx,vy\n0,1,2,3,4\n"), (":1:", "missing", "z")
     elif case == "nonnumeric":

@@ -12,7 +12,7 @@ import pytest
 from fastapi.routing import APIRoute
 from fastapi.testclient import TestClient
 from psycopg import sql
-from psycopg.conninfo import conninfo_to_dict, make_conninfo
+from psycopg.conninfo import make_conninfo
 from typer.testing import CliRunner
 
 from bench.fuzz_api import seed_database
@@ -59,7 +59,7 @@ def _write_routes() -> list[APIRoute]:
         r
         for router in routers()
         for r in router.routes
-        if isinstance(r, APIRoute) and r.methods - {"GET", "HEAD"}
+        if isinstance(r, APIRoute) and r.methods is not None and r.methods - {"GET", "HEAD"}
     ]
 
 
@@ -107,7 +107,7 @@ def reader_url(seeded: str) -> Iterator[str]:
     role, password = f"iia_reader_{uuid.uuid4().hex[:8]}", "rd-" + uuid.uuid4().hex
     with psycopg.connect(seeded) as conn:
         create_readonly_role(conn, role, password)
-    yield make_conninfo(**{**conninfo_to_dict(seeded), "user": role, "password": password})
+    yield make_conninfo(seeded, user=role, password=password)
     with psycopg.connect(seeded, autocommit=True) as conn:
         conn.execute(sql.SQL("DROP OWNED BY {}").format(sql.Identifier(role)))
         conn.execute(sql.SQL("DROP ROLE {}").format(sql.Identifier(role)))
@@ -172,8 +172,7 @@ def test_no_password_in_bodies_logs_or_cli_output(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     secret = "Pw-" + uuid.uuid4().hex
-    info = conninfo_to_dict(seeded)
-    wrong_password = make_conninfo(**{**info, "password": secret})
+    wrong_password = make_conninfo(seeded, password=secret)
     closed_port = f"postgresql://iia:{secret}@127.0.0.1:1/nowhere"
     caplog.set_level(logging.DEBUG)
     bodies = []

@@ -20,7 +20,7 @@ from bench.benchlib import spawn_service
 from bench.fuzz_api import seed_database
 from loaders.observation_batches import load_rows
 from loaders.observation_formats import csv_rows
-from loaders.observations import RunMeta
+from loaders.observations import Row, RunMeta
 from service.app import create_app
 from service.db import connect
 from service.errors import DomainError
@@ -68,7 +68,7 @@ def test_restart_during_a_bulk_load_fails_cleanly_and_a_retry_stores_once(
     settings = Settings(database_url=url)  # type: ignore[arg-type]
     data = _trace(ROWS)
 
-    def restarting() -> Iterator[object]:
+    def restarting() -> Iterator[Row]:
         for i, row in enumerate(csv_rows(io.BytesIO(data), "trace.csv")):
             if i == ROWS // 2:
                 c.stop()

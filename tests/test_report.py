@@ -29,8 +29,14 @@ TABLES = (
 )
 
 
+#: A terrain with stored runs and the connection that made them.
+World = tuple[psycopg.Connection, Terrain]
+#: The report's folder and the files it wrote.
+Report = tuple[Path, list[Path]]
+
+
 @pytest.fixture(scope="module")
-def osm_terrain(database_url: str) -> Iterator[tuple[psycopg.Connection, Terrain]]:
+def osm_terrain(database_url: str) -> Iterator[World]:
     with psycopg.connect(database_url) as conn:
         terrain = create_terrain(conn, srid=32632, source="OSM Overpass extract")
         populate(conn, terrain, per_category=4, seed=31)
@@ -39,7 +45,7 @@ def osm_terrain(database_url: str) -> Iterator[tuple[psycopg.Connection, Terrain
 
 
 @pytest.fixture(scope="module")
-def report(osm_terrain: tuple, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[Path]]:
+def report(osm_terrain: World, tmp_path_factory: pytest.TempPathFactory) -> Report:
     conn, t = osm_terrain
     out = tmp_path_factory.mktemp("report") / "rep"
     return out, write_report(conn, t.name, out)
@@ -52,7 +58,7 @@ def _colour_fraction(path: Path) -> float:
     return float((chroma > 0.25).mean())
 
 
-def test_report_writes_every_promised_file(osm_terrain: tuple, report: tuple) -> None:
+def test_report_writes_every_promised_file(osm_terrain: World, report: Report) -> None:
     _, t = osm_terrain
     out, paths = report
     names = {p.name for p in paths}
@@ -76,7 +82,7 @@ def test_report_writes_every_promised_file(osm_terrain: tuple, report: tuple) ->
             assert _colour_fraction(p) > 0.001, p  # coloured data drawn, not only axes
 
 
-def test_report_tables_hold_the_stored_statistics(osm_terrain: tuple, report: tuple) -> None:
+def test_report_tables_hold_the_stored_statistics(osm_terrain: World, report: Report) -> None:
     conn, t = osm_terrain
     tmp_path = report[0]
     with open(tmp_path / "summary.csv", newline="") as f:

@@ -116,7 +116,7 @@ def test_exact_wilcoxon_interval_inverts_the_brute_force_test(seed: int, confide
     n = int(rng.integers(5, 12))
     x = np.round(rng.normal(2.0, 1.0, size=n), 6)
     counts = _brute_counts(n)
-    total = 2**n
+    total: int = 2**n
 
     def p_two_sided(v: float) -> float:
         k = int(round(v))

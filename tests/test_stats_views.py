@@ -17,9 +17,12 @@ from service.settings import Settings
 from service.stats import intervals as iv
 from tests.stats_support import Terrain, create_terrain, drop_terrain, populate
 
+#: A terrain with stored runs and the connection that made them.
+World = tuple[psycopg.Connection, Terrain]
+
 
 @pytest.fixture(scope="module")
-def world(database_url: str) -> Iterator[tuple[psycopg.Connection, Terrain]]:
+def world(database_url: str) -> Iterator[World]:
     with psycopg.connect(database_url) as conn:
         terrain = create_terrain(conn)
         populate(conn, terrain, per_category=6, seed=11)
@@ -43,7 +46,7 @@ def _values(conn: psycopg.Connection, tid: int, cats: list[str], metric: str) ->
     return np.array([r[0] for r in rows], dtype=float)
 
 
-def test_run_metric_value_is_the_long_form_of_run_metrics(world: tuple) -> None:
+def test_run_metric_value_is_the_long_form_of_run_metrics(world: World) -> None:
     conn, t = world
     n_runs = conn.execute("SELECT count(*) FROM iia.run WHERE terrain_id = %s", (t.id,)).fetchone()
     rows = conn.execute(
@@ -56,7 +59,7 @@ def test_run_metric_value_is_the_long_form_of_run_metrics(world: tuple) -> None:
 
 
 @pytest.mark.parametrize("metric", ["cd", "ccd", "nrd_r", "hrl", "mcdd"])
-def test_category_stats_view_equals_numpy(world: tuple, metric: str) -> None:
+def test_category_stats_view_equals_numpy(world: World, metric: str) -> None:
     conn, t = world
     for cat in ("H1", "H4", "BOT"):
         x = _values(conn, t.id, [cat], metric)
@@ -74,7 +77,7 @@ def test_category_stats_view_equals_numpy(world: tuple, metric: str) -> None:
         assert se == pytest.approx(x.std(ddof=1) / np.sqrt(6), rel=1e-9, abs=1e-12)
 
 
-def test_union_function_by_ids_and_by_names(world: tuple) -> None:
+def test_union_function_by_ids_and_by_names(world: World) -> None:
     conn, t = world
     x = _values(conn, t.id, ["H1", "H2", "H3"], "ccd")
     by_id = conn.execute(
@@ -93,7 +96,7 @@ def test_union_function_by_ids_and_by_names(world: tuple) -> None:
     assert by_id[3] == pytest.approx(x.std(ddof=1))
 
 
-def test_cli_stats_with_unions_and_intervals(world: tuple) -> None:
+def test_cli_stats_with_unions_and_intervals(world: World) -> None:
     conn, t = world
     r = CliRunner().invoke(
         app, ["stats", "--terrain", t.name, "--categories", "H1,H6,H2+H3", "--json"]
@@ -123,7 +126,7 @@ def test_cli_stats_with_unions_and_intervals(world: tuple) -> None:
     assert all(x["interval"]["details"]["approximation"] == "normal" for x in rows2)
 
 
-def test_cli_stats_errors(world: tuple) -> None:
+def test_cli_stats_errors(world: World) -> None:
     _, t = world
     r = CliRunner().invoke(app, ["stats", "--terrain", "no-such-terrain", "--json"])
     assert r.exit_code == 2 and "no terrain named" in r.output
@@ -131,7 +134,7 @@ def test_cli_stats_errors(world: tuple) -> None:
     assert r.exit_code == 2 and "unknown metric" in r.output
 
 
-def test_api_stats(world: tuple, client: TestClient) -> None:
+def test_api_stats(world: World, client: TestClient) -> None:
     conn, t = world
     r = client.get("/stats", params={"terrain": t.name, "metric": "hrl", "categories": "H1,H11"})
     assert r.status_code == 200, r.text
@@ -146,7 +149,7 @@ def test_api_stats(world: tuple, client: TestClient) -> None:
     assert bad.status_code == 422
 
 
-def test_api_compare(world: tuple, client: TestClient) -> None:
+def test_api_compare(world: World, client: TestClient) -> None:
     conn, t = world
     r = client.get(
         "/stats/compare", params={"terrain": t.name, "metric": "cd", "a": "H1", "b": "BOT"}
@@ -162,7 +165,7 @@ def test_api_compare(world: tuple, client: TestClient) -> None:
     assert body["welch_t"]["p_value"] == pytest.approx(st.ttest_ind(a, b, equal_var=False).pvalue)
 
 
-def test_terrain_run_metrics_equals_the_contract_view_in_both_modes(world: tuple) -> None:
+def test_terrain_run_metrics_equals_the_contract_view_in_both_modes(world: World) -> None:
     conn, t = world
     tiny = create_terrain(conn)
     try:

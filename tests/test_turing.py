@@ -43,7 +43,8 @@ def _binom_two_sided(k: int, n: int) -> float:
     """Exact two-sided p for p = 0.5 (symmetric: twice the smaller tail), by direct sum."""
     lo = sum(math.comb(n, i) for i in range(0, k + 1))
     hi = sum(math.comb(n, i) for i in range(k, n + 1))
-    return min(1.0, 2 * min(lo, hi) / 2**n)
+    total: int = 2**n
+    return min(1.0, 2 * min(lo, hi) / total)
 
 
 def test_table_6_9_totals_and_binomial_tests() -> None:

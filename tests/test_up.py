@@ -33,7 +33,7 @@ def test_up_loads_the_demo_terrains_once_and_the_example_request_works() -> None
             else:
                 os.environ["IIA_DATABASE_URL"] = old
         with psycopg.connect(url) as conn:
-            counts = dict(
+            counts: dict[str, int] = dict(
                 conn.execute(
                     "SELECT t.name, count(n.id) FROM iia.terrain t"
                     " JOIN iia.navpoint n ON n.terrain_id = t.id GROUP BY t.name"
