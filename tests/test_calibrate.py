@@ -64,6 +64,7 @@ def _run_count(conn: psycopg.Connection, tid: int) -> tuple[int, int]:
     return int(row[0]), int(row[1])
 
 
+@pytest.mark.slow
 def test_calibration_fits_held_out_configurations_like_the_truth(
     terrain: int, database_url: str
 ) -> None:
@@ -99,6 +100,7 @@ def test_calibration_fits_held_out_configurations_like_the_truth(
         assert _run_count(conn, terrain) == before
 
 
+@pytest.mark.slow
 def test_same_seed_same_profile_over_the_cli(terrain: int, database_url: str) -> None:
     args = ["--terrain", TERRAIN, "--human-category", "H1", "--configs", "c1,c2,c3"]
     args += ["--budget", "5", "--runs-per-config", "3", "--seed", "4"]

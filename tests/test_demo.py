@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import psycopg
+import pytest
 
 from service.demo import DemoOptions, run_demo
 from service.planner.params import IIAParams
@@ -23,6 +24,7 @@ def _metrics(conn: psycopg.Connection, terrain: str) -> list[tuple[object, ...]]
     ).fetchall()
 
 
+@pytest.mark.slow
 def test_demo_runs_reports_and_is_deterministic(tmp_path: Path) -> None:
     with fresh_database("iia_demo") as url:
         settings = Settings(database_url=url)  # type: ignore[arg-type]

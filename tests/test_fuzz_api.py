@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 from fastapi.testclient import TestClient
 
 from bench.fuzz_api import check_response, fuzz, seed_database
@@ -11,6 +12,7 @@ from service.settings import Settings
 PER_OPERATION = 12  # × ~17 operations ≈ 200 requests
 
 
+@pytest.mark.slow
 def test_generated_requests_get_no_5xx_and_readable_4xx(
     settings: Settings, database_url: str
 ) -> None:

@@ -51,6 +51,7 @@ def test_guide_has_the_documented_examples() -> None:
     assert {"load", "build", "route", "follow", "metrics", "stats", "assess", "report"} <= tops
 
 
+@pytest.mark.slow
 def test_every_guide_example_runs(live: tuple[str, dict[str, str]]) -> None:
     base, env = live
     outputs: dict[str, str] = {}

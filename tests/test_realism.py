@@ -21,6 +21,7 @@ from service.routing import RouteRequest, plan_and_store
 from tests.calibration_support import FOLLOW, TRUE_PARAMS, calibration_grid
 
 TERRAIN = "calib-grid"
+pytestmark = pytest.mark.slow  # every test generates and follows routes on the grid
 
 
 @pytest.fixture(scope="module")

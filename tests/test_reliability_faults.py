@@ -30,6 +30,7 @@ from service.settings import Settings
 from tests.reliability_support import chunked_upload, new_run
 
 ROWS = 30_000
+pytestmark = pytest.mark.slow  # each test starts its own cluster and service
 
 
 @pytest.fixture(scope="module")

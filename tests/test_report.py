@@ -58,6 +58,7 @@ def _colour_fraction(path: Path) -> float:
     return float((chroma > 0.25).mean())
 
 
+@pytest.mark.slow
 def test_report_writes_every_promised_file(osm_terrain: World, report: Report) -> None:
     _, t = osm_terrain
     out, paths = report
@@ -82,6 +83,7 @@ def test_report_writes_every_promised_file(osm_terrain: World, report: Report) -
             assert _colour_fraction(p) > 0.001, p  # coloured data drawn, not only axes
 
 
+@pytest.mark.slow
 def test_report_tables_hold_the_stored_statistics(osm_terrain: World, report: Report) -> None:
     conn, t = osm_terrain
     tmp_path = report[0]
@@ -129,6 +131,7 @@ def test_report_of_a_terrain_without_runs(database_url: str, tmp_path: Path) -> 
             drop_terrain(conn, t)
 
 
+@pytest.mark.slow
 def test_cli_report_on_a_game_terrain(database_url: str, tmp_path: Path) -> None:
     with psycopg.connect(database_url) as conn:
         t = create_terrain(conn, srid=0, source="UT2004 navpoint dump")
