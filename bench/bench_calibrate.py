@@ -26,14 +26,14 @@ import psycopg
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.benchlib import ROOT, machine, throwaway_database, write_section  # noqa: E402
-from service.calibrate import (  # noqa: E402
+from bench.benchlib import ROOT, machine, throwaway_database, write_section
+from service.calibrate import (
     CalibrationOptions,
     Generator,
     calibrate,
     generate_population,
 )
-from service.planner.params import IIAParams  # noqa: E402
+from service.planner.params import IIAParams
 
 TERRAIN = "altona-bench"
 HUMANS = IIAParams(fov_deg=75.0, goal_weight=0.6)
@@ -94,7 +94,9 @@ def main(evaluations: int) -> None:
         # the metric share of "following": recompute the metrics of one evaluation's runs
         gen2 = Generator(conn, TERRAIN)
         train = gen2.configs(fit["configs_train"])
-        kept = gen2.generate(gen2.resolve(IIAParams(**result.params)), train, RUNS, 1, keep=True)
+        kept = gen2.generate(
+            gen2.resolve(IIAParams.model_validate(result.params)), train, RUNS, 1, keep=True
+        )
         ids = [int(r["run_id"]) for rows in kept.values() for r in rows]
         t0 = time.perf_counter()
         conn.execute("SELECT iia.refresh_run_metrics(%s)", (ids,))
