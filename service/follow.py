@@ -10,7 +10,6 @@ walker turns gradually. Re-following replaces the run's observations in one tran
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -20,9 +19,11 @@ from psycopg.types.json import Jsonb
 
 from loaders.observations import Row, RunWriter
 from service.errors import InvalidInput, NotFound
+from service.locomotion import MAX_SAMPLES, walk_constant
+from service.measure.trace import Trace
+from service.route_geometry import smooth_corners
 
-#: Arc pieces per radian of turn when smoothing corners.
-ARC_STEPS_PER_RAD = 12
+__all__ = ["MAX_SAMPLES", "FollowStats", "follow_run", "sample_route", "smooth_corners"]
 
 
 @dataclass
@@ -62,88 +63,31 @@ def _route_points(conn: psycopg.Connection, run_id: int) -> tuple[np.ndarray, fl
     return np.asarray(pts, dtype=float), float(row[1]), int(row[2]), int(row[0])
 
 
-def smooth_corners(p: np.ndarray, radius: float) -> np.ndarray:
-    """The polyline with each corner replaced by an arc of `radius` (x-y; z interpolated)."""
-    if radius <= 0 or len(p) < 3:
-        return p
-    out = [p[0]]
-    for i in range(1, len(p) - 1):
-        a, b, c = p[i - 1], p[i], p[i + 1]
-        u, w = b[:2] - a[:2], c[:2] - b[:2]
-        lu, lw = float(np.hypot(*u)), float(np.hypot(*w))
-        if lu == 0 or lw == 0:
-            continue
-        turn = math.atan2(abs(u[0] * w[1] - u[1] * w[0]), float(u @ w))
-        if turn < 1e-9:
-            out.append(b)
-            continue
-        # tangent length r·tan(θ/2), at most half of each leg so consecutive arcs never cross
-        d = min(radius * math.tan(turn / 2), lu / 2, lw / 2)
-        r = d / math.tan(turn / 2)
-        p0 = b - (b - a) * (d / lu)
-        p1 = b + (c - b) * (d / lw)
-        left = 1.0 if u[0] * w[1] - u[1] * w[0] > 0 else -1.0
-        nu = u / lu
-        centre = p0[:2] + r * left * np.array([-nu[1], nu[0]])
-        a0 = math.atan2(p0[1] - centre[1], p0[0] - centre[0])
-        steps = max(2, math.ceil(turn * ARC_STEPS_PER_RAD))
-        for k in range(steps + 1):
-            f = k / steps
-            ang = a0 + left * turn * f
-            z = p0[2] + (p1[2] - p0[2]) * f
-            out.append(np.array([centre[0] + r * math.cos(ang), centre[1] + r * math.sin(ang), z]))
-    out.append(p[-1])
-    q = np.asarray(out)
-    keep = np.ones(len(q), dtype=bool)
-    keep[1:] = np.any(np.diff(q, axis=0) != 0, axis=1)
-    return q[keep]
-
-
-#: The most observations one following may record (a 100 km walk at 1.4 m/s every 250 ms
-#: is about 286,000); a request beyond it is refused instead of tying up the service.
-MAX_SAMPLES = 5_000_000
+Sample = tuple[int, float, float, float, float, float, float, float | None]
 
 
 def sample_route(
     p: np.ndarray, speed: float, dt_ms: int, jitter_ms: float, seed: int
-) -> list[tuple[int, float, float, float, float, float, float, float]]:
-    """Samples (t_ms, x, y, z, vx, vy, vz, yaw) of a walk along polyline `p` at `speed`."""
-    seg = np.diff(p, axis=0)
-    seg_len = np.linalg.norm(seg, axis=1)
-    seg, seg_len = seg[seg_len > 0], seg_len[seg_len > 0]
-    if len(seg) == 0:
-        raise InvalidInput("the route has zero length")
-    starts = np.concatenate([[0.0], np.cumsum(seg_len)])
-    total = float(starts[-1])
-    duration = total / speed * 1000.0
-    if duration / max(dt_ms - 3 * jitter_ms, 1.0) > MAX_SAMPLES:
-        raise InvalidInput(
-            f"following this route ({total:.0f} units at {speed:g} units/s every {dt_ms} ms)"
-            f" would record more than {MAX_SAMPLES:,} observations; raise dt_ms or speed",
-            field="dt_ms",
-        )
-    rng = np.random.default_rng(seed)
-    times: list[int] = [0]
-    while True:
-        step = dt_ms + (rng.normal(0.0, jitter_ms) if jitter_ms > 0 else 0.0)
-        nxt = times[-1] + max(1, round(step))
-        if nxt >= duration:
-            break
-        times.append(nxt)
-    end = max(round(duration), times[-1] + 1)
-    t = np.asarray(times + [end], dtype=float)
-    s = np.minimum(t / 1000.0 * speed, total)
-    s[-1] = total
-    i = np.clip(np.searchsorted(starts, s, side="right") - 1, 0, len(seg) - 1)
-    frac = (s - starts[i]) / seg_len[i]
-    origin = np.vstack([p[0], p[0] + np.cumsum(seg, axis=0)])[:-1]
-    pos = origin[i] + seg[i] * frac[:, None]
-    unit = seg[i] / seg_len[i][:, None]
-    vel = unit * speed
-    yaw = np.mod(np.round(np.degrees(np.arctan2(unit[:, 1], unit[:, 0])) * 8192.0 / 45.0), 65536.0)
+) -> list[Sample]:
+    """Samples (t_ms, x, y, z, vx, vy, vz, yaw) of the bot's walk along `p` at `speed`."""
+    return trace_rows(walk_constant(p, speed, dt_ms, jitter_ms, seed))
+
+
+def trace_rows(tr: Trace) -> list[Sample]:
+    """A trace as observation rows (t_ms, x, y, z, vx, vy, vz, yaw; yaw None without one)."""
+    yaw = tr.yaw if tr.yaw is not None else [None] * len(tr)
     return [
-        (int(tt), float(a), float(b), float(c), float(d), float(e), float(f), float(g))
-        for tt, (a, b, c), (d, e, f), g in zip(t, pos, vel, yaw, strict=True)
+        (
+            int(t),
+            float(a),
+            float(b),
+            float(c),
+            float(d),
+            float(e),
+            float(f),
+            g if g is None else float(g),
+        )
+        for t, (a, b, c), (d, e, f), g in zip(tr.t_ms, tr.xyz, tr.v, yaw, strict=True)
     ]
 
 
