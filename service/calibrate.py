@@ -29,10 +29,12 @@ from scipy.optimize import differential_evolution
 from scipy.stats import qmc
 
 from service.errors import InvalidInput, NotConnected
+from service.locomotion import LocomotionParams
 from service.planner.iia import Plan, plan_astar, plan_iia
 from service.planner.params import IIAParams, ResolvedParams, resolve
 from service.planner.queries import XYZ, PlannerDb
 from service.runs import store_run
+from service.sensor import SensorParams
 from service.terrains import terrain_id
 
 #: The metrics the objective compares, each comparable across sampling rates and route lengths.
@@ -47,12 +49,25 @@ Progress = Callable[[int, int, float], None]
 
 @dataclass(frozen=True)
 class FollowOptions:
-    """How generated routes are followed into observations (SPEC §5)."""
+    """How generated routes are followed into observations (service.follow.follow_run;
+    locomotion None: the terrain's walker, sensor None: none)."""
 
     speed: float | None = None
     dt_ms: int = 250
     jitter_ms: float = 0.0
     smooth_radius: float = 0.0
+    locomotion: LocomotionParams | None = None
+    sensor: SensorParams | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        """As JSON-ready values (the walker and sensor as their fields)."""
+        out: dict[str, Any] = {
+            k: getattr(self, k) for k in ("speed", "dt_ms", "jitter_ms", "smooth_radius")
+        }
+        for k in ("locomotion", "sensor"):
+            model = getattr(self, k)
+            out[k] = model.model_dump() if model is not None else None
+        return out
 
 
 @dataclass(frozen=True)
@@ -259,6 +274,8 @@ class Generator:
             jitter_ms=f.jitter_ms,
             smooth_radius=f.smooth_radius,
             seed=seed,
+            locomotion=f.locomotion,
+            sensor=f.sensor,
         )
         t2 = time.perf_counter()
         self.seconds["planning"] += t1 - t0
@@ -443,7 +460,7 @@ def calibrate(
         "optimiser": "scipy.optimize.differential_evolution (best1bin, Latin hypercube init,"
         " x0 = defaults, polish off)",
         "bounds": dict(zip(SEARCHED, [list(b) for b in bounds], strict=True)),
-        "follow": opts.follow.__dict__,
+        "follow": opts.follow.as_dict(),
         "trace": trace,
     }
     seconds = {**gen.seconds, "total": time.perf_counter() - t0}

@@ -1,11 +1,15 @@
-"""Route following (SPEC §5): a planned route becomes the observations of its run.
+"""Route following: a planned route becomes the observations of its run (docs/locomotion.md).
 
-A walker moves along the run's polyline (`run.geom`, else the points of `run.navpoints`) at
-constant speed and records a sample every `dt_ms` (optionally with Gaussian jitter of the
-interval, seeded), with velocity along the current segment, yaw from its heading in UT2004
-units (65536 per 360°) and z interpolated. With `smooth_radius` > 0 every corner is
-replaced by a circular arc of that radius (shortened where the legs are too short), so the
-walker turns gradually. Re-following replaces the run's observations in one transaction.
+A walker (`service.locomotion.walk`) moves along the run's polyline (`run.geom`, else the
+points of `run.navpoints`) and records a sample every `dt_ms` (optionally with Gaussian
+jitter of the interval, seeded); an optional sensor model (`service.sensor.sense`) turns
+that into what a GPS receiver would record. The walker is, in order: the `locomotion` given,
+the locomotion of the profile named by `profile`, that of the profile the run was planned
+with, or the terrain's default (the human walker on real-world terrains, the dissertation's
+constant-speed bot elsewhere). The sensor is the one given, else that profile's, else none.
+`speed` (terrain units/s) overrides the walker's (mean) speed and `smooth_radius` (terrain
+units) gives the bot corner arcs, as before. Re-following replaces the run's observations in
+one transaction; the run records what it was followed with in `params->'follow'`.
 """
 
 from __future__ import annotations
@@ -16,14 +20,69 @@ from typing import Any
 import numpy as np
 import psycopg
 from psycopg.types.json import Jsonb
+from pydantic import BaseModel, ConfigDict, Field
 
 from loaders.observations import Row, RunWriter
 from service.errors import InvalidInput, NotFound
-from service.locomotion import MAX_SAMPLES, walk_constant
+from service.locomotion import (
+    MAX_SAMPLES,
+    LocomotionParams,
+    default_locomotion,
+    walk,
+    walk_constant,
+)
 from service.measure.trace import Trace
+from service.profiles import get_profile, profile_walk, usable_profile
 from service.route_geometry import smooth_corners
+from service.sensor import SensorParams, sense
+from service.terrains import real_world
 
-__all__ = ["MAX_SAMPLES", "FollowStats", "follow_run", "sample_route", "smooth_corners"]
+__all__ = [
+    "MAX_SAMPLES",
+    "FollowRequest",
+    "FollowStats",
+    "follow_request",
+    "follow_run",
+    "sample_route",
+    "smooth_corners",
+    "trace_rows",
+]
+
+
+class FollowRequest(BaseModel):
+    """How to walk a planned route (the body of POST /runs/{id}/follow)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    speed: float | None = Field(
+        default=None,
+        gt=0,
+        le=1e9,
+        allow_inf_nan=False,
+        description="Units/s: the walker's (mean) speed; default the walker's or the terrain's.",
+    )
+    dt_ms: int = Field(default=250, ge=1, le=60_000)
+    jitter_ms: float = Field(default=0, ge=0, le=60_000, allow_inf_nan=False)
+    smooth_radius: float = Field(
+        default=0,
+        ge=0,
+        le=1e9,
+        allow_inf_nan=False,
+        description="Units: corner arc radius of the constant-speed bot.",
+    )
+    seed: int = Field(default=0, ge=0, le=2**63 - 1)
+    locomotion: LocomotionParams | None = Field(
+        default=None, description="The walker; default the profile's or the terrain's."
+    )
+    sensor: SensorParams | None = Field(
+        default=None, description="A sensor model; default the profile's, else none."
+    )
+    profile: str | None = Field(
+        default=None,
+        min_length=1,
+        max_length=200,
+        description="Walk with this parameter profile's locomotion and sensor.",
+    )
 
 
 @dataclass
@@ -37,14 +96,27 @@ class FollowStats:
     jitter_ms: float
     smooth_radius: float
     seed: int
+    model: str
+    sensor: bool
+    profile: str | None
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
 
 
-def _route_points(conn: psycopg.Connection, run_id: int) -> tuple[np.ndarray, float, int, int]:
+@dataclass(frozen=True)
+class _Run:
+    terrain_id: int
+    srid: int
+    unit_m: float
+    walk_speed: float
+    profile: str | None
+    points: np.ndarray
+
+
+def _run(conn: psycopg.Connection, run_id: int) -> _Run:
     row = conn.execute(
-        "SELECT r.terrain_id, t.walk_speed, t.srid,"
+        "SELECT r.terrain_id, t.walk_speed, t.srid, t.unit_m, r.params->>'profile',"
         " CASE WHEN r.geom IS NOT NULL THEN"
         "   (SELECT array_agg(ARRAY[ST_X(d.geom), ST_Y(d.geom), coalesce(ST_Z(d.geom), 0)]"
         "                     ORDER BY d.path) FROM ST_DumpPoints(r.geom) d) END,"
@@ -55,12 +127,14 @@ def _route_points(conn: psycopg.Connection, run_id: int) -> tuple[np.ndarray, fl
     ).fetchone()
     if row is None:
         raise NotFound(f"no run with id {run_id}", field="run_id")
-    pts = row[3] or row[4]
+    pts = row[5] or row[6]
     if not pts or len(pts) < 2:
         raise InvalidInput(
             f"run {run_id} has no planned route (geom or navpoints) to follow", field="run_id"
         )
-    return np.asarray(pts, dtype=float), float(row[1]), int(row[2]), int(row[0])
+    return _Run(
+        int(row[0]), int(row[2]), float(row[3]), float(row[1]), row[4], np.asarray(pts, float)
+    )
 
 
 Sample = tuple[int, float, float, float, float, float, float, float | None]
@@ -91,6 +165,71 @@ def trace_rows(tr: Trace) -> list[Sample]:
     ]
 
 
+def resolve_walk(
+    conn: psycopg.Connection,
+    terrain_id: int,
+    srid: int,
+    req: FollowRequest,
+    run_profile: str | None = None,
+) -> tuple[LocomotionParams, SensorParams | None, str | None]:
+    """The walker, the sensor, and the profile they came from (None: inline or default)."""
+    profile: dict[str, Any] | None = None
+    if req.profile is not None:
+        profile = usable_profile(conn, req.profile, terrain_id)
+    elif req.locomotion is None and run_profile is not None:
+        try:
+            profile = get_profile(conn, run_profile)
+        except NotFound:  # deleted since the run was planned: the terrain's walker
+            profile = None
+    p_loco, p_sensor = profile_walk(profile) if profile is not None else (None, None)
+    loco = req.locomotion or p_loco or default_locomotion(real_world(srid))
+    sensor = req.sensor or p_sensor
+    used = None
+    if profile is not None and (req.profile is not None or p_loco or p_sensor):
+        used = str(profile["name"])
+    if req.smooth_radius > 0 and loco.model != "constant":
+        raise InvalidInput(
+            "smooth_radius applies to the constant-speed bot; the human walker takes corners"
+            " at its turn rate (locomotion.turn_rate_deg_s)",
+            field="smooth_radius",
+        )
+    return loco, sensor, used
+
+
+def walk_route(
+    pts: np.ndarray,
+    loco: LocomotionParams,
+    sensor: SensorParams | None,
+    req: FollowRequest,
+    unit_m: float,
+    walk_speed: float,
+) -> tuple[Trace, float, float]:
+    """The followed (and sensed) trace, the length walked and the (mean) speed (units/s):
+    `req.speed`, else the walker's, else the terrain's `walk_speed`."""
+    if req.speed is not None:
+        speed, loco = float(req.speed), loco.model_copy(update={"speed_m_s": None})
+    else:
+        speed = loco.speed_m_s / unit_m if loco.speed_m_s is not None else walk_speed
+    if loco.model == "constant":
+        path = smooth_corners(pts, req.smooth_radius or loco.smooth_radius_m / unit_m)
+        tr = walk_constant(path, speed, req.dt_ms, req.jitter_ms, req.seed, loco.yaw_rate_deg_s)
+    else:
+        tr = walk(
+            pts,
+            loco,
+            unit_m=unit_m,
+            dt_ms=req.dt_ms,
+            jitter_ms=req.jitter_ms,
+            seed=req.seed,
+            walk_speed=speed,
+        )
+        path = tr.xyz
+    length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+    if sensor is not None:
+        tr = sense(tr, sensor, unit_m=unit_m, seed=req.seed)
+    return tr, length, speed
+
+
 def follow_run(
     conn: psycopg.Connection,
     run_id: int,
@@ -100,46 +239,69 @@ def follow_run(
     jitter_ms: float = 0,
     smooth_radius: float = 0,
     seed: int = 0,
+    locomotion: LocomotionParams | None = None,
+    sensor: SensorParams | None = None,
+    profile: str | None = None,
 ) -> FollowStats:
     """Follow run `run_id`'s planned route and store the samples as its observations."""
     if dt_ms < 1 or jitter_ms < 0 or smooth_radius < 0 or (speed is not None and speed <= 0):
         raise InvalidInput("dt_ms >= 1, jitter_ms >= 0, smooth_radius >= 0 and speed > 0")
+    req = FollowRequest.model_construct(
+        speed=speed,
+        dt_ms=dt_ms,
+        jitter_ms=jitter_ms,
+        smooth_radius=smooth_radius,
+        seed=seed,
+        locomotion=locomotion,
+        sensor=sensor,
+        profile=profile,
+    )
+    return follow_request(conn, run_id, req)
+
+
+def follow_request(conn: psycopg.Connection, run_id: int, req: FollowRequest) -> FollowStats:
+    """`follow_run` with its options as a (validated) FollowRequest."""
+    dt_ms, jitter_ms, smooth_radius, seed = req.dt_ms, req.jitter_ms, req.smooth_radius, req.seed
     try:
-        pts, walk_speed, srid, terrain_id = _route_points(conn, run_id)
-        v = float(speed) if speed is not None else walk_speed
-        path = smooth_corners(pts, smooth_radius)
-        samples = sample_route(path, v, dt_ms, jitter_ms, seed)
+        run = _run(conn, run_id)
+        loco, sense_with, used = resolve_walk(conn, run.terrain_id, run.srid, req, run.profile)
+        tr, length, v = walk_route(run.points, loco, sense_with, req, run.unit_m, run.walk_speed)
+        samples = trace_rows(tr)
         conn.execute("SELECT 1 FROM iia.run WHERE id = %s FOR UPDATE", (run_id,))
         conn.execute("DELETE FROM iia.observation WHERE run_id = %s", (run_id,))
         rows = (Row(k + 1, None, None, rec) for k, rec in enumerate(samples))
         first = next(rows)
-        n, _ = RunWriter(conn, terrain_id, srid, f"run {run_id}").write(
+        n, _ = RunWriter(conn, run.terrain_id, run.srid, f"run {run_id}").write(
             rows, first, run_id, lambda n: None
         )
         stats = FollowStats(
             run_id,
             n,
-            float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()),
+            length,
             samples[-1][0] - samples[0][0],
             v,
             dt_ms,
             jitter_ms,
             smooth_radius,
             seed,
+            loco.model,
+            sense_with is not None,
+            used,
         )
+        record = {
+            "speed": v,
+            "dt_ms": dt_ms,
+            "jitter_ms": jitter_ms,
+            "smooth_radius": smooth_radius,
+            "seed": seed,
+            "locomotion": loco.model_dump(),
+            "sensor": sense_with.model_dump() if sense_with is not None else None,
+            "profile": used,
+        }
         conn.execute(
             "UPDATE iia.run SET params = params || jsonb_build_object('follow', %s::jsonb)"
             " WHERE id = %s",
-            (
-                Jsonb(
-                    {
-                        k: v
-                        for k, v in stats.as_dict().items()
-                        if k in ("speed", "dt_ms", "jitter_ms", "smooth_radius", "seed")
-                    }
-                ),
-                run_id,
-            ),
+            (Jsonb(record), run_id),
         )
         conn.commit()
     except BaseException:

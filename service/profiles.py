@@ -1,9 +1,12 @@
-"""Parameter profiles: named, stored sets of IIA* parameters (table `iia.param_profile`).
+"""Parameter profiles: named, stored sets of IIA* parameters (table `iia.param_profile`),
+with how their routes are walked (locomotion) and recorded (sensor).
 
 A profile is global or belongs to one terrain. A route request names one (`"profile":
 "altona-h1"`) instead of listing parameters; parameters listed alongside override the
-profile's, field by field (`merge_params`). The stored parameters are validated when a
-profile is used, so a profile edited by hand into nonsense answers 422, never a plan.
+profile's, field by field (`merge_params`). Following a run planned with a profile (or a
+follow naming one) walks with the profile's locomotion and sensor (`profile_walk`). The
+stored values are validated when a profile is used, so a profile edited by hand into
+nonsense answers 422, never a plan.
 """
 
 from __future__ import annotations
@@ -16,7 +19,9 @@ from psycopg.types.json import Jsonb
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from service.errors import InvalidInput, NotFound
+from service.locomotion import LocomotionParams
 from service.planner.params import IIAParams
+from service.sensor import SensorParams
 from service.terrains import terrain_id
 
 NAME_PATTERN = r"^[^/]{1,200}$"
@@ -36,12 +41,21 @@ class ProfileBody(BaseModel):
     )
     description: str | None = Field(default=None, max_length=2000)
     fit: dict[str, Any] | None = Field(
-        default=None, description="Fit statistics (written by `iia calibrate`)."
+        default=None,
+        description="Fit statistics (written by `iia calibrate` and `iia fit locomotion`).",
+    )
+    locomotion: LocomotionParams | None = Field(
+        default=None,
+        description="How its routes are walked (physical units); none: the terrain's walker.",
+    )
+    sensor: SensorParams | None = Field(
+        default=None, description="How its walks are recorded; none: no sensor model."
     )
 
 
 _SELECT = """
-SELECT p.name, t.name AS terrain, p.params, p.description, p.fit, p.created_at, p.updated_at
+SELECT p.name, t.name AS terrain, p.params, p.description, p.fit, p.locomotion, p.sensor,
+       p.created_at, p.updated_at
 FROM iia.param_profile p LEFT JOIN iia.terrain t ON t.id = p.terrain_id
 """
 
@@ -64,24 +78,62 @@ def save_profile(conn: psycopg.Connection, name: str, body: ProfileBody) -> dict
     check_name(name)
     tid = terrain_id(conn, body.terrain) if body.terrain is not None else None
     conn.execute(
-        "INSERT INTO iia.param_profile (name, terrain_id, params, description, fit)"
-        " VALUES (%(name)s, %(tid)s, %(params)s, %(desc)s, %(fit)s)"
+        "INSERT INTO iia.param_profile (name, terrain_id, params, description, fit, locomotion,"
+        " sensor) VALUES (%(name)s, %(tid)s, %(params)s, %(desc)s, %(fit)s, %(loco)s, %(sensor)s)"
         " ON CONFLICT (name) DO UPDATE SET terrain_id = EXCLUDED.terrain_id,"
         " params = EXCLUDED.params, description = EXCLUDED.description, fit = EXCLUDED.fit,"
-        " updated_at = now()",
+        " locomotion = EXCLUDED.locomotion, sensor = EXCLUDED.sensor, updated_at = now()",
         {
             "name": name,
             "tid": tid,
             "params": Jsonb(body.params.model_dump(exclude_unset=True)),
             "desc": body.description,
             "fit": Jsonb(body.fit) if body.fit is not None else None,
+            "loco": _jsonb(body.locomotion),
+            "sensor": _jsonb(body.sensor),
+        },
+    )
+    return get_profile(conn, name)
+
+
+def _jsonb(model: BaseModel | None) -> Jsonb | None:
+    return Jsonb(model.model_dump(exclude_unset=True)) if model is not None else None
+
+
+def save_walk(
+    conn: psycopg.Connection,
+    name: str,
+    terrain: str | None,
+    locomotion: LocomotionParams,
+    sensor: SensorParams | None,
+    fit: dict[str, Any],
+) -> dict[str, Any]:
+    """Store a walk (locomotion, sensor, fit statistics under fit->'locomotion') in profile
+    `name`, creating it (default IIA* parameters) if missing and keeping its IIA* parameters,
+    description and other fit statistics otherwise (the caller commits)."""
+    check_name(name)
+    tid = terrain_id(conn, terrain) if terrain is not None else None
+    conn.execute(
+        "INSERT INTO iia.param_profile (name, terrain_id, params, fit, locomotion, sensor)"
+        " VALUES (%(name)s, %(tid)s, '{}', jsonb_build_object('locomotion', %(fit)s::jsonb),"
+        " %(loco)s, %(sensor)s)"
+        " ON CONFLICT (name) DO UPDATE SET locomotion = EXCLUDED.locomotion,"
+        " sensor = EXCLUDED.sensor, updated_at = now(),"
+        " fit = coalesce(iia.param_profile.fit, '{}') || EXCLUDED.fit",
+        {
+            "name": name,
+            "tid": tid,
+            "fit": Jsonb(fit),
+            "loco": Jsonb(locomotion.model_dump()),  # every field: immune to new defaults
+            "sensor": None if sensor is None else Jsonb(sensor.model_dump()),
         },
     )
     return get_profile(conn, name)
 
 
 def get_profile(conn: psycopg.Connection, name: str) -> dict[str, Any]:
-    """One stored profile: name, terrain (None: global), params, description, fit, times."""
+    """One stored profile: name, terrain (None: global), params, description, fit,
+    locomotion, sensor, times."""
     with conn.cursor(row_factory=dict_row) as cur:
         row = cur.execute(_SELECT + " WHERE p.name = %s", (name,)).fetchone()
     if row is None:
@@ -140,13 +192,34 @@ def merge_params(profile: dict[str, Any], explicit: IIAParams) -> IIAParams:
         ) from exc
 
 
-def profile_params(conn: psycopg.Connection, name: str, tid: int, explicit: IIAParams) -> IIAParams:
-    """The parameters of a request naming profile `name` on terrain `tid` (404 unknown,
-    422 invalid or of another terrain)."""
+def usable_profile(conn: psycopg.Connection, name: str, tid: int) -> dict[str, Any]:
+    """Profile `name` if terrain `tid` may use it (404 unknown, 422 of another terrain)."""
     profile = get_profile(conn, name)
     if profile["terrain"] is not None and terrain_id(conn, profile["terrain"]) != tid:
         raise InvalidInput(
             f"parameter profile {name!r} belongs to terrain {profile['terrain']!r}",
             field="profile",
         )
-    return merge_params(profile, explicit)
+    return profile
+
+
+def profile_params(conn: psycopg.Connection, name: str, tid: int, explicit: IIAParams) -> IIAParams:
+    """The parameters of a request naming profile `name` on terrain `tid` (404 unknown,
+    422 invalid or of another terrain)."""
+    return merge_params(usable_profile(conn, name, tid), explicit)
+
+
+def profile_walk(profile: dict[str, Any]) -> tuple[LocomotionParams | None, SensorParams | None]:
+    """A profile's stored locomotion and sensor, validated (422 when edited into nonsense)."""
+    out: list[Any] = []
+    for key, model in (("locomotion", LocomotionParams), ("sensor", SensorParams)):
+        stored = profile.get(key)
+        try:
+            out.append(None if stored is None else model.model_validate(stored))
+        except ValidationError as exc:
+            raise InvalidInput(
+                f"parameter profile {profile['name']!r} holds an invalid {key}:"
+                f" {_validation_message(exc)}",
+                field="profile",
+            ) from exc
+    return out[0], out[1]

@@ -99,8 +99,9 @@ def sense(trace: Trace, params: SensorParams, *, unit_m: float, seed: int) -> Tr
     """The trace as the sensor records it (terrain units in and out); same seed, same fixes."""
     if len(trace) == 0:
         return trace
+    # children 5-8 of the seed: the walker's streams are children 0-4 (service.walker)
     g_time, g_noise, g_drop, g_vel = (
-        np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4)
+        np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(9)[5:]
     )
     t0, t1 = int(trace.t_ms[0]), int(trace.t_ms[-1])
     n = (t1 - t0) // params.interval_ms + 1

@@ -12,6 +12,13 @@ from service.errors import NotFound
 UT2004_UNIT_M = 0.01905
 
 
+def real_world(srid: int) -> bool:
+    """Whether a terrain is a piece of the real world: georeferenced (srid ≠ 0). Real-world
+    terrains walk with the human walker and plan with patience by default; a game's own
+    frame (srid 0, e.g. UT2004 maps) keeps the dissertation's bot and IIA* (docs/locomotion.md)."""
+    return srid != 0
+
+
 def terrain_id(conn: psycopg.Connection, name: str) -> int:
     """The id of the terrain called `name`, or NotFound."""
     row = conn.execute("SELECT id FROM iia.terrain WHERE name = %s", (name,)).fetchone()
@@ -57,7 +64,7 @@ def terrain_info(conn: psycopg.Connection, name: str, *, components: bool = True
         )
     }
     info["created_at"] = row["created_at"].isoformat()
-    info["georeferenced"] = row["srid"] != 0
+    info["georeferenced"] = real_world(row["srid"])
     info["extent"] = (
         None if row["xmin"] is None else [row["xmin"], row["ymin"], row["xmax"], row["ymax"]]
     )

@@ -18,7 +18,7 @@ from service.api.deps import Conn, WriteAccess
 from service.db import translate_errors
 from service.errors import InvalidInput, NotFound, PayloadTooLarge
 from service.export import MEDIA_TYPES, Format, check_run, observation_chunks
-from service.follow import follow_run
+from service.follow import FollowRequest, follow_request
 
 router = APIRouter(tags=["observations"])
 RunId = Path(ge=1, le=2**63 - 1, description="The run's id.")
@@ -41,20 +41,7 @@ class NewRun(BaseModel):
     notes: str | None = Field(default=None, max_length=10_000)
 
 
-class FollowParams(BaseModel):
-    """How to walk a planned route (SPEC §5)."""
-
-    speed: float | None = Field(
-        default=None,
-        gt=0,
-        le=1e9,
-        allow_inf_nan=False,
-        description="Units/s; default the terrain's.",
-    )
-    dt_ms: int = Field(default=250, ge=1, le=60_000)
-    jitter_ms: float = Field(default=0, ge=0, le=60_000, allow_inf_nan=False)
-    smooth_radius: float = Field(default=0, ge=0, le=1e9, allow_inf_nan=False)
-    seed: int = Field(default=0, ge=0, le=2**63 - 1)
+FollowParams = FollowRequest
 
 
 @router.post(
@@ -200,14 +187,7 @@ def get_observations(
 def post_follow(
     conn: Conn, params: FollowParams | None = None, run_id: int = RunId
 ) -> dict[str, Any]:
-    """Walk the run's planned route and store the samples as its observations (replacing)."""
-    p = params or FollowParams()
-    return follow_run(
-        conn,
-        run_id,
-        speed=p.speed,
-        dt_ms=p.dt_ms,
-        jitter_ms=p.jitter_ms,
-        smooth_radius=p.smooth_radius,
-        seed=p.seed,
-    ).as_dict()
+    """Walk the run's planned route and store the samples as its observations (replacing):
+    with `locomotion` and `sensor` given, else those of `profile` or of the profile the run
+    was planned with, else the terrain's walker (docs/locomotion.md)."""
+    return follow_request(conn, run_id, params or FollowParams()).as_dict()

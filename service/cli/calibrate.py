@@ -60,16 +60,28 @@ def profile_save(
     ),
     terrain: str | None = typer.Option(None, "--terrain", help="Belongs to this terrain only."),
     description: str | None = typer.Option(None, "--description"),
+    locomotion: str | None = typer.Option(
+        None, "--locomotion", help="How its routes are walked, as JSON (docs/locomotion.md)."
+    ),
+    sensor: str | None = typer.Option(
+        None, "--sensor", help="How its walks are recorded, as JSON (docs/locomotion.md)."
+    ),
 ) -> None:
     """Create or replace a parameter profile."""
     from service.profiles import ProfileBody, save_profile
 
     try:
         body = ProfileBody.model_validate(
-            {"params": json.loads(params), "terrain": terrain, "description": description}
+            {
+                "params": json.loads(params),
+                "terrain": terrain,
+                "description": description,
+                "locomotion": json.loads(locomotion) if locomotion else None,
+                "sensor": json.loads(sensor) if sensor else None,
+            }
         )
     except json.JSONDecodeError as exc:
-        fail(f"--params is not JSON: {exc.msg}", 2)
+        fail(f"--params, --locomotion or --sensor is not JSON: {exc.msg}", 2)
     except ValidationError as exc:
         e = exc.errors()[0]
         fail(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}", 2)

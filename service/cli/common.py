@@ -6,10 +6,11 @@ import json
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any, NoReturn
+from typing import Any, NoReturn, TypeVar
 
 import psycopg
 import typer
+from pydantic import BaseModel, ValidationError
 from rich.console import Console
 
 from service.db import connect
@@ -57,6 +58,22 @@ def batch_connection() -> Iterator[psycopg.Connection]:
         )
         conn.commit()
         yield conn
+
+
+M = TypeVar("M", bound=BaseModel)
+
+
+def json_model(model: type[M], text: str | None, option: str) -> M | None:
+    """An option's JSON text as `model` (None when not given); a clear error and exit 2."""
+    if text is None:
+        return None
+    try:
+        return model.model_validate(json.loads(text))
+    except json.JSONDecodeError as exc:
+        fail(f"{option} is not JSON: {exc.msg}", 2)
+    except ValidationError as exc:
+        e = exc.errors()[0]
+        fail(f"{option}: {'.'.join(str(p) for p in e['loc']) or 'value'}: {e['msg']}", 2)
 
 
 def print_json(data: Any) -> None:

@@ -8,11 +8,19 @@ import sys
 from pathlib import Path
 
 import typer
+from pydantic import ValidationError
 from rich.progress import BarColumn, DownloadColumn, Progress, TimeRemainingColumn
 
 from loaders.observation_files import Job, load_jobs, read_manifest, terrain
 from loaders.observations import LoadResult, RunMeta
-from service.cli.common import cli_connection, cli_errors, err_console, fail, print_json
+from service.cli.common import (
+    cli_connection,
+    cli_errors,
+    err_console,
+    fail,
+    json_model,
+    print_json,
+)
 from service.db import translate_errors
 from service.metrics import (
     MetricParams,
@@ -126,22 +134,39 @@ def follow_cmd(
     speed: float = typer.Option(None, "--speed", help="Units/s; default the terrain's."),
     dt_ms: int = typer.Option(250, "--dt-ms", help="Sampling interval in ms."),
     jitter_ms: float = typer.Option(0.0, "--jitter-ms", help="SD of the interval in ms."),
-    smooth_radius: float = typer.Option(0.0, "--smooth-radius", help="Corner arc radius."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the interval jitter."),
+    smooth_radius: float = typer.Option(
+        0.0, "--smooth-radius", help="Corner arc radius of the constant-speed bot (units)."
+    ),
+    seed: int = typer.Option(0, "--seed", help="Seed of the walk (speed, pauses, jitter, …)."),
+    locomotion: str = typer.Option(
+        None,
+        "--locomotion",
+        help='The walker as JSON, e.g. \'{"model": "human", "pause_per_km": 2}\'.',
+    ),
+    sensor: str = typer.Option(
+        None, "--sensor", help="A sensor model as JSON, e.g. '{\"noise_sd_m\": 3}'."
+    ),
+    profile: str = typer.Option(
+        None, "--profile", help="Walk with this parameter profile's locomotion and sensor."
+    ),
 ) -> None:
     """Turn a planned route into observations of its run (replacing earlier ones)."""
-    from service.follow import follow_run
+    from service.follow import FollowRequest, follow_request
+    from service.locomotion import LocomotionParams
+    from service.sensor import SensorParams
 
-    with cli_connection() as conn:
-        stats = follow_run(
-            conn,
-            run,
-            speed=speed,
-            dt_ms=dt_ms,
-            jitter_ms=jitter_ms,
-            smooth_radius=smooth_radius,
-            seed=seed,
+    opts = {"speed": speed, "dt_ms": dt_ms, "jitter_ms": jitter_ms, "seed": seed}
+    try:
+        req = FollowRequest.model_validate(
+            {**opts, "smooth_radius": smooth_radius, "profile": profile}
         )
+    except ValidationError as exc:
+        e = exc.errors()[0]
+        fail(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}", 2)
+    req.locomotion = json_model(LocomotionParams, locomotion, "--locomotion")
+    req.sensor = json_model(SensorParams, sensor, "--sensor")
+    with cli_connection() as conn:
+        stats = follow_request(conn, run, req)
     print_json(stats.as_dict())
 
 
