@@ -22,7 +22,7 @@ from loaders.hexgrid import build_hexgrid  # noqa: E402
 from loaders.osm import load_osm  # noqa: E402
 
 MARK = "hexgrid"
-HELSINKI = ROOT.parent / "shared" / "data" / "osm" / "helsinki-centre.osm.pbf"
+HELSINKI = ROOT / "data" / "osm" / "helsinki-centre.osm.pbf"
 SPACING = 5.0
 
 _AREA = (

@@ -43,7 +43,7 @@ from service.planner.queries import PlannerDb  # noqa: E402
 from service.settings import Settings  # noqa: E402
 from tests.graphs import graph, insert_grid  # noqa: E402
 
-ALTONA = ROOT.parent / "shared" / "data" / "osm" / "altona-walkable.overpass.json"
+ALTONA = ROOT / "data" / "osm" / "altona-walkable.overpass.json"
 MARK = "planner"
 CLIENTS = (1, 4, 16)
 

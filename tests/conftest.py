@@ -19,11 +19,11 @@ import pytest
 from service.migrate import migrate
 from service.settings import Settings
 
-SHARED = Path(__file__).resolve().parent.parent.parent / "shared"
-if not SHARED.exists():  # CI lays shared/ beside the clone
-    SHARED = Path(os.environ.get("IIA_SHARED_DIR", SHARED))
-REFERENCE = SHARED / "reference"
-DATA = SHARED / "data"
+# Tests read only the repository: the demo data in data/, the dissertation's tables in
+# tests/fixtures/dissertation/ (tests/fixtures/README.md).
+ROOT = Path(__file__).resolve().parent.parent
+DATA = ROOT / "data"
+DISSERTATION = ROOT / "tests" / "fixtures" / "dissertation"
 
 
 def _admin_url() -> str:

@@ -21,7 +21,7 @@ from service.settings import Settings
 from service.stats import intervals as iv
 from service.stats.assess import assess_run, assess_values, classification_table
 from service.stats.bands import bands_from_values, published_profile, reference_profile
-from tests.conftest import REFERENCE
+from tests.conftest import DISSERTATION
 from tests.stats_support import Terrain, add_run, create_terrain, drop_terrain, populate
 
 VALIDATED = ("cd", "ccd", "nrd_r", "hrl")
@@ -32,7 +32,7 @@ VALIDATED = ("cd", "ccd", "nrd_r", "hrl")
 
 def test_published_profile_matches_the_reference_thresholds() -> None:
     prof = published_profile()
-    with open(REFERENCE / "thresholds.csv", newline="") as f:
+    with open(DISSERTATION / "thresholds.csv", newline="") as f:
         ref = {r["metric"].lower(): r for r in csv.DictReader(f)}
     assert set(prof.bands) == {"cd", "ccd", "mcdd", "nrd_r", "hrl"}
     for metric, band in prof.bands.items():
@@ -41,7 +41,7 @@ def test_published_profile_matches_the_reference_thresholds() -> None:
             float(ref[metric]["upper"]),
         )
     # HRL: SPEC §8 and Table 5.21 (lowest H1 lower bound, highest H4 upper bound).
-    with open(REFERENCE / "hrl_ci.csv", newline="") as f:
+    with open(DISSERTATION / "hrl_ci.csv", newline="") as f:
         hrl = {r["category"]: r for r in csv.DictReader(f)}
     assert prof.bands["hrl"].lower == float(hrl["H1"]["ci_lower"]) == 0.271
     assert prof.bands["hrl"].upper == float(hrl["H4"]["ci_upper"]) == 0.884

@@ -20,10 +20,10 @@ from service.app import create_app
 from service.cli.main import app as cli
 from service.export import BATCH
 from service.settings import Settings
-from tests.conftest import REFERENCE
+from tests.conftest import DISSERTATION
 from tests.test_metric_table import new_terrain
 
-SAMPLE = REFERENCE / "sample_trace.csv"
+SAMPLE = DISSERTATION / "sample_trace.csv"
 METRICS = ("n_observations", "path_length", "cd", "ccd", "mcdd", "nrd_r", "hrl", "fcd")
 STORED = """SELECT t_ms, ST_X(geom), ST_Y(geom), ST_Z(geom), vx, vy, vz, yaw
 FROM iia.observation WHERE run_id = %s ORDER BY seq"""

@@ -16,9 +16,9 @@ from typer.testing import CliRunner
 from loaders.observation_files import Job, load_jobs, terrain
 from loaders.observations import LoadResult, RunMeta
 from service.cli.main import app as cli
-from tests.conftest import DATA, REFERENCE
+from tests.conftest import DATA, DISSERTATION
 
-SAMPLE = REFERENCE / "sample_trace.csv"
+SAMPLE = DISSERTATION / "sample_trace.csv"
 HEADER = "timestamp_ms,x,y,z,vx,vy\n"
 
 

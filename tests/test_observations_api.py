@@ -12,9 +12,9 @@ from fastapi.testclient import TestClient
 
 from service.app import create_app
 from service.settings import Settings
-from tests.conftest import REFERENCE
+from tests.conftest import DISSERTATION
 
-SAMPLE = (REFERENCE / "sample_trace.csv").read_bytes()
+SAMPLE = (DISSERTATION / "sample_trace.csv").read_bytes()
 
 
 @pytest.fixture

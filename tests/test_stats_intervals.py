@@ -1,4 +1,4 @@
-"""Intervals against the dissertation's tables (reference/*.csv) and independent computations."""
+"""Intervals against the dissertation's tables (tests/fixtures/) and independent computations."""
 
 from __future__ import annotations
 
@@ -13,11 +13,11 @@ from typer.testing import CliRunner
 
 from service.cli.main import app
 from service.stats import intervals as iv
-from tests.conftest import REFERENCE
+from tests.conftest import DISSERTATION
 
 
 def _rows(name: str) -> list[dict[str, str]]:
-    with open(REFERENCE / name, newline="") as f:
+    with open(DISSERTATION / name, newline="") as f:
         return list(csv.DictReader(f))
 
 
