@@ -20,7 +20,9 @@ from service.migrate import migrate
 from service.settings import Settings
 
 # Tests read only the repository: the demo data in data/, the dissertation's tables in
-# tests/fixtures/dissertation/ (tests/fixtures/README.md).
+# tests/fixtures/dissertation/ (tests/fixtures/README.md). tests/open_guard.py fails the
+# session when a test opens anything beside the repository.
+pytest_plugins = ["tests.open_guard"]
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT / "data"
 DISSERTATION = ROOT / "tests" / "fixtures" / "dissertation"
