@@ -259,7 +259,7 @@ def write(results: dict[str, Any]) -> None:
         f"{platform.platform()}; PostgreSQL 15, pgRouting 3.4; throwaway database; "
         "a real `iia serve` (uvicorn) on 127.0.0.1, httpx clients. Terrains: Altona OSM "
         "(1,719 navpoints, metres), grids of 100 × 100 and 317 × 316 navpoints "
-        "(4-neighbour, 200 uu apart). IIA* with the SPEC defaults on Altona (routes ~250 m "
+        "(4-neighbour, 200 uu apart). IIA* with the default parameters on Altona (routes ~250 m "
         "straight); on the grids 30 × 30 cells diagonally with fov 60°, goal_weight 0.5, "
         "max_segments 60 (the same routes on both grids: see the mean lengths). Other "
         "engineers' tests and benchmarks may have shared the 2 cores during the run.",

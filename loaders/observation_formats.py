@@ -1,6 +1,6 @@
 """CSV and NDJSON observation logs → `Row`s, line by line (constant memory).
 
-Layout (SPEC §6, dissertation Table 5.1): `timestamp_ms, x, y, z, vx, vy`, optional `vz, yaw`,
+Layout (dissertation Table 5.1): `timestamp_ms, x, y, z, vx, vy`, optional `vz, yaw`,
 an optional run key column (many runs per file) and optional run metadata columns
 `category, subject, config`. NDJSON objects use the same names. Other columns are ignored.
 A bad line becomes a `Row` holding a `LoadError` (file:line, field, reason).

@@ -1,4 +1,4 @@
-"""Observation logs (SPEC §6) → `iia.observation`: rows, run outcomes, and the run writer.
+"""Observation logs (Table 5.1) → `iia.observation`: rows, run outcomes, and the run writer.
 
 Sources are iterators of `Row`s (`loaders.observation_formats` parses CSV and NDJSON,
 `loaders.gpx` GPX). `RunWriter` validates one run's rows (time order), hashes its

@@ -12,7 +12,7 @@ from psycopg import sql
 from service.errors import Conflict, InvalidInput
 from service.terrains import UT2004_UNIT_M
 
-#: UT2004 players' walking speed in unreal units per second (SPEC §5).
+#: UT2004 players' walking speed in unreal units per second (Table 5.1; docs/algorithm.md §6).
 UT2004_WALK_SPEED = 440.0
 #: Walking speed on real-world (metric) terrains, m/s.
 HUMAN_WALK_SPEED_M_S = 1.4

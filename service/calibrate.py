@@ -47,7 +47,7 @@ Progress = Callable[[int, int, float], None]
 
 @dataclass(frozen=True)
 class FollowOptions:
-    """How generated routes are followed into observations (SPEC §5)."""
+    """How generated routes are followed into observations (docs/algorithm.md §6)."""
 
     speed: float | None = None
     dt_ms: int = 250

@@ -2,7 +2,7 @@
 
 A fresh copy of the Altona OSM terrain with its route configurations; per configuration one
 A* run (category BOT) and `seeds` IIA* runs (category IIA); every run followed into
-observations (SPEC §5); metrics (SQL); per-category statistics and intervals; assessment
+observations (algorithm.md §6); metrics (SQL); per-category statistics and intervals; assessment
 against the published human bands and, when human runs are loaded (`humans`, a manifest of
 observation logs), against bands computed from them; the report of `service.report`; and
 `summary.md`, which says in plain words how A* and IIA* compare.
@@ -229,7 +229,7 @@ def write_summary(
         )
     lines += [
         "",
-        "Intervals as SPEC §8: for CD the Wilcoxon signed-rank interval of the median (of the"
+        "Intervals as the dissertation's §5.4: for CD the Wilcoxon signed-rank interval of the median (of the"
         " pseudo-median, which lies below the mean of a right-skewed sample), for the others"
         " the one-sample t interval of the mean.",
         "",

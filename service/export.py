@@ -1,6 +1,6 @@
 """A run's stored observations written back out, as CSV or NDJSON, streamed.
 
-The layout is the loaders' (SPEC §6): `timestamp_ms, x, y, z, vx, vy, vz, yaw`, in time
+The layout is the loaders' (docs/observations.md): `timestamp_ms, x, y, z, vx, vy, vz, yaw`, in time
 order, numbers in Python's shortest round-trip form, so loading an export into the same
 terrain finds the run already stored (the content hash is over the parsed values), and into
 another one gives the same metrics. That is how a followed IIA* or A* route reaches a game

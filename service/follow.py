@@ -1,4 +1,4 @@
-"""Route following (SPEC §5): a planned route becomes the observations of its run.
+"""Route following (docs/algorithm.md §6): a planned route becomes the observations of its run.
 
 A walker moves along the run's polyline (`run.geom`, else the points of `run.navpoints`) at
 constant speed and records a sample every `dt_ms` (optionally with Gaussian jitter of the

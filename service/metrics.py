@@ -1,6 +1,6 @@
-"""Realism metrics of runs (SPEC §7): thin look-ups of the SQL in `sql/30_metrics.sql`.
+"""Realism metrics of runs (docs/metrics.md): thin look-ups of the SQL in `sql/30_metrics.sql`.
 
-The formulas live in SQL only (`iia.compute_run_metrics`). At the SPEC §7 defaults the
+The formulas live in SQL only (`iia.compute_run_metrics`). At the defaults of docs/metrics.md the
 metrics are read from the stored table (`iia.run_metrics`, kept current by triggers in the
 writing transaction); other parameters are computed on the fly. This module binds the
 parameters and shapes the rows for the CLI and the HTTP API.
@@ -18,7 +18,7 @@ from psycopg.rows import dict_row
 from service.errors import InvalidInput, NotFound
 from service.terrains import terrain_id
 
-#: SPEC §7 defaults: v_min in terrain units per second, jitters in degrees.
+#: Defaults (docs/metrics.md §3): v_min in terrain units per second, jitters in degrees.
 V_MIN = 1.0
 CCD_JITTER_DEG = 0.0
 HRL_JITTER_DEG = 0.005
@@ -26,7 +26,7 @@ HRL_JITTER_DEG = 0.005
 
 @dataclass(frozen=True)
 class MetricParams:
-    """The thresholds of the metrics (SPEC §7)."""
+    """The thresholds of the metrics (docs/metrics.md §3)."""
 
     v_min: float = V_MIN
     ccd_jitter_deg: float = CCD_JITTER_DEG

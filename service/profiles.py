@@ -27,7 +27,7 @@ class ProfileBody(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    params: IIAParams = Field(description="IIA* parameters (terrain units); unset = SPEC default.")
+    params: IIAParams = Field(description="IIA* parameters (terrain units); unset = its default.")
     terrain: str | None = Field(
         default=None,
         min_length=1,

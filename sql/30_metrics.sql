@@ -1,4 +1,4 @@
--- Realism metrics of runs (SPEC §7, dissertation §5.4), computed from iia.observation.
+-- Realism metrics of runs (docs/metrics.md, dissertation §5.4), computed from iia.observation.
 --
 -- Each formula is written once, in iia.trace_steps_all (per sample; iia.trace_steps and the
 -- view iia.observation_step filter it by run) and iia.compute_run_metrics (per run, for an
@@ -57,7 +57,7 @@ LANGUAGE sql IMMUTABLE PARALLEL SAFE AS $$
     FROM (SELECT a - 2 * pi() * floor((a + pi()) / (2 * pi())) AS w) s
 $$;
 
--- Heading runs, the sequential part (SPEC §7: a run ends at the first sample turning more
+-- Heading runs, the sequential part (docs/metrics.md: a run ends at the first sample turning more
 -- than the jitter from the run's FIRST heading). State {h0, x0, y0, t0, sum_s, n, sum_dt,
 -- x, y, t, flag}, flag 1 = the last row started a run, 0 = a run is open, 2 = closed.
 -- It is fed only the samples whose role is not settled by the window comparison (see
@@ -109,7 +109,7 @@ CREATE AGGREGATE iia.heading_runs(float8, float8, float8, float8, float8, intege
     SFUNC = iia.heading_runs_step, STYPE = float8[], FINALFUNC = iia.heading_runs_final
 );
 
--- One row per observation with the per-sample quantities of SPEC §7, over every run. The
+-- One row per observation with the per-sample quantities of docs/metrics.md, over every run. The
 -- planner inlines it (plain SQL, STABLE, no SET), so a condition on run_id, the windows'
 -- partition key, reaches the observation scan (its partitions and primary key): keep it so.
 CREATE TYPE iia.trace_step AS (
@@ -300,7 +300,7 @@ LANGUAGE sql STABLE PARALLEL SAFE SET jit = off AS $$
     ) sl
 $$;
 
--- Recompute the stored metrics (iia.run_metric) of `p_run_ids` at the SPEC §7 defaults; a
+-- Recompute the stored metrics (iia.run_metric) of `p_run_ids` at the docs/metrics.md defaults; a
 -- run without observations (or deleted) loses its row. Returns the number of rows written.
 -- Called by the deferred trigger of migrations/0005 at COMMIT, and by `iia metrics --refresh`.
 CREATE FUNCTION iia.refresh_run_metrics(p_run_ids bigint[]) RETURNS bigint
@@ -315,7 +315,7 @@ BEGIN
     RETURN n;
 END $$;
 
--- The contract view (SPEC §7 defaults: v_min 1 unit/s, CCD jitter 0 deg, HRL jitter 0.005 deg):
+-- The contract view (default parameters: v_min 1 unit/s, CCD jitter 0 deg, HRL jitter 0.005 deg):
 -- one row per run with observations, read from the table kept current on every write.
 CREATE VIEW iia.run_metrics AS
 SELECT run_id, terrain_id, category, subject, route_config_id, source, n_observations,

@@ -1,4 +1,4 @@
--- Per-category descriptive statistics (SPEC §8) over the per-run metrics of iia.run_metrics.
+-- Per-category descriptive statistics (§5.4) over the per-run metrics of iia.run_metrics.
 -- N, mean, median, SD (ddof 1) and SE of the mean per terrain, category and metric, and a
 -- function for unions of categories (the dissertation's H6–H11) over sets of terrains.
 -- Intervals and tests are computed in Python (service/stats) from iia.run_metric_value.
@@ -79,7 +79,7 @@ FROM iia.run_metric_value
 GROUP BY terrain_id, category, metric;
 
 COMMENT ON VIEW iia.category_stats IS
-    'N, mean, median, SD (ddof 1), SE of the mean per terrain, category and metric (SPEC §8)';
+    'N, mean, median, SD (ddof 1), SE of the mean per terrain, category and metric (Table 5.5)';
 
 CREATE TYPE iia.metric_stats AS (
     metric text, n integer, mean double precision, median double precision,

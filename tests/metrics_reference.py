@@ -1,4 +1,4 @@
-"""An independent numpy implementation of the realism metrics, written from SPEC §7.
+"""An independent numpy implementation of the realism metrics, written from docs/metrics.md.
 
 Used by the tests to check the SQL (`sql/30_metrics.sql`); it shares no code with it.
 Documented choices it follows (docs/observations.md): 3-D path length and SL; moving =

@@ -40,7 +40,7 @@ def test_published_profile_matches_the_reference_thresholds() -> None:
             float(ref[metric]["lower"]),
             float(ref[metric]["upper"]),
         )
-    # HRL: SPEC §8 and Table 5.21 (lowest H1 lower bound, highest H4 upper bound).
+    # HRL: §5.4.3.4 and Table 5.21 (lowest H1 lower bound, highest H4 upper bound).
     with open(DISSERTATION / "hrl_ci.csv", newline="") as f:
         hrl = {r["category"]: r for r in csv.DictReader(f)}
     assert prof.bands["hrl"].lower == float(hrl["H1"]["ci_lower"]) == 0.271

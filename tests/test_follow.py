@@ -1,4 +1,4 @@
-"""Route following (SPEC §5): a planned route becomes observations with the right metrics."""
+"""Route following (algorithm.md §6): a planned route becomes observations with the right metrics."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Realism metrics (SPEC §7) from the SQL views: hand-built traces with exact values,
+"""Realism metrics (docs/metrics.md) from the SQL views: hand-built traces with exact values,
 invariants (hypothesis), and agreement with the numpy reference on random traces."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""A* and IIA* on generated grids: optimality against networkx, the SPEC §4 invariants of every
+"""A* and IIA* on generated grids: optimality against networkx, the algorithm.md §5 properties of every
 IIA* route (window, turn limit, line of sight, reachspec steps), determinism and concurrency."""
 
 from __future__ import annotations

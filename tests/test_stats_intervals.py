@@ -72,7 +72,7 @@ def test_nrd_r_t_interval_gives_the_quoted_thresholds() -> None:
     by_cat: dict[str, list[float]] = {}
     for r in rows:
         by_cat.setdefault(r["category"], []).append(float(r["R"]))
-    # Table 5.19 (H4) is a copy of Table 5.16 (H1): unknown data, not used (SPEC §9).
+    # Table 5.19 (H4) is a copy of Table 5.16 (H1): unknown data, not used (fixtures README).
     assert by_cat["H4"] == by_cat["H1"]
     assert round(iv.t_interval(by_cat["H1"]).lower, 3) == 0.223
     assert round(iv.t_interval(by_cat["BOT"]).lower, 3) == 0.776
@@ -143,7 +143,7 @@ def test_exact_wilcoxon_n10_uses_the_9th_walsh_averages() -> None:
     x = np.array([1.1, 2.3, 0.7, 3.9, 1.8, 2.6, 0.2, 4.4, 1.5, 2.0])
     w = iv.walsh_averages(x)
     res = iv.wilcoxon_interval(x)
-    assert (res.lower, res.upper) == (w[8], w[-9])  # SPEC §8: 9th smallest and 9th largest
+    assert (res.lower, res.upper) == (w[8], w[-9])  # statistics.md: 9th smallest, 9th largest
 
 
 def test_exact_wilcoxon_on_the_hollander_wolfe_depression_example() -> None:

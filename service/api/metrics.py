@@ -1,4 +1,4 @@
-"""GET /runs/{id}/metrics and GET /terrains/{name}/metrics (SPEC §7)."""
+"""GET /runs/{id}/metrics and GET /terrains/{name}/metrics (docs/metrics.md)."""
 
 from __future__ import annotations
 

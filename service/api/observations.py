@@ -42,7 +42,7 @@ class NewRun(BaseModel):
 
 
 class FollowParams(BaseModel):
-    """How to walk a planned route (SPEC §5)."""
+    """How to walk a planned route (docs/algorithm.md §6)."""
 
     speed: float | None = Field(
         default=None,

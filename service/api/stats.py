@@ -59,7 +59,7 @@ def get_stats(
     confidence: Confidence = 0.95,
     approximation: ApproxQ = "auto",
 ) -> dict[str, Any]:
-    """N, mean, median, SE, SD and the SPEC §8 interval per category (or union) and metric."""
+    """N, mean, median, SE, SD and the §5.4 interval per category (or union) and metric."""
     tids = _tids(conn, terrain)
     groups = parse_groups(categories) or default_groups(conn, tids, unions)
     metrics = _split(metric) or None

@@ -14,7 +14,7 @@ from service.cli.common import batch_connection, cli_connection, cli_errors, fai
 from service.errors import InvalidInput
 
 stats_app = typer.Typer(
-    help="Per-category statistics (N, mean, median, SE, SD, SPEC §8 intervals) of stored runs.",
+    help="Per-category statistics (N, mean, median, SE, SD, §5.4 intervals) of stored runs.",
     invoke_without_command=True,
 )
 

@@ -1,1 +1,1 @@
-"""Route planning on the database: A* (category BOT) and IIA* (SPEC §4)."""
+"""Route planning on the database: A* (category BOT) and IIA* (docs/algorithm.md)."""

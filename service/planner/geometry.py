@@ -1,4 +1,4 @@
-"""Distances and the reference heading of the planner (SPEC §3, §4).
+"""Distances and the reference heading of the planner (docs/algorithm.md §1, §3).
 
 The turn of a candidate (bearing minus heading, wrapped) is computed in the candidate query.
 """

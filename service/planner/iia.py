@@ -1,4 +1,4 @@
-"""IIA* (SPEC §4; Appendix B `Main.doLogic`, `PathManager2.getTargetPointOfPath`) and A*.
+"""IIA* (§6.2; Appendix B `Main.doLogic`, `PathManager2.getTargetPointOfPath`) and A*.
 
 The walker sees only the visible box around it: it picks a random navpoint in the distance
 window and the turn limit (seeded, so a seed fixes the route), walks the A* path to it over
@@ -182,7 +182,7 @@ def plan_iia(
     p: ResolvedParams,
     seed: int,
 ) -> Plan:
-    """The IIA* route from start to dest (SPEC §4 steps 1-7); deterministic given the seed."""
+    """The IIA* route from start to dest (§6.2, Fig. 6.4); deterministic given the seed."""
     rng = random.Random(seed)
     plan = Plan([start], [start_xyz])
     prev_xyz = start_xyz  # no last move yet: the reference heading is the bearing to dest

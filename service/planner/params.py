@@ -1,4 +1,4 @@
-"""IIA* parameters (SPEC §4): the request model and its resolution in terrain units."""
+"""IIA* parameters (§6.2.2): the request model and its resolution in terrain units."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ MAX_DISTANCE = 1e9
 
 
 class IIAParams(BaseModel):
-    """Parameters of a route request; distances in terrain units, None = the SPEC default."""
+    """Parameters of a route request; distances in terrain units, None = the documented default."""
 
     model_config = ConfigDict(extra="forbid")
 

@@ -99,7 +99,7 @@ def summary_table(stat_rows: Sequence[dict[str, Any]]) -> Table:
 
 
 def interval_table(stat_rows: Sequence[dict[str, Any]]) -> Table:
-    """The SPEC §8 interval per category and metric (Tables 5.6, 5.11, 5.14, 5.15, 5.21)."""
+    """The §5.4 interval per category and metric (Tables 5.6, 5.11, 5.14, 5.15, 5.21)."""
     rows = []
     for r in stat_rows:
         iv = r["interval"] or {}

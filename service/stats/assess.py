@@ -1,4 +1,4 @@
-"""Realism assessment (SPEC §8): a run's metric values against a band profile, the combined
+"""Realism assessment (§5.4.5): a run's metric values against a band profile, the combined
 verdict over the validated metrics, the Bonferroni joint assessment (future work 6), and the
 classification counts of the dissertation's Tables 5.25–5.33.
 """

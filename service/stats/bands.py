@@ -1,4 +1,4 @@
-"""Human bands (SPEC §8): from the lowest lower to the highest upper interval bound of the
+"""Human bands (§5.4): from the lowest lower to the highest upper interval bound of the
 human categories, computed from stored reference runs per terrain set, or the published
 bands of the dissertation as the built-in profile `published`.
 """

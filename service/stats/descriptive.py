@@ -1,4 +1,4 @@
-"""Per-category statistics: category groups and unions, SQL statistics, SPEC §8 intervals.
+"""Per-category statistics: category groups and unions, SQL statistics, §5.4 intervals.
 
 N, mean, median, SD and SE come from SQL (`iia.category_stats_union`, sql/40_stats.sql);
 intervals are computed here from the per-run values of `iia.terrain_metric_values`.
@@ -37,7 +37,7 @@ METRICS: tuple[str, ...] = (
     "idle_ms",
     "n_observations",
 )
-#: The realism metrics (SPEC §7) that get an interval in the reports.
+#: The realism metrics (docs/metrics.md) that get an interval in the reports.
 REALISM_METRICS: tuple[str, ...] = (
     "cd",
     "ccd",

@@ -1,4 +1,4 @@
-"""Hypothesis tests of SPEC §8, as thin wrappers over scipy and statsmodels.
+"""Hypothesis tests of docs/statistics.md, as thin wrappers over scipy and statsmodels.
 
 - Mann–Whitney U, two-sided (scipy.stats.mannwhitneyu): the dissertation's Table 5.7.
 - Welch two-sample t (scipy.stats.ttest_ind, equal_var=False): Tables 5.24–5.32, 6.1–6.7.

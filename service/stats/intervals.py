@@ -1,4 +1,4 @@
-"""Confidence intervals of SPEC §8: Wilcoxon signed-rank (Walsh averages), t, exponential mean.
+"""Confidence intervals of §5.4: Wilcoxon signed-rank (Walsh averages), t, exponential mean.
 
 Only the Wilcoxon interval is written here; scipy has no Walsh-average interval. The exact
 variant follows R's `wilcox.test.default` (stats/R/wilcox.test.R, two-sided branch):
@@ -25,7 +25,7 @@ from service.errors import InvalidInput
 Approximation = Literal["auto", "exact", "normal"]
 Method = Literal["wilcoxon", "t", "exponential"]
 
-#: The interval each metric gets (SPEC §8); metrics not listed get the t interval.
+#: The interval each metric gets (docs/statistics.md); metrics not listed get the t interval.
 METHOD_BY_METRIC: dict[str, Method] = {
     "cd": "wilcoxon",
     "ccd": "t",
@@ -57,7 +57,7 @@ class Interval:
 
 
 def method_for(metric: str) -> Method:
-    """The interval SPEC §8 prescribes for `metric`."""
+    """The interval docs/statistics.md gives `metric`."""
     return METHOD_BY_METRIC.get(metric, "t")
 
 
@@ -247,7 +247,7 @@ def metric_interval(
     confidence: float = 0.95,
     approximation: Approximation = "auto",
 ) -> Interval | None:
-    """The SPEC §8 interval of `metric`, or None when there are too few values."""
+    """The interval of `metric` (docs/statistics.md), or None when there are too few values."""
     x = np.asarray(values, dtype=float)
     x = x[np.isfinite(x)]
     method = method_for(metric)
