@@ -44,7 +44,7 @@ from service.planner.queries import PlannerDb  # noqa: E402
 from service.settings import Settings  # noqa: E402
 from tests.graphs import graph, insert_grid  # noqa: E402
 
-ALTONA = ROOT.parent / "shared" / "data" / "osm" / "altona-walkable.overpass.json"
+ALTONA = ROOT / "data" / "osm" / "altona-walkable.overpass.json"
 MARK = "planner"
 CLIENTS = (1, 4, 16)
 
@@ -258,7 +258,7 @@ def write(results: dict[str, Any]) -> None:
         f"{platform.platform()}; PostgreSQL 15, pgRouting 3.4; throwaway database; "
         "a real `iia serve` (uvicorn) on 127.0.0.1, httpx clients. Terrains: Altona OSM "
         "(1,719 navpoints, metres), grids of 100 × 100 and 317 × 316 navpoints "
-        "(4-neighbour, 200 uu apart). IIA* with the SPEC defaults on Altona (routes ~250 m "
+        "(4-neighbour, 200 uu apart). IIA* with the default parameters on Altona (routes ~250 m "
         "straight); on the grids 30 × 30 cells diagonally with fov 60°, goal_weight 0.5, "
         "max_segments 60 (the same routes on both grids: see the mean lengths). Other "
         "engineers' tests and benchmarks may have shared the 2 cores during the run.",
