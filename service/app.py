@@ -107,4 +107,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     for router in routers():
         app.include_router(router)
+    from service.api import viewer
+
+    viewer.install(app)  # the route viewer at /viewer/, its tiles, Turing sheets
     return app

@@ -215,17 +215,23 @@ def list_runs(
     category: str | None,
     limit: int,
     offset: int,
+    config: str | None = None,
 ) -> list[dict[str, Any]]:
-    """Run summaries, newest first, optionally of one terrain and/or one category."""
+    """Run summaries, newest first, optionally of one terrain, category and/or route
+    configuration (by name); `observations` says whether the run has samples."""
     with conn.cursor(row_factory=dict_row) as cur:
         rows = cur.execute(
             "SELECT r.id AS run_id, t.name AS terrain, r.category, r.source, r.seed, r.length,"
-            " cardinality(r.navpoints) AS navpoint_count, r.created_at"
+            " cardinality(r.navpoints) AS navpoint_count, c.name AS route_config, r.subject,"
+            " EXISTS (SELECT 1 FROM iia.observation o WHERE o.run_id = r.id) AS observations,"
+            " r.created_at"
             " FROM iia.run r JOIN iia.terrain t ON t.id = r.terrain_id"
+            " LEFT JOIN iia.route_config c ON c.id = r.route_config_id"
             " WHERE (%(tid)s::int IS NULL OR r.terrain_id = %(tid)s)"
             "   AND (%(cat)s::text IS NULL OR r.category = %(cat)s)"
+            "   AND (%(cfg)s::text IS NULL OR c.name = %(cfg)s)"
             " ORDER BY r.id DESC LIMIT %(limit)s OFFSET %(offset)s",
-            {"tid": terrain_id, "cat": category, "limit": limit, "offset": offset},
+            {"tid": terrain_id, "cat": category, "cfg": config, "limit": limit, "offset": offset},
         ).fetchall()
     for r in rows:
         r["created_at"] = r["created_at"].isoformat()

@@ -18,12 +18,18 @@ def get_runs(
     conn: Conn,
     terrain: str | None = Query(None, min_length=1, max_length=200, description="Terrain name."),
     category: str | None = Query(None, min_length=1, max_length=50, description="e.g. IIA, BOT."),
+    config: str | None = Query(
+        None, min_length=1, max_length=200, description="Route configuration name."
+    ),
     limit: int = Query(100, ge=1, le=1000),
     offset: int = Query(0, ge=0, le=10_000_000),
 ) -> list[dict[str, Any]]:
-    """Run summaries, newest first; 404 for an unknown terrain."""
+    """Run summaries, newest first (with the route configuration's name and whether the run
+    has observations); 404 for an unknown terrain."""
     tid = terrain_id(conn, terrain) if terrain is not None else None
-    return list_runs(conn, terrain_id=tid, category=category, limit=limit, offset=offset)
+    return list_runs(
+        conn, terrain_id=tid, category=category, limit=limit, offset=offset, config=config
+    )
 
 
 @router.get("/runs/{run_id}")

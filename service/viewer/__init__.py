@@ -1,0 +1,1 @@
+"""The route viewer's server side: vector tiles, geometry for drawing, Turing-test sheets."""
