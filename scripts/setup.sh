@@ -17,3 +17,10 @@ if [ -z "${IIA_DATABASE_URL:-}" ]; then
   .venv/bin/iia db start
 fi
 .venv/bin/iia migrate
+# Headless Chromium for the viewer's browser tests (tests/test_viewer_browser.py), from
+# Debian's packages like PostgreSQL; skipped without root or apt (the tests then skip).
+if [ ! -x /usr/bin/chromium ] && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+  DEBIAN_FRONTEND=noninteractive apt-get -o DPkg::Lock::Timeout=600 update -qq || true
+  DEBIAN_FRONTEND=noninteractive apt-get -o DPkg::Lock::Timeout=600 install -y -qq chromium \
+    || echo "setup.sh: could not install chromium; the browser tests will skip" >&2
+fi
