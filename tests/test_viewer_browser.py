@@ -114,7 +114,8 @@ def _shot(pg: Any, name: str) -> np.ndarray:
 
 
 def _near(img: np.ndarray, rgb: tuple[int, int, int], tol: int = 40) -> np.ndarray:
-    return np.all(np.abs(img - np.array(rgb)) <= tol, axis=2)
+    close: np.ndarray = np.all(np.abs(img - np.array(rgb)) <= tol, axis=2)
+    return close
 
 
 def test_page_draws_the_terrain_network(page: Any, service: str, terrain: Any) -> None:
