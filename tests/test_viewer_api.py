@@ -171,6 +171,10 @@ def test_dense_tiles_are_generalised_and_navpoints_left_out(grid: Grid, database
     assert "navpoint" not in decoded
     assert decoded["reachspec"]["extent"] == 128
     assert 0 < tile.reachspecs == len(decoded["reachspec"]["features"]) <= 100
+    # edges far shorter than a lattice step still show (snapped, not dropped)
+    with psycopg.connect(database_url) as conn:
+        far = render_tile(conn, grid.id, TileGrid(-100.0, -100.0, 96_000.0), 0, 0, 0, caps)
+    assert far.generalised and far.reachspecs > 0
     # DISTINCT geometries only
     geoms = [str(f["geometry"]["coordinates"]) for f in decoded["reachspec"]["features"]]
     assert len(set(geoms)) == len(geoms)

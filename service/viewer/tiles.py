@@ -129,12 +129,13 @@ def _count(table: str, alias: str) -> sql.Composed:
 
 def _layer_query(
     layer: str, table: str, alias: str, columns: tuple[str, ...], *, srid: str = "srid",
-    extent: int = DETAIL_EXTENT, buffer: int = 64, limit: bool = True, distinct: bool = False,
+    limit: bool = True,
 ) -> sql.Composed:  # fmt: skip
-    """One layer of the tile as (ST_AsMVT bytes, feature count); `distinct` de-duplicates the
-    quantised geometries (and keeps no attributes)."""
+    """One layer of the tile at full resolution as (ST_AsMVT bytes, feature count)."""
     a = sql.Identifier(alias)
-    geom = sql.SQL(_TILE_GEOM).format(a=a, extent=sql.Literal(extent), buffer=sql.Literal(buffer))
+    geom = sql.SQL(_TILE_GEOM).format(
+        a=a, extent=sql.Literal(DETAIL_EXTENT), buffer=sql.Literal(64)
+    )
     cols = sql.SQL("").join(sql.SQL("{}.{}, ").format(a, sql.Identifier(c)) for c in columns)
     inner = sql.SQL("SELECT {cols}{geom} FROM iia.{table} {a} WHERE {where}{limit}").format(
         cols=cols,
@@ -144,23 +145,32 @@ def _layer_query(
         where=sql.SQL(_IN_TILE).format(a=a, srid=sql.SQL(srid)),
         limit=sql.SQL(" LIMIT %(limit)s" if limit else ""),
     )
-    if distinct:
-        # Quantised to a coarse lattice, an edge shorter than a step collapses (NULL) and
-        # parallel neighbours coincide: DISTINCT keeps one of each.
-        inner = sql.SQL("SELECT DISTINCT g FROM ({}) s WHERE g IS NOT NULL").format(inner)
-    fid = sql.SQL("") if distinct else sql.SQL(", 'id'")
     return sql.SQL(
-        "SELECT ST_AsMVT(q, {layer}, {extent}, 'g'{fid}), count(*) FROM ({inner}) q"
+        "SELECT ST_AsMVT(q, {layer}, 4096, 'g', 'id'), count(*) FROM ({inner}) q"
         " WHERE q.g IS NOT NULL"
-    ).format(layer=sql.Literal(layer), extent=sql.Literal(extent), fid=fid, inner=inner)
+    ).format(layer=sql.Literal(layer), inner=inner)
+
+
+# A generalised tile: every edge (at most %(limit)s read) snapped to the coarse lattice of
+# the tile (step %(cell)s, aligned with its corner), edges that collapse to a point dropped,
+# coinciding ones kept once. ST_AsMVTGeom alone would drop every edge shorter than a step.
+_EDGES_COARSE = sql.SQL(
+    "SELECT ST_AsMVT(q, 'reachspec', {extent}, 'g'), count(*) FROM ("
+    " SELECT ST_AsMVTGeom(s.snapped, ST_MakeBox2D(ST_Point(%(x0)s, %(y0)s),"
+    "   ST_Point(%(x1)s, %(y1)s)), {extent}, 2, true) AS g FROM ("
+    "  SELECT DISTINCT ST_SnapToGrid(ST_Force2D(r.geom), %(x0)s, %(y0)s, %(cell)s, %(cell)s)"
+    "   AS snapped FROM (SELECT r.geom FROM iia.reachspec r WHERE {where}"
+    "   LIMIT %(limit)s) r) s"
+    " WHERE ST_NPoints(s.snapped) >= 2) q WHERE q.g IS NOT NULL"
+).format(
+    extent=sql.Literal(COARSE_EXTENT),
+    where=sql.SQL(_IN_TILE).format(a=sql.Identifier("r"), srid=sql.SQL("srid")),
+)
 
 
 _COUNT_EDGES = _count("reachspec", "r")
 _COUNT_NAVPOINTS = _count("navpoint", "n")
 _EDGES_DETAIL = _layer_query("reachspec", "reachspec", "r", ("id", "two_way", "cost_factor"))
-_EDGES_COARSE = _layer_query(
-    "reachspec", "reachspec", "r", (), extent=COARSE_EXTENT, buffer=2, distinct=True
-)
 _NAVPOINTS = _layer_query("navpoint", "navpoint", "n", ("id", "ext_id", "kind"), limit=False)
 # obstacles may carry their own SRID
 _OBSTACLES = _layer_query("obstacle", "obstacle", "o", ("id", "kind"), srid="osrid")
@@ -208,7 +218,8 @@ def render_tile(
     edges_row = conn.execute(_COUNT_EDGES, {**params, "limit": caps.reachspecs + 1}).fetchone()
     generalised = edges_row is not None and int(edges_row[0]) > caps.reachspecs
     if generalised:
-        edges, n_edges = _layer(conn, _EDGES_COARSE, {**params, "limit": caps.scan})
+        cell = (x1 - x0) / COARSE_EXTENT
+        edges, n_edges = _layer(conn, _EDGES_COARSE, {**params, "limit": caps.scan, "cell": cell})
         scanned = conn.execute(_COUNT_EDGES, {**params, "limit": caps.scan + 1}).fetchone()
         truncated = scanned is not None and int(scanned[0]) > caps.scan
     else:
