@@ -152,7 +152,7 @@ def main() -> None:
         f"| baseline: whole graph as GeoJSON | 1 | {base_bytes / 1024:,.0f} | {baseline_ms:,.0f}"
         f" | {counts[1]:,} | {counts[0]:,} | – | 1 | 1 |",
         "",
-        "Zoom 0 shows the whole terrain: its tile is generalised (edges quantised to a 128-step"
+        "Zoom 0 shows the whole terrain: its tile is generalised (edges snapped to a 128-step"
         " lattice and de-duplicated), so it stays small although every edge is read. At zoom 6"
         " a tile holds a few hundred edges and its navpoints, at full resolution.",
     ]
