@@ -27,14 +27,14 @@ import psycopg
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.benchlib import ROOT, machine, throwaway_database, write_section  # noqa: E402
-from service.calibrate import CalibrationOptions, calibrate  # noqa: E402
-from service.calibration.db_evaluation import db_evaluate  # noqa: E402
-from service.calibration.factory import Generator, run_factory  # noqa: E402
-from service.calibration.inmemory import ConstantWalker, Measurer  # noqa: E402
-from service.calibration.pairs import pairs_for  # noqa: E402
-from service.calibration.walks import load_walks  # noqa: E402
-from service.planner.params import IIAParams  # noqa: E402
+from bench.benchlib import ROOT, machine, throwaway_database, write_section
+from service.calibrate import CalibrationOptions, calibrate
+from service.calibration.db_evaluation import db_evaluate
+from service.calibration.factory import Generator, run_factory
+from service.calibration.inmemory import Measurer, constant_walker
+from service.calibration.pairs import pairs_for
+from service.calibration.walks import load_walks
+from service.planner.params import IIAParams
 
 TERRAIN = "altona-bench"
 WALKS = ("hamburg", "luebeck", "stockholm")
@@ -73,7 +73,7 @@ def main(budget: int) -> None:
         t0 = time.perf_counter()
         walk_terrains = load(conn)
         t_load = time.perf_counter() - t0
-        measurer, walker = Measurer(), ConstantWalker()
+        measurer, walker = Measurer(), constant_walker()
         walks = [w for t in walk_terrains for w in load_walks(conn, t, CATEGORY, measurer)]
 
         # 1. one evaluation in memory and through the database, on the same pairs

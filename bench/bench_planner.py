@@ -21,6 +21,7 @@ import uuid
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +29,7 @@ import httpx
 import networkx as nx
 import psycopg
 from psycopg import sql
-from psycopg.conninfo import conninfo_to_dict, make_conninfo
+from psycopg.conninfo import make_conninfo
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -43,7 +44,7 @@ from service.planner.queries import PlannerDb  # noqa: E402
 from service.settings import Settings  # noqa: E402
 from tests.graphs import graph, insert_grid  # noqa: E402
 
-ALTONA = ROOT.parent / "shared" / "data" / "osm" / "altona-walkable.overpass.json"
+ALTONA = ROOT / "data" / "osm" / "altona-walkable.overpass.json"
 MARK = "planner"
 CLIENTS = (1, 4, 16)
 
@@ -57,7 +58,7 @@ def throwaway_database() -> Iterator[str]:
     with psycopg.connect(admin, autocommit=True) as conn:
         conn.execute(sql.SQL("CREATE DATABASE {}").format(sql.Identifier(name)))
     try:
-        yield make_conninfo(**{**conninfo_to_dict(admin), "dbname": name})
+        yield make_conninfo(admin, dbname=name)
     finally:
         with psycopg.connect(admin, autocommit=True) as conn:
             conn.execute(
@@ -123,8 +124,8 @@ def segment_ratio(url: str, tid: int, limit: int = 12) -> dict[str, float]:
         db = PlannerDb(conn, tid)
         box_ms, all_ms = [], []
         for f, t, *box in rows:
-            box_ms.append(timed(lambda f=f, t=t, box=box: db.astar(f, t, tuple(box))))
-            all_ms.append(timed(lambda f=f, t=t: db.astar(f, t, None)))
+            box_ms.append(timed(partial(db.astar, f, t, tuple(box))))
+            all_ms.append(timed(partial(db.astar, f, t, None)))
     return {
         "box": statistics.median(box_ms),
         "whole": statistics.median(all_ms),
@@ -143,7 +144,7 @@ def astar_vs_networkx(url: str, tid: int, pairs: list[tuple[str, str]]) -> dict[
                 "SELECT id, ST_X(geom), ST_Y(geom) FROM iia.navpoint WHERE terrain_id = %s", (tid,)
             )
         }
-        ids = dict(
+        ids: dict[str, int] = dict(
             conn.execute(
                 "SELECT ext_id, id FROM iia.navpoint WHERE terrain_id = %s", (tid,)
             ).fetchall()
@@ -154,14 +155,12 @@ def astar_vs_networkx(url: str, tid: int, pairs: list[tuple[str, str]]) -> dict[
         for a, b in pairs:
             s, t = int(ids[a]), int(ids[b])
             pa, pb = db.position(s), db.position(t)
-            pg_ms.append(
-                timed(lambda s=s, t=t, pa=pa, pb=pb: shortest_path(db, s, t, pa, pb, margin))
-            )
+            pg_ms.append(timed(partial(shortest_path, db, s, t, pa, pb, margin)))
 
             def h(u: int, v: int) -> float:
                 return math.dist(pos[u], pos[v])
 
-            nx_ms.append(timed(lambda s=s, t=t: nx.astar_path(g, s, t, heuristic=h)))
+            nx_ms.append(timed(partial(nx.astar_path, g, s, t, heuristic=h)))
     return {
         "pg": statistics.median(pg_ms),
         "nx": statistics.median(nx_ms),
@@ -259,7 +258,7 @@ def write(results: dict[str, Any]) -> None:
         f"{platform.platform()}; PostgreSQL 15, pgRouting 3.4; throwaway database; "
         "a real `iia serve` (uvicorn) on 127.0.0.1, httpx clients. Terrains: Altona OSM "
         "(1,719 navpoints, metres), grids of 100 × 100 and 317 × 316 navpoints "
-        "(4-neighbour, 200 uu apart). IIA* with the SPEC defaults on Altona (routes ~250 m "
+        "(4-neighbour, 200 uu apart). IIA* with the default parameters on Altona (routes ~250 m "
         "straight); on the grids 30 × 30 cells diagonally with fov 60°, goal_weight 0.5, "
         "max_segments 60 (the same routes on both grids: see the mean lengths). Other "
         "engineers' tests and benchmarks may have shared the 2 cores during the run.",

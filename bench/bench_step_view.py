@@ -24,10 +24,10 @@ import psycopg
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.bench_observations import write_log  # noqa: E402
-from bench.benchlib import machine, throwaway_database, write_section  # noqa: E402
-from loaders.observation_files import Job, load_jobs, terrain  # noqa: E402
-from loaders.observations import RunMeta  # noqa: E402
+from bench.bench_observations import write_log
+from bench.benchlib import machine, throwaway_database, write_section
+from loaders.observation_files import Job, load_jobs, terrain
+from loaders.observations import RunMeta
 
 MARK = "step_view"
 NEW = """SELECT count(*), sum(step_length), sum(heading_rad) FILTER (WHERE moving)
@@ -40,7 +40,7 @@ def timed(conn: psycopg.Connection, query: str, runs: list[int]) -> tuple[list[f
     ms, rows = [], []
     for rid in runs:
         t0 = time.perf_counter()
-        rows.append(conn.execute(query, (rid,)).fetchone())  # type: ignore[call-overload]
+        rows.append(conn.execute(query, (rid,)).fetchone())
         ms.append((time.perf_counter() - t0) * 1000.0)
     return ms, rows
 

@@ -6,17 +6,18 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import Literal
 
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
-from service.db import connect  # noqa: E402
-from service.planner.params import IIAParams  # noqa: E402
-from service.routing import RouteRequest, plan_and_store  # noqa: E402
+from service.db import connect
+from service.planner.params import IIAParams
+from service.routing import RouteRequest, plan_and_store
 
-SETTINGS = [
+SETTINGS: list[tuple[str, Literal["iia", "astar"], IIAParams]] = [
     ("A* (BOT)", "astar", IIAParams()),
     ("IIA*, dissertation defaults", "iia", IIAParams()),
     ("IIA*, TD = 250 m", "iia", IIAParams(td=250)),

@@ -26,7 +26,7 @@ from scipy.optimize import differential_evolution
 from scipy.stats import qmc
 
 from service.calibration.factory import Connect, Generator, RunFactory, run_factory
-from service.calibration.inmemory import ConstantWalker, Measurer, Walker
+from service.calibration.inmemory import Measurer, Walker, constant_walker
 from service.calibration.objective import COMPARED_METRICS, ks_distances, objective_value
 from service.calibration.pairs import Pair, pairs_for
 from service.calibration.space import Stage, route_dims, route_params, split_budget
@@ -52,7 +52,7 @@ class CalibrationOptions:
     metrics: Sequence[str] = COMPARED_METRICS
     start: IIAParams = field(default_factory=IIAParams)
     max_segments: int = 500
-    walker: Walker = field(default_factory=ConstantWalker)
+    walker: Walker = field(default_factory=constant_walker)
     measurer: Measurer = field(default_factory=Measurer)
     sl_tolerance: float = 0.1
     workers: int = 1
@@ -254,6 +254,6 @@ def generate_population(
 
     with run_factory(conn, terrain) as factory:
         pairs = config_pairs(conn, factory.db, runs_per_config, configs)
-        gen = Generator("stand-in", factory.resolve(params), walker or ConstantWalker())
+        gen = Generator("stand-in", factory.resolve(params), walker or constant_walker())
         ids = factory.store(gen, pairs, seed, category=category, extra={"stand_in": True})
     return len(ids)

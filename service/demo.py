@@ -27,6 +27,7 @@ from pathlib import Path
 
 import psycopg
 
+from service.calibration.inmemory import CONSTANT
 from service.db import connect
 from service.demo_data import (
     DEMO_TERRAINS,
@@ -94,11 +95,13 @@ def prepare_terrain(conn: psycopg.Connection, name: str) -> list[str]:
 
 @dataclass(frozen=True)
 class Task:
-    """One demo run: what to plan, its category and how to follow it."""
+    """One demo run: what to plan, its category and how to follow it (`dissertation`: with
+    the constant-speed bot; else as the profile it was planned with says)."""
 
     request: RouteRequest
     category: str
     follow_seed: int
+    dissertation: bool = False
 
 
 def plan_and_follow(conn: psycopg.Connection, terrain: str, task: Task) -> int:
@@ -112,7 +115,8 @@ def plan_and_follow(conn: psycopg.Connection, terrain: str, task: Task) -> int:
     if task.category != run["category"]:
         conn.execute("UPDATE iia.run SET category = %s WHERE id = %s", (task.category, run_id))
     conn.commit()
-    follow_run(conn, run_id, seed=task.follow_seed)
+    locomotion = CONSTANT if task.dissertation else None
+    follow_run(conn, run_id, seed=task.follow_seed, locomotion=locomotion)
     return run_id
 
 
@@ -163,7 +167,7 @@ def demo_tasks(opts: DemoOptions, configs: list[str]) -> list[Task]:
         for i in range(opts.dissertation_seeds):
             seed = opts.base_seed + i
             req = RouteRequest(config=c, algorithm="iia", seed=seed, params=opts.params)
-            tasks.append(Task(req, "IIA", seed))
+            tasks.append(Task(req, "IIA", seed, dissertation=True))
     return tasks
 
 

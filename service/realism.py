@@ -24,7 +24,7 @@ import psycopg
 from psycopg.rows import dict_row
 
 from service.calibration.factory import Connect, Generator, RunFactory, run_factory
-from service.calibration.inmemory import ConstantWalker, Measurer, Walker
+from service.calibration.inmemory import Measurer, Walker, constant_walker
 from service.calibration.objective import comparable
 from service.calibration.pairs import Pair, pairs_for
 from service.calibration.walks import Walk, load_walks, usable
@@ -38,7 +38,7 @@ Rows = Sequence[Mapping[str, float]]
 
 
 def ci_bands(category: str, human: Rows) -> dict[str, Band]:
-    """The dissertation's bands (the 95 % interval of the mean or median, SPEC §8 methods)
+    """The dissertation's bands (the 95 % interval of the mean or median, the dissertation's methods, docs/statistics.md)
     of the human values of the compared metrics."""
     values = {category: {m: [float(r[m]) for r in human] for m in FEATURES}}
     bands, _ = bands_from_values(values, categories=(category,), metrics=FEATURES)
@@ -77,7 +77,7 @@ def profile_generator(
     terrain, walked by `walker`, default the dissertation's follower)."""
     params = profile_params(conn, name, factory.tid, IIAParams())
     conn.commit()
-    return Generator(f"profile {name}", factory.resolve(params), walker or ConstantWalker())
+    return Generator(f"profile {name}", factory.resolve(params), walker or constant_walker())
 
 
 def heldout_walks(conn: psycopg.Connection, profile: str) -> list[int]:
@@ -112,7 +112,7 @@ def realism_report(
     (only the run ids `walks` when given); nothing is stored. `figure`: also draw the
     distributions there (PNG)."""
     measurer = measurer or Measurer()
-    dissertation = ConstantWalker()
+    dissertation = constant_walker()
     with run_factory(conn, terrain, connect=connect, workers=workers) as factory:
         humans = [
             w

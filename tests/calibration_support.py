@@ -10,7 +10,7 @@ import random
 import psycopg
 
 from service.calibrate import generate_population
-from service.calibration.inmemory import ConstantWalker
+from service.calibration.inmemory import constant_walker
 from service.planner.params import IIAParams
 from service.terrains import UT2004_UNIT_M
 from tests.graphs import ensure_grid, navpoint_ids
@@ -26,7 +26,7 @@ CONFIGS = {
 }
 HUMAN_RUNS = 8
 SINGLE_CONFIGS = 12
-WALKER = ConstantWalker(dt_ms=250)
+WALKER = constant_walker(dt_ms=250)
 GRID_UNIT_M = 4 * UT2004_UNIT_M
 TRACE_ONLY = "calib-trace-only"
 

@@ -19,11 +19,13 @@ import pytest
 from service.migrate import migrate
 from service.settings import Settings
 
-SHARED = Path(__file__).resolve().parent.parent.parent / "shared"
-if not SHARED.exists():  # CI lays shared/ beside the clone
-    SHARED = Path(os.environ.get("IIA_SHARED_DIR", SHARED))
-REFERENCE = SHARED / "reference"
-DATA = SHARED / "data"
+# Tests read only the repository: the demo data in data/, the dissertation's tables in
+# tests/fixtures/dissertation/ (tests/fixtures/README.md). tests/open_guard.py fails the
+# session when a test opens anything beside the repository.
+pytest_plugins = ["tests.open_guard"]
+ROOT = Path(__file__).resolve().parent.parent
+DATA = ROOT / "data"
+DISSERTATION = ROOT / "tests" / "fixtures" / "dissertation"
 
 
 def _admin_url() -> str:
@@ -37,9 +39,9 @@ def _admin_url() -> str:
 
 
 def _with_db(url: str, dbname: str) -> str:
-    from psycopg.conninfo import conninfo_to_dict, make_conninfo
+    from psycopg.conninfo import make_conninfo
 
-    return make_conninfo(**{**conninfo_to_dict(url), "dbname": dbname})
+    return make_conninfo(url, dbname=dbname)
 
 
 @contextmanager

@@ -65,6 +65,7 @@ def _runs(conn: psycopg.Connection) -> int:
     return int(row[0])
 
 
+@pytest.mark.slow
 def test_in_memory_evaluation_equals_the_database_evaluation(
     terrain: int, database_url: str
 ) -> None:
@@ -96,6 +97,7 @@ def test_holdout_takes_whole_groups_of_walks() -> None:
     assert split_walks(walks, 4, 0.0, "run") == (walks, [])
 
 
+@pytest.mark.slow
 def test_calibration_with_one_run_per_configuration(terrain: int, database_url: str) -> None:
     with psycopg.connect(database_url) as conn:
         before = _runs(conn)
@@ -113,6 +115,7 @@ def test_calibration_with_one_run_per_configuration(terrain: int, database_url: 
     assert fit["counts"]["cache_hits"] > 0  # the best's re-evaluation on train was cached
 
 
+@pytest.mark.slow
 def test_calibration_across_terrains_from_a_trace_only_terrain(
     terrain: int, database_url: str
 ) -> None:
@@ -146,6 +149,7 @@ def by_subject_run(walks: list[Walk], run_id: int | None) -> Walk:
     return next(w for w in walks if w.run_id == run_id)
 
 
+@pytest.mark.slow
 def test_same_seed_same_profile_over_the_cli(terrain: int, database_url: str) -> None:
     args = ["--terrain", TERRAIN, "--human-category", "S1", "--budget", "5"]
     args += ["--runs-per-walk", "1", "--seed", "4", "--workers", "2"]

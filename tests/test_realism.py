@@ -20,6 +20,7 @@ from service.routing import RouteRequest, plan_and_store
 from tests.calibration_support import TRACE_ONLY, TRUE_PARAMS, calibration_grid, trace_only_humans
 
 TERRAIN = "calib-grid"
+pytestmark = pytest.mark.slow  # every test generates and follows routes on the grid
 
 
 @pytest.fixture(scope="module")

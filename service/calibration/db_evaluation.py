@@ -17,7 +17,7 @@ import psycopg
 from psycopg.rows import dict_row
 
 from service.calibration.factory import RunFactory
-from service.calibration.inmemory import ConstantWalker
+from service.calibration.inmemory import RouteWalker
 from service.calibration.objective import comparable
 from service.calibration.pairs import Pair, run_seed
 from service.planner.params import ResolvedParams
@@ -32,7 +32,7 @@ def db_evaluate(
     pairs: Sequence[Pair],
     params: ResolvedParams | None,
     seed: int,
-    walker: ConstantWalker,
+    walker: RouteWalker,
     seconds: dict[str, float] | None = None,
 ) -> list[dict[str, float]]:
     """The comparable metrics of one run per pair, planned, stored, followed into the
@@ -62,15 +62,14 @@ def db_evaluate(
             )
             ids.append(run_id)
             t1 = time.perf_counter()
-            speed = None if walker.speed_m_s is None else walker.speed_m_s / factory.units.unit_m
             follow_run(
                 conn,
                 run_id,
-                speed=speed,
                 dt_ms=walker.dt_ms,
                 jitter_ms=walker.jitter_ms,
-                smooth_radius=walker.smooth_radius_m / factory.units.unit_m,
                 seed=run_seed(seed, "walk/" + p.key),
+                locomotion=walker.locomotion,
+                sensor=walker.sensor,
             )
             t2 = time.perf_counter()
             sec["planning"] = sec.get("planning", 0.0) + t1 - t0

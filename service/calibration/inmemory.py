@@ -1,9 +1,9 @@
 """Following and measuring in memory: a planned polyline becomes a `Trace`, a trace its
 metrics, without a database round trip. The two seams of a calibration evaluation:
 
-- a *walker* turns a polyline into a trace (`ConstantWalker`: the dissertation's follower
-  of SPEC §5, constant speed and instant turns, sample for sample what
-  `service.follow.follow_run` stores);
+- a *walker* turns a polyline into a trace (`RouteWalker`: the walker and sensor models of
+  docs/locomotion.md, sample for sample what `service.follow.follow_run` stores;
+  `constant_walker()` is the dissertation's bot, constant speed and instant turns);
 - a `Measurer` preprocesses a trace (a measurement profile; `raw` leaves it as recorded)
   and computes its metrics with the definitions of sql/30_metrics.sql.
 
@@ -12,13 +12,14 @@ Human walks and generated runs go through the same `Measurer`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
 
-from service.follow import sample_route, smooth_corners
+from service.locomotion import LocomotionParams
 from service.measure.trace import Trace
+from service.sensor import SensorParams
 from service.terrains import UT2004_UNIT_M
 
 XYZ = tuple[float, float, float]
@@ -43,26 +44,57 @@ class Walker(Protocol):
     def describe(self) -> dict[str, Any]: ...
 
 
-@dataclass(frozen=True)
-class ConstantWalker:
-    """The dissertation's follower: constant speed (m/s; None: the terrain's walking speed),
-    a sample every `dt_ms` (± Gaussian `jitter_ms`), corners optionally rounded to arcs of
-    `smooth_radius_m`."""
+#: The dissertation's bot: constant speed, instant turns.
+CONSTANT = LocomotionParams(model="constant")
 
-    speed_m_s: float | None = None
+
+@dataclass(frozen=True)
+class RouteWalker:
+    """Walks a polyline as `service.follow.follow_run` does (`service.follow.walk_route`):
+    the walker `locomotion` (constant: the dissertation's bot; human: speed, pauses, turn
+    rate, wander), optionally recorded by `sensor`, a sample every `dt_ms` (± Gaussian
+    `jitter_ms`). Same polyline and seed, the same trace as a stored follow."""
+
+    locomotion: LocomotionParams = field(default_factory=lambda: CONSTANT)
+    sensor: SensorParams | None = None
     dt_ms: int = 250
     jitter_ms: float = 0.0
-    smooth_radius_m: float = 0.0
 
     def __call__(self, path: np.ndarray, terrain: TerrainUnits, seed: int) -> Trace:
-        speed = terrain.walk_speed if self.speed_m_s is None else self.speed_m_s / terrain.unit_m
-        p = smooth_corners(path, self.smooth_radius_m / terrain.unit_m)
-        rows = sample_route(p, speed, self.dt_ms, self.jitter_ms, seed)
-        a = np.asarray(rows, dtype=float)
-        return Trace(a[:, 0].astype(np.int64), a[:, 1:4].copy(), a[:, 4:7].copy(), a[:, 7].copy())
+        from service.follow import FollowRequest, walk_route
+
+        req = FollowRequest.model_construct(
+            speed=None, dt_ms=self.dt_ms, jitter_ms=self.jitter_ms, smooth_radius=0.0, seed=seed
+        )
+        trace, _, _ = walk_route(
+            path, self.locomotion, self.sensor, req, terrain.unit_m, terrain.walk_speed
+        )
+        return trace
 
     def describe(self) -> dict[str, Any]:
-        return {"walker": "constant", **self.__dict__}
+        return {
+            "locomotion": self.locomotion.model_dump(),
+            "sensor": None if self.sensor is None else self.sensor.model_dump(),
+            "dt_ms": self.dt_ms,
+            "jitter_ms": self.jitter_ms,
+        }
+
+    def with_values(self, values: dict[str, float]) -> RouteWalker:
+        """This walker with fields replaced: keys `locomotion.<field>` or `sensor.<field>`."""
+        loco: dict[str, Any] = {}
+        sens: dict[str, Any] = {}
+        for key, v in values.items():
+            part, name = key.split(".", 1)
+            (loco if part == "locomotion" else sens)[name] = v
+        sensor = self.sensor
+        if sens:
+            sensor = (sensor or SensorParams()).model_copy(update=sens)
+        return replace(self, locomotion=self.locomotion.model_copy(update=loco), sensor=sensor)
+
+
+def constant_walker(dt_ms: int = 250) -> RouteWalker:
+    """The dissertation's follower (constant speed, a sample every `dt_ms`)."""
+    return RouteWalker(CONSTANT, None, dt_ms)
 
 
 @dataclass(frozen=True)

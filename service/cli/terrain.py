@@ -52,7 +52,7 @@ def show(name: str, as_json: bool = typer.Option(False, "--json", help="Print JS
 def create(
     name: str,
     srid: int | None = typer.Option(None, "--srid", help="EPSG code of a projected CRS (metres)."),
-    utm_from: Path | None = typer.Option(  # noqa: B008
+    utm_from: Path | None = typer.Option(
         None, "--utm-from", help="A GPX file: use the UTM zone of its first track point."
     ),
     walk_speed: float = typer.Option(1.4, "--walk-speed", help="Walking speed, m/s."),

@@ -16,10 +16,10 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from service.realism_stats import FEATURES  # noqa: E402
+from service.realism_stats import FEATURES
 
 #: Axis labels with units (CCD / SL per metre: the calibration's comparable form).
 AXIS_LABEL = {
