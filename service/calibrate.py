@@ -26,13 +26,21 @@ from scipy.optimize import differential_evolution
 from scipy.stats import qmc
 
 from service.calibration.factory import Connect, Generator, RunFactory, run_factory
-from service.calibration.inmemory import Measurer, Walker, constant_walker
+from service.calibration.inmemory import Measurer, RouteWalker, Walker, constant_walker
 from service.calibration.objective import COMPARED_METRICS, ks_distances, objective_value
 from service.calibration.pairs import Pair, pairs_for
-from service.calibration.space import Stage, route_dims, route_params, split_budget
+from service.calibration.space import (
+    Stage,
+    route_dims,
+    route_params,
+    split_budget,
+    walk_dims,
+    walk_values,
+)
 from service.calibration.walks import HoldoutBy, Walk, load_walks, split_walks, usable
 from service.errors import InvalidInput
 from service.planner.params import IIAParams
+from service.realism_stats import compare, human_ceiling, matrix
 
 Progress = Callable[[int, int, float], None]
 
@@ -134,6 +142,28 @@ class Evaluator:
         return ks_distances(human, self.generated(gen, walks), self.opts.metrics)
 
 
+def held_out_realism(
+    ev: Evaluator, held: Sequence[Walk], fitted: Generator, first: Generator, seed: int
+) -> dict[str, Any] | None:
+    """The realism report's numbers on the held-out walks for the calibrated parameters and
+    the start: classifier AUC with its interval, the giveaway metric, KS and AD per metric,
+    the share inside all tolerance bands, and the humans' own ceiling."""
+    if len(held) < 2:
+        return None
+    human = matrix([w.metrics for w in held])
+    out: dict[str, Any] = {"walks": len(held), "ceiling": human_ceiling(human)["leave_one_out_all"]}
+    for gen in (fitted, first):
+        found = compare(human, matrix(ev.generated(gen, held)), seed=seed, repeats=5)
+        out[gen.label] = {
+            "auc": found["auc"],
+            "giveaway": found["giveaway"],
+            "ks": {m: v["ks"] for m, v in found["metrics"].items()},
+            "ad": {m: v["ad"] for m, v in found["metrics"].items()},
+            "in_all_tolerance_bands": found["in_all_tolerance_bands"],
+        }
+    return out
+
+
 def prepare(
     conn: psycopg.Connection, factory: RunFactory, opts: CalibrationOptions, terrain: str
 ) -> tuple[list[Walk], list[Walk], list[Pair], dict[str, Any]]:
@@ -184,19 +214,32 @@ def calibrate(
             gen = Generator("candidate", route_params(start, dims, x), opts.walker)
             return objective_value(ev.distances(gen, train))
 
-        stages = [Stage("route", dims, opts.budget, route_objective)]
-        budgets = split_budget(opts.budget, len(stages))
-        stages = [replace(s, budget=b) for s, b in zip(stages, budgets, strict=True)]
-        total = sum(stage_evaluations(s.budget) for s in stages)
+        walker = opts.walker
+        wdims = walk_dims(walker) if isinstance(walker, RouteWalker) else []
+        budgets = split_budget(opts.budget, 2 if wdims else 1)
+        stages = [Stage("route", dims, budgets[0], route_objective)]
+        total = sum(stage_evaluations(b) for b in budgets)
         trace: list[float] = []
-        best_x = _search(stages[0], opts.seed, trace, progress, total)
-        best = route_params(start, dims, best_x)
+        best = route_params(start, dims, _search(stages[0], opts.seed, trace, progress, total))
+        if wdims:
+            assert isinstance(walker, RouteWalker)
+            base = walker
 
-        fitted = Generator("calibrated", best, opts.walker)
+            def walk_objective(x: np.ndarray) -> float:
+                gen = Generator("candidate", best, base.with_values(walk_values(wdims, x)))
+                return objective_value(ev.distances(gen, train))
+
+            stages.append(Stage("walk", wdims, budgets[1], walk_objective))
+            walker = base.with_values(
+                walk_values(wdims, _search(stages[1], opts.seed, trace, progress, total))
+            )
+
+        fitted = Generator("calibrated", best, walker)
         first = Generator("start", start, opts.walker)
         ks_train = ev.distances(fitted, train)
         ks_held = ev.distances(fitted, held) if held else {}
         ks_start_held = ev.distances(first, held) if held else {}
+        heldout = held_out_realism(ev, held, fitted, first, opts.seed)
         seconds = {**factory.seconds, "total": time.perf_counter() - t_start}
         counts = {"plans": factory.plans, "cache_hits": factory.cache_hits}
     params: dict[str, float | int] = {d.name: float(getattr(best, d.name)) for d in dims}
@@ -208,7 +251,9 @@ def calibrate(
         "objective": "sum over metrics of the two-sample KS distance (pooled walks)",
         "metrics": list(opts.metrics),
         "measurement": opts.measurer.name,
-        "walker": opts.walker.describe(),
+        "walker": walker.describe(),
+        "walker_start": opts.walker.describe(),
+        "heldout_realism": heldout,
         "objective_train": objective_value(ks_train),
         "objective_heldout": objective_value(ks_held) if held else None,
         "objective_start_train": trace[0] if trace else None,
@@ -229,12 +274,56 @@ def calibrate(
         "runs_per_walk": opts.runs_per_walk,
         "optimiser": "scipy.optimize.differential_evolution (best1bin, Latin hypercube init,"
         " x0 = the start, polish off)",
-        "bounds": {d.name: [d.lower, d.upper] for d in dims},
-        "start": {d.name: d.start for d in dims},
+        "bounds": {d.name: [d.lower, d.upper] for d in [*dims, *wdims]},
+        "start": {d.name: d.start for d in [*dims, *wdims]},
         "counts": counts,
         "trace": trace,
     }
-    return Calibration(params, fit, seconds, opts.walker)
+    return Calibration(params, fit, seconds, walker)
+
+
+def calibration_start(
+    conn: psycopg.Connection,
+    terrain: str,
+    human_terrains: Sequence[str] = (),
+    *,
+    profile: str | None = None,
+    sensor: bool | None = None,
+) -> tuple[IIAParams, RouteWalker]:
+    """Where a calibration starts: a profile's IIA* parameters, locomotion and sensor (e.g.
+    one written by `iia fit locomotion`), else the dissertation's parameters with the
+    terrain's walker (the human walker on a real-world terrain, the constant bot on a game's
+    frame). `sensor`: True adds the default sensor model when the start has none, False
+    drops it; None (default) keeps the profile's, or adds one when any human terrain is a
+    real-world one (its walks were recorded by GPS)."""
+    from service.locomotion import default_locomotion
+    from service.profiles import merge_params, profile_walk, usable_profile
+    from service.sensor import SensorParams
+    from service.terrains import real_world, terrain_id
+
+    tid = terrain_id(conn, terrain)
+    srids = [
+        int(r[0])
+        for r in conn.execute(
+            "SELECT srid FROM iia.terrain WHERE name = ANY(%s)",
+            (list(human_terrains or [terrain]),),
+        ).fetchall()
+    ]
+    own = conn.execute("SELECT srid FROM iia.terrain WHERE id = %s", (tid,)).fetchone()
+    assert own is not None
+    params, loco, sens = IIAParams(), None, None
+    if profile is not None:
+        stored = usable_profile(conn, profile, tid)
+        params = merge_params(stored, IIAParams())
+        loco, sens = profile_walk(stored)
+    conn.commit()
+    loco = loco or default_locomotion(real_world(int(own[0])))
+    gps = any(real_world(s) for s in srids)
+    if sensor is True or (sensor is None and sens is None and profile is None and gps):
+        sens = sens or SensorParams()
+    elif sensor is False:
+        sens = None
+    return params, RouteWalker(loco, sens)
 
 
 def generate_population(

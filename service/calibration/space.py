@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from service.calibration.inmemory import RouteWalker
 from service.planner.params import ResolvedParams
 
 #: The IIA* parameters of the route stage, in the order of the optimiser's vector.
@@ -50,6 +51,38 @@ def route_dims(defaults: ResolvedParams, start: ResolvedParams) -> list[Dim]:
         d = Dim(name, lo, hi, lo)
         out.append(replace(d, start=d.clip(float(getattr(start, name)))))
     return out
+
+
+#: The walk stage's parameters and bounds (physical units): the human walker's turn rate,
+#: sideways wander and pauses, and the sensor's position noise and its correlation time.
+WALK_BOUNDS: dict[str, tuple[float, float]] = {
+    "locomotion.turn_rate_deg_s": (20.0, 360.0),
+    "locomotion.wander_sd_m": (0.0, 2.0),
+    "locomotion.pause_per_km": (0.0, 10.0),
+    "sensor.noise_sd_m": (0.0, 8.0),
+    "sensor.noise_tau_s": (1.0, 60.0),
+}
+
+
+def walk_dims(walker: RouteWalker) -> list[Dim]:
+    """The walk stage's parameters of `walker`, starting at its values: the human walker's
+    (none for the constant bot) and its sensor's (none without a sensor)."""
+    out = []
+    for key, (lo, hi) in WALK_BOUNDS.items():
+        part, name = key.split(".", 1)
+        if part == "locomotion" and walker.locomotion.model != "human":
+            continue
+        if part == "sensor" and walker.sensor is None:
+            continue
+        model = walker.locomotion if part == "locomotion" else walker.sensor
+        d = Dim(key, lo, hi, lo)
+        out.append(replace(d, start=d.clip(float(getattr(model, name)))))
+    return out
+
+
+def walk_values(dims: Sequence[Dim], x: Sequence[float] | np.ndarray) -> dict[str, float]:
+    """The walk stage's vector as {"locomotion.<field>" | "sensor.<field>": value}."""
+    return {d.name: float(v) for d, v in zip(dims, x, strict=True)}
 
 
 def route_params(

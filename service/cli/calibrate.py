@@ -147,14 +147,27 @@ def calibrate_command(
         help="Segment cap of the generated routes"
         " (a lower cap bounds the cost of wandering parameters; stored with the profile).",
     ),
+    start_profile: str | None = typer.Option(
+        None,
+        "--start-profile",
+        help="Start from this profile's IIA* parameters, locomotion and sensor"
+        " (e.g. one written by `iia fit locomotion`).",
+    ),
+    sensor: bool | None = typer.Option(
+        None,
+        "--sensor/--no-sensor",
+        help="Record the generated walks with a sensor model; default: when the humans are"
+        " on a real-world terrain (GPS), or as the start profile says.",
+    ),
     workers: int = _WORKERS,
     as_json: bool = _JSON,
 ) -> None:
-    """Fit td, fov_deg, rl, inc and goal_weight to the human walks of a category; save the
-    result as a parameter profile with its fit statistics (docs/calibration.md)."""
+    """Fit IIA* (td, fov_deg, rl, inc, goal_weight) and then the walker (turn rate, wander,
+    pauses, sensor noise) to the human walks of a category; save the result as a parameter
+    profile with its fit statistics and held-out realism (docs/calibration.md)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from service.calibrate import CalibrationOptions, calibrate
+    from service.calibrate import CalibrationOptions, calibrate, calibration_start
     from service.calibration.walks import HOLDOUT_BY
     from service.planner.params import IIAParams
     from service.profiles import ProfileBody, check_name, save_profile
@@ -162,9 +175,16 @@ def calibrate_command(
     check_name(profile)
     if holdout_by not in HOLDOUT_BY:
         fail(f"--holdout-by must be one of {', '.join(HOLDOUT_BY)}", 2)
+    humans = tuple(_names(human_terrains) or ())
+    with cli_connection() as conn:
+        start, walker = calibration_start(
+            conn, terrain, humans, profile=start_profile, sensor=sensor
+        )
     opts = CalibrationOptions(
         category=category,
-        human_terrains=tuple(_names(human_terrains) or ()),
+        human_terrains=humans,
+        start=start,
+        walker=walker,
         configs=_names(configs),
         budget=budget,
         seed=seed,
@@ -187,11 +207,14 @@ def calibrate_command(
             bar.update(task, completed=done, total=total, description=f"best {best:.3f}")
 
         result = calibrate(conn, terrain, opts, progress, connect=_worker_connection)
+        fitted = result.walker
         body = ProfileBody(
             params=IIAParams.model_validate(result.params),
             terrain=terrain,
             description=f"calibrated to {category} (seed {seed}, budget {budget})",
             fit=result.fit,
+            locomotion=getattr(fitted, "locomotion", None),
+            sensor=getattr(fitted, "sensor", None),
         )
         save_profile(conn, profile, body)
         conn.commit()
@@ -210,6 +233,14 @@ def calibrate_command(
         + f" (start {fit['objective_start_train']:.3f}); {fit['evaluations']} evaluations;"
         + f" {len(fit['walks_train'])} walks fitted, {len(fit['walks_heldout'])} held out"
     )
+    real = fit.get("heldout_realism")
+    if real is not None:
+        parts = []
+        for label in ("calibrated", "start"):
+            auc = (real.get(label) or {}).get("auc")
+            if auc is not None:
+                parts.append(f"{label} {auc['auc']:.2f} [{auc['lower']:.2f}–{auc['upper']:.2f}]")
+        typer.echo(f"held-out walks: classifier AUC {', '.join(parts)} (0.5: indistinguishable)")
 
 
 def realism_command(
