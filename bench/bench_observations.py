@@ -232,10 +232,9 @@ def run(url: str, args: argparse.Namespace) -> dict[str, float | dict[str, float
         cols = "count(*), sum(cd), sum(ccd), sum(mcdd), sum(nrd_r), sum(nrd_skew), sum(hrl)"
         t0 = time.perf_counter()
         row = conn.execute(
-            sql.SQL(
-                "SELECT {} FROM iia.compute_run_metrics(ARRAY(SELECT id FROM iia.run),"
-                " 1.0, 0.0, 0.005)"
-            ).format(sql.SQL(cols))
+            sql.SQL("SELECT {} FROM iia.compute_run_metrics(ARRAY(SELECT id FROM iia.run))").format(
+                sql.SQL(cols)
+            )
         ).fetchone()
         res["metrics_all_s"] = time.perf_counter() - t0
         assert row is not None and row[0] == args.runs
@@ -261,7 +260,7 @@ def run(url: str, args: argparse.Namespace) -> dict[str, float | dict[str, float
         t0 = time.perf_counter()
         nr = conn.execute(
             "SELECT count(*) FROM iia.compute_run_metrics("
-            " ARRAY(SELECT id FROM iia.run WHERE terrain_id = %s), 1.0, 0.0, 0.005) m"
+            " ARRAY(SELECT id FROM iia.run WHERE terrain_id = %s)) m"
             " CROSS JOIN LATERAL iia.metric_pairs(m::iia.run_metrics) p",
             (t.id,),
         ).fetchone()

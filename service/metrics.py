@@ -16,17 +16,19 @@ import psycopg
 from psycopg.rows import dict_row
 
 from service.errors import InvalidInput, NotFound
-from service.terrains import terrain_id
+from service.terrains import UT2004_UNIT_M, terrain_id
 
-#: SPEC §7 defaults: v_min in terrain units per second, jitters in degrees.
-V_MIN = 1.0
+#: The dissertation's defaults: v_min in metres per second (1 uu/s = 0.01905 m/s, converted
+#: per run by its terrain's unit_m: 1.0 on a UT2004 terrain, 0.01905 on a metre terrain),
+#: jitters in degrees.
+V_MIN = UT2004_UNIT_M
 CCD_JITTER_DEG = 0.0
 HRL_JITTER_DEG = 0.005
 
 
 @dataclass(frozen=True)
 class MetricParams:
-    """The thresholds of the metrics (SPEC §7)."""
+    """The thresholds of the metrics: v_min in m/s, the jitters in degrees."""
 
     v_min: float = V_MIN
     ccd_jitter_deg: float = CCD_JITTER_DEG

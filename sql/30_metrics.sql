@@ -7,10 +7,15 @@
 -- the defaults through iia.refresh_run_metrics; other parameters are computed on the fly
 -- (iia.run_metrics_for, iia.run_metrics_all).
 --
+-- Units: v_min is given in metres per second and compared, per run, with the speed in
+-- the run's terrain units: speed >= v_min / unit_m (iia.terrain.unit_m, metres per unit).
+-- The default is the dissertation's 1 uu/s = 0.01905 m/s: 1.0 on a UT2004 terrain,
+-- 0.01905 on a metre terrain. Jitters are in degrees.
+--
 -- Definitions (docs/observations.md explains each choice):
 --   order: seq (the loaders guarantee t_ms strictly increases with seq);
 --   kept: a sample whose (x, y, z) differs from the previous sample's;
---   moving: a kept sample whose speed sqrt(vx^2 + vy^2 + vz^2) >= v_min;
+--   moving: a kept sample whose speed sqrt(vx^2 + vy^2 + vz^2) >= v_min / unit_m;
 --   path_length: sum of 3-D distances between consecutive samples;
 --   SL: 3-D distance from the route configuration's start to its destination navpoint,
 --       else the run's start_id/dest_id navpoints, else the first and last observation;
@@ -24,7 +29,7 @@
 --       first sample whose heading turns more than hrl_jitter from the run's first sample;
 --       the last, unfinished run counts too. hrl = 100 * mean(S) / path_length, S the x-y
 --       distance from a run's first to its last sample; fcd = mean run duration in ms;
---   moving_ms: sum of the intervals that follow a sample with speed >= v_min;
+--   moving_ms: sum of the intervals that follow a sample with speed >= v_min / unit_m;
 --   idle_ms = elapsed_ms - moving_ms.
 
 DROP VIEW IF EXISTS iia.run_metrics CASCADE;
@@ -119,17 +124,17 @@ CREATE TYPE iia.trace_step AS (
     velocity_heading_rad float8
 );
 
-CREATE FUNCTION iia.trace_steps_all(p_v_min float8)
+CREATE FUNCTION iia.trace_steps_all(p_v_min float8 DEFAULT 0.01905)
 RETURNS SETOF iia.trace_step
 LANGUAGE sql STABLE PARALLEL SAFE AS $$
     SELECT b.run_id, b.seq, b.t_ms, b.x, b.y, b.z, b.vx, b.vy, b.speed,
            b.px IS NULL,
            b.next_t IS NULL,
            b.px IS NULL OR b.x <> b.px OR b.y <> b.py OR b.z <> b.pz,
-           (b.px IS NULL OR b.x <> b.px OR b.y <> b.py OR b.z <> b.pz) AND b.speed >= p_v_min,
+           (b.px IS NULL OR b.x <> b.px OR b.y <> b.py OR b.z <> b.pz) AND b.speed >= b.v_min,
            coalesce(sqrt((b.x - b.px) * (b.x - b.px) + (b.y - b.py) * (b.y - b.py)
                         + (b.z - b.pz) * (b.z - b.pz)), 0),
-           CASE WHEN b.speed >= p_v_min THEN b.next_t - b.t_ms END,
+           CASE WHEN b.speed >= b.v_min THEN b.next_t - b.t_ms END,
            CASE WHEN b.yaw IS NOT NULL THEN radians(b.yaw * 45.0 / 8192.0)
                 ELSE atan2(b.vy, b.vx) END,
            atan2(b.vy, b.vx)
@@ -138,26 +143,32 @@ LANGUAGE sql STABLE PARALLEL SAFE AS $$
                lag(a.x) OVER w AS px, lag(a.y) OVER w AS py, lag(a.z) OVER w AS pz,
                lead(a.t_ms) OVER w AS next_t
         FROM (
+            -- v_min in the run's terrain units per second
             SELECT o.run_id, o.seq, o.t_ms, ST_X(o.geom) AS x, ST_Y(o.geom) AS y,
                    ST_Z(o.geom) AS z, o.vx, o.vy, o.yaw,
-                   sqrt(o.vx * o.vx + o.vy * o.vy + coalesce(o.vz * o.vz, 0)) AS speed
+                   sqrt(o.vx * o.vx + o.vy * o.vy + coalesce(o.vz * o.vz, 0)) AS speed,
+                   p_v_min / t.unit_m AS v_min
             FROM iia.observation o
+            JOIN iia.run r ON r.id = o.run_id
+            JOIN iia.terrain t ON t.id = r.terrain_id
         ) a
         WINDOW w AS (PARTITION BY a.run_id ORDER BY a.seq)
     ) b
 $$;
 
 -- The same for the runs `p_run_ids`.
-CREATE FUNCTION iia.trace_steps(p_run_ids bigint[], p_v_min float8)
+CREATE FUNCTION iia.trace_steps(p_run_ids bigint[], p_v_min float8 DEFAULT 0.01905)
 RETURNS SETOF iia.trace_step LANGUAGE sql STABLE PARALLEL SAFE AS $$
     SELECT * FROM iia.trace_steps_all(p_v_min) s WHERE s.run_id = ANY (p_run_ids)
 $$;
 
--- Per-run metrics of the runs `p_run_ids` with explicit parameters (v_min in units/s,
--- jitters in degrees): the one definition, used by the stored table (iia.refresh_run_metrics
--- at the defaults) and by the on-the-fly look-ups (iia.run_metrics_for, iia.run_metrics_all).
-CREATE FUNCTION iia.compute_run_metrics(p_run_ids bigint[], p_v_min float8,
-                                        p_ccd_jitter_deg float8, p_hrl_jitter_deg float8)
+-- Per-run metrics of the runs `p_run_ids` (v_min in m/s, converted per run by its terrain's
+-- unit_m; jitters in degrees; the defaults are the dissertation's): the one definition, used
+-- by the stored table (iia.refresh_run_metrics at the defaults) and by the on-the-fly
+-- look-ups (iia.run_metrics_for, iia.run_metrics_all).
+CREATE FUNCTION iia.compute_run_metrics(p_run_ids bigint[], p_v_min float8 DEFAULT 0.01905,
+                                        p_ccd_jitter_deg float8 DEFAULT 0.0,
+                                        p_hrl_jitter_deg float8 DEFAULT 0.005)
 RETURNS TABLE (
     run_id bigint, terrain_id integer, category text, subject text, route_config_id integer,
     source text, n_observations bigint, n_moving bigint, elapsed_ms bigint, moving_ms bigint,
@@ -263,7 +274,9 @@ LANGUAGE sql STABLE PARALLEL SAFE SET jit = off AS $$
            degrees(iia.wrap_rad(atan2(g.s1, g.c1) - atan2(sl.dy, sl.dx))),
            sqrt(g.s1 ^ 2 + g.c1 ^ 2) / g.n_moving,
            1 - sqrt(g.s1 ^ 2 + g.c1 ^ 2) / g.n_moving,
-           sqrt(greatest(2 * (1 - sqrt(g.s1 ^ 2 + g.c1 ^ 2) / g.n_moving), 0)),
+           -- (greatest() skips a NULL: without moving samples this is NULL like the others)
+           CASE WHEN g.n_moving > 0
+                THEN sqrt(greatest(2 * (1 - sqrt(g.s1 ^ 2 + g.c1 ^ 2) / g.n_moving), 0)) END,
            (g.s2 * cos(2 * atan2(g.s1, g.c1)) - g.c2 * sin(2 * atan2(g.s1, g.c1))) / g.n_moving,
            (g.c2 * cos(2 * atan2(g.s1, g.c1)) + g.s2 * sin(2 * atan2(g.s1, g.c1))) / g.n_moving,
            100 * (g.hrl_s / nullif(g.hrl_n, 0)) / nullif(g.path_length, 0),
@@ -300,7 +313,8 @@ LANGUAGE sql STABLE PARALLEL SAFE SET jit = off AS $$
     ) sl
 $$;
 
--- Recompute the stored metrics (iia.run_metric) of `p_run_ids` at the SPEC §7 defaults; a
+-- Recompute the stored metrics (iia.run_metric) of `p_run_ids` at the defaults (v_min
+-- 0.01905 m/s, i.e. 1 uu/s, in each run's terrain units; jitters 0 and 0.005 degrees); a
 -- run without observations (or deleted) loses its row. Returns the number of rows written.
 -- Called by the deferred trigger of migrations/0005 at COMMIT, and by `iia metrics --refresh`.
 CREATE FUNCTION iia.refresh_run_metrics(p_run_ids bigint[]) RETURNS bigint
@@ -309,13 +323,23 @@ DECLARE
     n bigint;
 BEGIN
     DELETE FROM iia.run_metric WHERE run_id = ANY (p_run_ids);
-    INSERT INTO iia.run_metric
-    SELECT m.*, now() FROM iia.compute_run_metrics(p_run_ids, 1.0, 0.0, 0.005) m;
+    INSERT INTO iia.run_metric (
+        run_id, terrain_id, category, subject, route_config_id, source, n_observations,
+        n_moving, elapsed_ms, moving_ms, idle_ms, path_length, straight_line_distance,
+        h_sl_deg, sl_from, cd, ccd, mcdd, nrd_n, nrd_mean, nrd_r, nrd_circular_variance,
+        nrd_angular_deviation, nrd_skew, nrd_kurtosis, hrl, fcd, heading_runs, computed_at)
+    SELECT m.run_id, m.terrain_id, m.category, m.subject, m.route_config_id, m.source,
+           m.n_observations, m.n_moving, m.elapsed_ms, m.moving_ms, m.idle_ms, m.path_length,
+           m.straight_line_distance, m.h_sl_deg, m.sl_from, m.cd, m.ccd, m.mcdd, m.nrd_n,
+           m.nrd_mean, m.nrd_r, m.nrd_circular_variance, m.nrd_angular_deviation, m.nrd_skew,
+           m.nrd_kurtosis, m.hrl, m.fcd, m.heading_runs, now()
+    FROM iia.compute_run_metrics(p_run_ids) m;
     GET DIAGNOSTICS n = ROW_COUNT;
     RETURN n;
 END $$;
 
--- The contract view (SPEC §7 defaults: v_min 1 unit/s, CCD jitter 0 deg, HRL jitter 0.005 deg):
+-- The contract view (the defaults: v_min 1 uu/s = 0.01905 m/s, CCD jitter 0 deg, HRL jitter
+-- 0.005 deg):
 -- one row per run with observations, read from the table kept current on every write.
 CREATE VIEW iia.run_metrics AS
 SELECT run_id, terrain_id, category, subject, route_config_id, source, n_observations,
@@ -327,8 +351,9 @@ FROM iia.run_metric;
 -- Per-run metrics of every run with explicit parameters, computed on the fly. A condition
 -- on its result filters after computing every run: for some runs call
 -- iia.compute_run_metrics(run_ids, ...) or iia.run_metrics_for(run_id, ...).
-CREATE FUNCTION iia.run_metrics_all(p_v_min float8, p_ccd_jitter_deg float8,
-                                    p_hrl_jitter_deg float8)
+CREATE FUNCTION iia.run_metrics_all(p_v_min float8 DEFAULT 0.01905,
+                                    p_ccd_jitter_deg float8 DEFAULT 0.0,
+                                    p_hrl_jitter_deg float8 DEFAULT 0.005)
 RETURNS SETOF iia.run_metrics LANGUAGE sql STABLE AS $$
     SELECT * FROM iia.compute_run_metrics(ARRAY(SELECT r.id FROM iia.run r), p_v_min,
                                           p_ccd_jitter_deg, p_hrl_jitter_deg)
@@ -337,10 +362,10 @@ $$;
 -- Per-sample quantities at the default v_min (for inspection and ad-hoc queries); a
 -- condition on run_id reaches the observation scan, so one run costs one run.
 CREATE VIEW iia.observation_step AS
-SELECT * FROM iia.trace_steps_all(1.0);
+SELECT * FROM iia.trace_steps_all();
 
--- Metrics of one run with explicit parameters, computed on the fly.
-CREATE FUNCTION iia.run_metrics_for(p_run_id bigint, p_v_min float8 DEFAULT 1.0,
+-- Metrics of one run with explicit parameters (v_min in m/s), computed on the fly.
+CREATE FUNCTION iia.run_metrics_for(p_run_id bigint, p_v_min float8 DEFAULT 0.01905,
                                     p_ccd_jitter_deg float8 DEFAULT 0.0,
                                     p_hrl_jitter_deg float8 DEFAULT 0.005)
 RETURNS SETOF iia.run_metrics LANGUAGE sql STABLE AS $$

@@ -52,7 +52,7 @@ def stored(db: psycopg.Connection, rid: int) -> dict[str, Any] | None:
 def fresh(db: psycopg.Connection, rid: int) -> dict[str, Any] | None:
     with db.cursor(row_factory=dict_row) as cur:
         cur.execute(
-            "SELECT * FROM iia.compute_run_metrics(ARRAY[%s]::bigint[], 1.0, 0.0, 0.005)", (rid,)
+            "SELECT * FROM iia.compute_run_metrics(ARRAY[%s]::bigint[])", (rid,)
         )
         row = cur.fetchone()
     db.rollback()

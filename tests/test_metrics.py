@@ -200,6 +200,29 @@ def test_pauses(conn: psycopg.Connection) -> None:
     assert m["ccd"] == 0 and m["n_observations"] == 12
 
 
+def test_v_min_is_in_metres_per_second(conn: psycopg.Connection) -> None:
+    """The same samples at 0.5 units/s: moving on a metre terrain (0.5 m/s >= 0.01905 m/s),
+    standing on a UT2004 terrain (0.5 uu/s < 1 uu/s); an explicit v_min in m/s is converted
+    by each terrain's unit_m."""
+    ut = new_terrain(conn)
+    row = conn.execute(
+        "INSERT INTO iia.terrain (name, unit_m, walk_speed) VALUES (%s, 1, 1.4) RETURNING id",
+        (f"m-{uuid.uuid4().hex[:10]}",),
+    ).fetchone()
+    assert row is not None
+    metre = int(row[0])
+    t, p, v = walk([(0.125 * i, 0.0) for i in range(9)])  # 0.5 units/s
+    on_ut = sql_metrics(conn, store_trace(conn, ut, t, p, v))
+    rid = store_trace(conn, metre, t, p, v)
+    on_m = sql_metrics(conn, rid)
+    assert on_ut["n_moving"] == 0 and on_ut["moving_ms"] == 0 and on_ut["hrl"] is None
+    assert on_m["n_moving"] == 9 and on_m["moving_ms"] == 8 * 250
+    assert on_m["hrl"] == pytest.approx(100.0)
+    # 0.4 m/s: 0.5 units/s on the metre terrain is still moving, 0.6 m/s is not
+    assert sql_metrics(conn, rid, 0.4, 0.0, 0.005)["n_moving"] == 9
+    assert sql_metrics(conn, rid, 0.6, 0.0, 0.005)["n_moving"] == 0
+
+
 def _random_trace(rng: np.random.Generator, n: int) -> tuple[Any, Any, Any, Any]:
     t = np.cumsum(rng.integers(200, 300, n))
     heading = np.cumsum(rng.normal(0, 0.3, n))
@@ -216,7 +239,10 @@ def _random_trace(rng: np.random.Generator, n: int) -> tuple[Any, Any, Any, Any]
     return t, np.column_stack([xy, z]), vel, yaw
 
 
-@pytest.mark.parametrize("params", [(1.0, 0.0, 0.005), (50.0, 1.0, 5.0), (0.0, 0.0, 0.0)])
+# v_min in m/s (the terrain of new_terrain has unit_m 0.01905: 0.01905 m/s = 1 uu/s)
+@pytest.mark.parametrize(
+    "params", [(0.01905, 0.0, 0.005), (50 * 0.01905, 1.0, 5.0), (0.0, 0.0, 0.0)]
+)
 def test_sql_equals_numpy_reference(conn: psycopg.Connection, params: tuple[float, ...]) -> None:
     rng = np.random.default_rng(7)
     tid = new_terrain(conn)
@@ -231,7 +257,7 @@ def test_sql_equals_numpy_reference(conn: psycopg.Connection, params: tuple[floa
             vel,
             yaw,
             sl_points=sd,
-            v_min=params[0],
+            v_min=params[0] / 0.01905,
             ccd_jitter_deg=params[1],
             hrl_jitter_deg=params[2],
         )

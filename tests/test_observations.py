@@ -83,7 +83,7 @@ def test_observation_step_of_one_run_reads_one_run(db: psycopg.Connection) -> No
     other = load(db, make_terrain(db), SAMPLE).runs[0].run_id  # the same samples, a new run
     cols = "SELECT seq, is_first, is_last, kept, moving, step_length, moving_dt_ms, heading_rad"
     view = cols + " FROM iia.observation_step WHERE run_id = %s ORDER BY seq"
-    func = cols + " FROM iia.trace_steps(ARRAY[%s]::bigint[], 1.0) ORDER BY seq"
+    func = cols + " FROM iia.trace_steps(ARRAY[%s]::bigint[]) ORDER BY seq"
     for run in (rid, other):
         got = db.execute(view, (run,)).fetchall()  # type: ignore[call-overload]
         assert got == db.execute(func, (run,)).fetchall()  # type: ignore[call-overload]

@@ -22,7 +22,8 @@ VMin = Query(
     ge=0,
     le=1e9,
     allow_inf_nan=False,
-    description="Moving threshold (terrain units per second).",
+    description="Moving threshold in m/s, converted by each run's terrain unit_m"
+    " (default 0.01905 m/s = 1 uu/s).",
 )
 CcdJitter = Query(CCD_JITTER_DEG, ge=0, le=180, description="CCD jitter threshold, degrees.")
 HrlJitter = Query(HRL_JITTER_DEG, ge=0, le=180, description="HRL jitter threshold, degrees.")

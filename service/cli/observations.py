@@ -15,6 +15,9 @@ from loaders.observations import LoadResult, RunMeta
 from service.cli.common import cli_connection, cli_errors, err_console, fail, print_json
 from service.db import translate_errors
 from service.metrics import (
+    CCD_JITTER_DEG,
+    HRL_JITTER_DEG,
+    V_MIN,
     MetricParams,
     metrics_of_run,
     metrics_of_terrain,
@@ -148,9 +151,18 @@ def follow_cmd(
 def metrics_cmd(
     run: int = typer.Option(None, "--run", help="One run's metrics."),
     terrain_name: str = typer.Option(None, "--terrain", help="All runs of a terrain."),
-    v_min: float = typer.Option(1.0, "--v-min", help="Moving threshold, units/s."),
-    ccd_jitter: float = typer.Option(0.0, "--ccd-jitter-deg", help="CCD jitter, degrees."),
-    hrl_jitter: float = typer.Option(0.005, "--hrl-jitter-deg", help="HRL jitter, degrees."),
+    v_min: float = typer.Option(
+        V_MIN,
+        "--v-min",
+        help="Moving threshold in m/s, converted by each run's terrain unit_m"
+        " (default 0.01905 m/s = 1 uu/s).",
+    ),
+    ccd_jitter: float = typer.Option(
+        CCD_JITTER_DEG, "--ccd-jitter-deg", help="CCD jitter, degrees."
+    ),
+    hrl_jitter: float = typer.Option(
+        HRL_JITTER_DEG, "--hrl-jitter-deg", help="HRL jitter, degrees."
+    ),
     as_json: bool = typer.Option(False, "--json", help="JSON output."),
     as_csv: bool = typer.Option(False, "--csv", help="CSV output (one row per run)."),
     refresh: bool = typer.Option(
