@@ -51,9 +51,7 @@ def stored(db: psycopg.Connection, rid: int) -> dict[str, Any] | None:
 
 def fresh(db: psycopg.Connection, rid: int) -> dict[str, Any] | None:
     with db.cursor(row_factory=dict_row) as cur:
-        cur.execute(
-            "SELECT * FROM iia.compute_run_metrics(ARRAY[%s]::bigint[])", (rid,)
-        )
+        cur.execute("SELECT * FROM iia.compute_run_metrics(ARRAY[%s]::bigint[])", (rid,))
         row = cur.fetchone()
     db.rollback()
     return row
@@ -199,3 +197,26 @@ def test_parallel_refresh_recomputes_every_run_in_chunks(
     for rid in rids:
         got = assert_current(db, rid)
         assert got["path_length"] == want[rid]["path_length"]  # type: ignore[index]
+
+
+def test_upgrade_recomputes_stored_rows_when_the_definitions_change(
+    db: psycopg.Connection, database_url: str
+) -> None:
+    """sql/30's backfill: re-applied with the same definitions it only fills missing rows;
+    when their digest (the table's comment) differs, as after an upgrade that changed a
+    definition, it recomputes every stored row."""
+    from service.migrate import migrate
+
+    rid = planned_run(db)
+    follow_run(db, rid)
+    want = assert_current(db, rid)
+    db.execute("UPDATE iia.run_metric SET cd = -1 WHERE run_id = %s", (rid,))
+    db.execute("DELETE FROM iia_meta.sql_file")  # makes migrate re-apply sql/
+    db.commit()
+    migrate(database_url)
+    assert stored(db, rid)["cd"] == -1  # type: ignore[index]  # same digest: kept
+    db.execute("COMMENT ON TABLE iia.run_metric IS 'an older definition'")
+    db.execute("DELETE FROM iia_meta.sql_file")
+    db.commit()
+    migrate(database_url)
+    assert assert_current(db, rid)["cd"] == want["cd"]
