@@ -36,10 +36,10 @@ KEYS = [
 ]
 
 
-def new_terrain(conn: psycopg.Connection) -> int:
+def new_terrain(conn: psycopg.Connection, unit_m: float = 0.01905) -> int:
     row = conn.execute(
-        "INSERT INTO iia.terrain (name, unit_m, walk_speed) VALUES (%s, 0.01905, 440) RETURNING id",
-        (f"m-{uuid.uuid4().hex[:10]}",),
+        "INSERT INTO iia.terrain (name, unit_m, walk_speed) VALUES (%s, %s, 440) RETURNING id",
+        (f"m-{uuid.uuid4().hex[:10]}", unit_m),
     ).fetchone()
     assert row is not None
     return int(row[0])
@@ -87,7 +87,7 @@ def store_trace(
                     float(vel[i][0]),
                     float(vel[i][1]),
                     float(vel[i][2]) if len(vel[i]) > 2 else None,
-                    None if yaw is None else float(yaw[i]),
+                    None if yaw is None or yaw[i] is None else float(yaw[i]),
                 )
                 for i in range(len(t))
             ],
@@ -204,13 +204,7 @@ def test_v_min_is_in_metres_per_second(conn: psycopg.Connection) -> None:
     """The same samples at 0.5 units/s: moving on a metre terrain (0.5 m/s >= 0.01905 m/s),
     standing on a UT2004 terrain (0.5 uu/s < 1 uu/s); an explicit v_min in m/s is converted
     by each terrain's unit_m."""
-    ut = new_terrain(conn)
-    row = conn.execute(
-        "INSERT INTO iia.terrain (name, unit_m, walk_speed) VALUES (%s, 1, 1.4) RETURNING id",
-        (f"m-{uuid.uuid4().hex[:10]}",),
-    ).fetchone()
-    assert row is not None
-    metre = int(row[0])
+    ut, metre = new_terrain(conn), new_terrain(conn, 1.0)
     t, p, v = walk([(0.125 * i, 0.0) for i in range(9)])  # 0.5 units/s
     on_ut = sql_metrics(conn, store_trace(conn, ut, t, p, v))
     rid = store_trace(conn, metre, t, p, v)
