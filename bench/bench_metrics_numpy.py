@@ -6,6 +6,8 @@ and pauses, 4 samples/s) is loaded into a throwaway database on a UT2004 terrain
 the same runs: the SQL metrics of every run fetched to the client; the numpy metrics of the
 same runs from arrays already in memory; the numpy metrics including reading the samples
 (`load_traces`, one binary COPY). The columns are compared (largest relative difference).
+Also the whole gps measurement profile in memory on the same traces (preprocessing and
+metrics), against the same baseline.
 Writes its section of BENCHMARKS.md.
 
 Usage: .venv/bin/python bench/bench_metrics_numpy.py [--observations 1000000] [--runs 2000]
@@ -33,6 +35,8 @@ from bench.benchlib import machine, throwaway_database, write_section  # noqa: E
 from loaders.observation_files import Job, load_jobs, terrain  # noqa: E402
 from loaders.observations import RunMeta  # noqa: E402
 from service.measure.metrics import METRIC_KEYS, batch_metrics  # noqa: E402
+from service.measure.profiles import BUILTIN  # noqa: E402
+from service.measure.store import measure_traces, run_contexts  # noqa: E402
 from service.measure.trace import Trace, load_traces  # noqa: E402
 from service.metrics import V_MIN  # noqa: E402
 from service.terrains import UT2004_UNIT_M  # noqa: E402
@@ -107,6 +111,11 @@ def main() -> None:
                 args.repeat, lambda: batch_metrics(load_all(), v_min=v_min)
             )
             r["max_rel_diff"] = max_rel_diff(sql_rows, cols)
+            ctx = run_contexts(conn, ids)
+            contexts = [ctx[i] for i in ids]
+            r["gps_s"], _ = best_of(
+                args.repeat, lambda: measure_traces(BUILTIN["gps"], traces, contexts)
+            )
     r["load_end"] = os.getloadavg()
     write(r, args)
 
@@ -135,6 +144,8 @@ def write(r: dict[str, Any], args: argparse.Namespace) -> None:
         f"{rate(r['read_s'])} | |",
         f"| numpy including the read | {r['end_to_end_s']:.2f} | {rate(r['end_to_end_s'])} | "
         f"{r['sql_s'] / r['end_to_end_s']:.1f}x |",
+        f"| the gps measurement profile in memory (stops, RTS, 5 m resampling, metrics) | "
+        f"{r['gps_s']:.2f} | {rate(r['gps_s'])} | {r['sql_s'] / r['gps_s']:.1f}x |",
         "",
         f"Largest relative difference of a metric between the two: {r['max_rel_diff']:.1e}. "
         "Load average at the start and at the end (1, 5, 15 min): "

@@ -6,16 +6,37 @@
 DROP FUNCTION IF EXISTS iia.category_stats_union(integer[], text[], text[]);
 DROP FUNCTION IF EXISTS iia.terrain_metric_values(integer[]);
 DROP FUNCTION IF EXISTS iia.category_stats_union(text[], text[], text[]);
+DROP FUNCTION IF EXISTS iia.category_stats_union(integer[], text[], text[], text);
+DROP FUNCTION IF EXISTS iia.terrain_metric_values(integer[], text);
+DROP FUNCTION IF EXISTS iia.category_stats_union(text[], text[], text[], text);
+DROP FUNCTION IF EXISTS iia.terrain_run_metrics(integer[], text);
 DROP VIEW IF EXISTS iia.category_stats;
 DROP VIEW IF EXISTS iia.run_metric_value;
 DROP FUNCTION IF EXISTS iia.metric_pairs(iia.run_metrics);
 DROP FUNCTION IF EXISTS iia.terrain_run_metrics(integer[]);
 DROP TYPE IF EXISTS iia.metric_stats;
 
--- The run_metrics rows of a terrain set: a read of the stored table (iia.run_metric).
-CREATE FUNCTION iia.terrain_run_metrics(terrain_ids integer[])
+-- The run_metrics rows of a terrain set as measurement profile `p_measurement` measures them
+-- (docs/measurement.md): `raw`, the default, reads the stored table iia.run_metric; another
+-- profile reads its stored rows in iia.measured_run (service/measure/store.py computes the
+-- missing ones before a statistic asks), with the run's current metadata.
+CREATE FUNCTION iia.terrain_run_metrics(terrain_ids integer[], p_measurement text DEFAULT 'raw')
 RETURNS SETOF iia.run_metrics LANGUAGE sql STABLE AS $$
-    SELECT * FROM iia.run_metrics m WHERE m.terrain_id = ANY (terrain_ids) ORDER BY m.run_id
+    SELECT * FROM (
+        SELECT * FROM iia.run_metrics m
+        WHERE p_measurement = 'raw' AND m.terrain_id = ANY (terrain_ids)
+        UNION ALL
+        SELECT m.run_id, r.terrain_id, r.category, r.subject, r.route_config_id, r.source,
+               m.n_observations, m.n_moving, m.elapsed_ms, m.moving_ms, m.idle_ms,
+               m.path_length, m.straight_line_distance, m.h_sl_deg, m.sl_from, m.cd, m.ccd,
+               m.mcdd, m.nrd_n, m.nrd_mean, m.nrd_r, m.nrd_circular_variance,
+               m.nrd_angular_deviation, m.nrd_skew, m.nrd_kurtosis, m.hrl, m.fcd,
+               m.heading_runs
+        FROM iia.measured_run m JOIN iia.run r ON r.id = m.run_id
+        WHERE p_measurement <> 'raw' AND m.measurement = p_measurement
+          AND r.terrain_id = ANY (terrain_ids)
+    ) u
+    ORDER BY u.run_id
 $$;
 
 -- The metrics of one run_metrics row as (metric, value) pairs; NULL and NaN values (e.g. a
@@ -51,13 +72,13 @@ SELECT m.run_id, m.terrain_id, m.category, p.metric, p.value
 FROM iia.run_metrics AS m
 CROSS JOIN LATERAL iia.metric_pairs(m) AS p;
 
--- The same for a terrain set.
-CREATE FUNCTION iia.terrain_metric_values(terrain_ids integer[])
+-- The same for a terrain set (and a measurement profile).
+CREATE FUNCTION iia.terrain_metric_values(terrain_ids integer[], p_measurement text DEFAULT 'raw')
 RETURNS TABLE (run_id bigint, terrain_id integer, category text, metric text,
                value double precision)
 LANGUAGE sql STABLE AS $$
     SELECT m.run_id, m.terrain_id, m.category, p.metric, p.value
-    FROM iia.terrain_run_metrics(terrain_ids) AS m
+    FROM iia.terrain_run_metrics(terrain_ids, p_measurement) AS m
     CROSS JOIN LATERAL iia.metric_pairs(m) AS p
 $$;
 
@@ -89,7 +110,8 @@ CREATE TYPE iia.metric_stats AS (
 -- Statistics of the union of `categories` over the terrains `terrain_ids` (a "terrain set"),
 -- e.g. SELECT * FROM iia.category_stats_union(ARRAY[1, 2], ARRAY['H1', 'H2']) for H6.
 CREATE FUNCTION iia.category_stats_union(
-    terrain_ids integer[], categories text[], metrics text[] DEFAULT NULL
+    terrain_ids integer[], categories text[], metrics text[] DEFAULT NULL,
+    p_measurement text DEFAULT 'raw'
 ) RETURNS SETOF iia.metric_stats LANGUAGE sql STABLE AS $$
     SELECT v.metric,
            count(*)::integer,
@@ -99,7 +121,7 @@ CREATE FUNCTION iia.category_stats_union(
            stddev_samp(v.value) / sqrt(count(*)),
            min(v.value),
            max(v.value)
-    FROM iia.terrain_metric_values(terrain_ids) AS v
+    FROM iia.terrain_metric_values(terrain_ids, p_measurement) AS v
     WHERE v.category = ANY (categories)
       AND (metrics IS NULL OR v.metric = ANY (metrics))
     GROUP BY v.metric
@@ -108,10 +130,11 @@ $$;
 
 -- The same with terrain names; unknown names match nothing.
 CREATE FUNCTION iia.category_stats_union(
-    terrain_names text[], categories text[], metrics text[] DEFAULT NULL
+    terrain_names text[], categories text[], metrics text[] DEFAULT NULL,
+    p_measurement text DEFAULT 'raw'
 ) RETURNS SETOF iia.metric_stats LANGUAGE sql STABLE AS $$
     SELECT *
     FROM iia.category_stats_union(
         ARRAY(SELECT t.id FROM iia.terrain AS t WHERE t.name = ANY (terrain_names)),
-        categories, metrics)
+        categories, metrics, p_measurement)
 $$;

@@ -6,7 +6,17 @@ from fastapi import APIRouter
 
 
 def routers() -> list[APIRouter]:
-    from service.api import health, metrics, observations, profiles, routes, runs, stats, terrains
+    from service.api import (
+        health,
+        measurements,
+        metrics,
+        observations,
+        profiles,
+        routes,
+        runs,
+        stats,
+        terrains,
+    )
 
     return [
         health.router,
@@ -17,4 +27,5 @@ def routers() -> list[APIRouter]:
         observations.router,
         metrics.router,
         profiles.router,
+        measurements.router,
     ]

@@ -8,6 +8,7 @@ import psycopg
 from fastapi import APIRouter, Path, Query
 
 from service.api.deps import Conn
+from service.measure.store import ensure_for_run, ensure_measured
 from service.stats.assess import assess_run, classification_table
 from service.stats.bands import HUMAN_CATEGORIES, get_profile
 from service.stats.descriptive import (
@@ -39,6 +40,16 @@ Humans = Annotated[str, Query(max_length=2000, description="Human categories of 
 Confidence = Annotated[float, Query(gt=0.5, lt=1.0)]
 ApproxQ = Annotated[Literal["auto", "exact", "normal"], Query()]
 Profile = Annotated[Literal["published", "reference"], Query()]
+Measurement = Annotated[
+    str,
+    Query(
+        min_length=1,
+        max_length=200,
+        pattern=r"^[^/]{1,200}$",
+        description="Measurement profile (docs/measurement.md): raw (the stored metrics, the"
+        " default), gps, or a saved one; missing measurements are computed first.",
+    ),
+]
 
 
 def _split(values: list[str] | None) -> list[str]:
@@ -58,13 +69,20 @@ def get_stats(
     unions: bool = False,
     confidence: Confidence = 0.95,
     approximation: ApproxQ = "auto",
+    measurement: Measurement = "raw",
 ) -> dict[str, Any]:
     """N, mean, median, SE, SD and the SPEC §8 interval per category (or union) and metric."""
     tids = _tids(conn, terrain)
     groups = parse_groups(categories) or default_groups(conn, tids, unions)
     metrics = _split(metric) or None
-    rows = category_statistics(conn, tids, groups, metrics, confidence, approximation)
-    return {"terrains": _split(terrain), "confidence": confidence, "rows": rows}
+    ensure_measured(conn, measurement, terrain_ids=tids)
+    rows = category_statistics(conn, tids, groups, metrics, confidence, approximation, measurement)
+    return {
+        "terrains": _split(terrain),
+        "confidence": confidence,
+        "measurement": measurement,
+        "rows": rows,
+    }
 
 
 @router.get("/stats/compare")
@@ -74,9 +92,12 @@ def get_compare(
     metric: Annotated[str, Query(max_length=100)],
     a: Annotated[str, Query(max_length=500, description="A category or union.")],
     b: Annotated[str, Query(max_length=500, description="Another category or union.")],
+    measurement: Measurement = "raw",
 ) -> dict[str, Any]:
     """Mann–Whitney U, Welch t and normality tests of one metric between two groups."""
-    return compare_groups(conn, _tids(conn, terrain), metric, a, b)
+    tids = _tids(conn, terrain)
+    ensure_measured(conn, measurement, terrain_ids=tids)
+    return compare_groups(conn, tids, metric, a, b, measurement)
 
 
 @router.get("/bands")
@@ -87,11 +108,16 @@ def get_bands(
     categories: Humans = _HUMANS,
     confidence: Confidence = 0.95,
     approximation: ApproxQ = "auto",
+    measurement: Measurement = "raw",
 ) -> dict[str, Any]:
     """The human bands of a profile: `reference` (from stored runs, needs terrain) or
     `published` (Hanold 2013)."""
     tids = _tids(conn, terrain) if profile == "reference" or terrain else []
-    prof = get_profile(conn, profile, tids, _split([categories]), confidence, approximation)
+    if profile == "reference":
+        ensure_measured(conn, measurement, terrain_ids=tids)
+    prof = get_profile(
+        conn, profile, tids, _split([categories]), confidence, approximation, measurement
+    )
     return prof.as_dict()
 
 
@@ -101,11 +127,14 @@ def get_classification(
     terrain: Terrains,
     profile: Profile = "published",
     bands_terrain: OptTerrains = None,
+    measurement: Measurement = "raw",
 ) -> list[dict[str, Any]]:
     """Runs assessed human / not human per category and metric (Tables 5.25–5.33)."""
     tids = _tids(conn, terrain)
     btids = _tids(conn, bands_terrain) if bands_terrain else tids
-    return classification_table(conn, tids, get_profile(conn, profile, btids))
+    ensure_measured(conn, measurement, terrain_ids=list(dict.fromkeys([*tids, *btids])))
+    bands = get_profile(conn, profile, btids, measurement=measurement)
+    return classification_table(conn, tids, bands, measurement=measurement)
 
 
 @router.get("/runs/{run_id}/assessment")
@@ -117,7 +146,18 @@ def get_assessment(
     categories: Humans = _HUMANS,
     confidence: Confidence = 0.95,
     approximation: ApproxQ = "auto",
+    measurement: Measurement = "raw",
 ) -> dict[str, Any]:
     """Value, band and inside per metric, the combined verdict and the Bonferroni joint one."""
     tids = _tids(conn, bands_terrain) if bands_terrain else None
-    return assess_run(conn, run_id, profile, tids, _split([categories]), confidence, approximation)
+    ensure_for_run(conn, measurement, run_id, tids)
+    return assess_run(
+        conn,
+        run_id,
+        profile,
+        tids,
+        _split([categories]),
+        confidence,
+        approximation,
+        measurement=measurement,
+    )

@@ -10,6 +10,7 @@ from service.cli import (
     db,
     demo,
     load,
+    measure_cmd,
     observations,
     route,
     serve,
@@ -26,7 +27,19 @@ app = typer.Typer(
 app.add_typer(db.app, name="db")
 app.command("migrate")(db.migrate_command)
 # `load` before `observations`: the latter adds `iia load observations` to the load group.
-for module in (terrain, load, build, route, serve, observations, stats_cmd, up, demo, calibrate):
+for module in (
+    terrain,
+    load,
+    build,
+    route,
+    serve,
+    observations,
+    stats_cmd,
+    up,
+    demo,
+    calibrate,
+    measure_cmd,
+):
     module.register(app)
 
 if __name__ == "__main__":

@@ -38,6 +38,12 @@ _OUT = typer.Option(..., "--out", help="Output folder (created).")
 _HUMANS = typer.Option(
     "H1,H2,H3,H4", "--categories", "-c", help="Human categories spanning the reference bands."
 )
+_MEASUREMENT = typer.Option(
+    "raw",
+    "--measurement",
+    help="Measurement profile (docs/measurement.md): raw (the stored metrics), gps, or a"
+    " saved one; missing measurements are computed first.",
+)
 _CATS = typer.Option(
     None,
     "--categories",
@@ -73,11 +79,13 @@ def stats_main(
     unions: bool = typer.Option(False, "--unions", help="Add H6–H11 when their members exist."),
     confidence: float = _CONF,
     approximation: str = _APPROX,
+    measurement: str = _MEASUREMENT,
     as_json: bool = _JSON,
 ) -> None:
     """Statistics per category (or union) and metric for a terrain set."""
     if ctx.invoked_subcommand is not None:
         return
+    from service.measure.store import ensure_measured
     from service.stats.descriptive import category_statistics, default_groups, parse_groups
     from service.stats.descriptive import terrain_ids as resolve
 
@@ -87,11 +95,20 @@ def stats_main(
     with cli_connection() as conn:
         tids = resolve(conn, names)
         groups = parse_groups(categories) or default_groups(conn, tids, unions)
+        ensure_measured(conn, measurement, terrain_ids=tids)
         rows = category_statistics(
-            conn, tids, groups, _names(metric) or None, confidence, _approx(approximation)
+            conn,
+            tids,
+            groups,
+            _names(metric) or None,
+            confidence,
+            _approx(approximation),
+            measurement,
         )
     if as_json:
-        print_json({"terrains": names, "confidence": confidence, "rows": rows})
+        print_json(
+            {"terrains": names, "confidence": confidence, "measurement": measurement, "rows": rows}
+        )
         return
     table = Table(
         "category",
@@ -168,17 +185,27 @@ def bands_cmd(
     categories: str = _HUMANS,
     confidence: float = _CONF,
     approximation: str = _APPROX,
+    measurement: str = _MEASUREMENT,
     as_json: bool = _JSON,
 ) -> None:
     """The human bands of a profile (reference: computed from the stored runs now)."""
+    from service.measure.store import ensure_measured
     from service.stats.bands import get_profile
     from service.stats.descriptive import terrain_ids as resolve
 
     with cli_connection() as conn:
         names = _names(terrain)
         tids = resolve(conn, names) if profile != "published" or names else []
+        if profile == "reference":
+            ensure_measured(conn, measurement, terrain_ids=tids)
         prof = get_profile(
-            conn, profile, tids, _names([categories]), confidence, _approx(approximation)
+            conn,
+            profile,
+            tids,
+            _names([categories]),
+            confidence,
+            _approx(approximation),
+            measurement,
         )
     data = prof.as_dict()
     if as_json:
@@ -197,9 +224,11 @@ def classification_cmd(
     terrain: list[str] = _TERRAIN,
     profile: str = typer.Option("published", "--profile", help="published or reference."),
     bands_terrain: list[str] = _BANDS_TERRAIN,
+    measurement: str = _MEASUREMENT,
     as_json: bool = _JSON,
 ) -> None:
     """Counts of runs assessed human / not human per category and metric (Tables 5.25–5.33)."""
+    from service.measure.store import ensure_measured
     from service.stats.assess import classification_table
     from service.stats.bands import get_profile
     from service.stats.descriptive import terrain_ids as resolve
@@ -207,7 +236,9 @@ def classification_cmd(
     with cli_connection() as conn:
         tids = resolve(conn, _names(terrain))
         btids = resolve(conn, _names(bands_terrain)) if bands_terrain else tids
-        rows = classification_table(conn, tids, get_profile(conn, profile, btids))
+        ensure_measured(conn, measurement, terrain_ids=list(dict.fromkeys([*tids, *btids])))
+        bands = get_profile(conn, profile, btids, measurement=measurement)
+        rows = classification_table(conn, tids, bands, measurement=measurement)
     if as_json:
         print_json(rows)
         return
@@ -229,13 +260,17 @@ def compare_cmd(
     metric: str = typer.Option(..., "--metric", "-m"),
     a: str = typer.Option(..., "--a", help="First category or union (H1+H2, H6)."),
     b: str = typer.Option(..., "--b", help="Second category or union."),
+    measurement: str = _MEASUREMENT,
 ) -> None:
     """Mann–Whitney U, Welch t and normality tests between two groups (JSON)."""
+    from service.measure.store import ensure_measured
     from service.stats.descriptive import compare_groups
     from service.stats.descriptive import terrain_ids as resolve
 
     with cli_connection() as conn:
-        print_json(compare_groups(conn, resolve(conn, _names(terrain)), metric, a, b))
+        tids = resolve(conn, _names(terrain))
+        ensure_measured(conn, measurement, terrain_ids=tids)
+        print_json(compare_groups(conn, tids, metric, a, b, measurement))
 
 
 def assess_cmd(
@@ -245,16 +280,26 @@ def assess_cmd(
     categories: str = _HUMANS,
     confidence: float = _CONF,
     approximation: str = _APPROX,
+    measurement: str = _MEASUREMENT,
     as_json: bool = _JSON,
 ) -> None:
     """Assess a stored run: value, band and inside per metric, and the combined verdict."""
+    from service.measure.store import ensure_for_run
     from service.stats.assess import assess_run
     from service.stats.descriptive import terrain_ids as resolve
 
     with cli_connection() as conn:
         tids = resolve(conn, _names(terrain)) if terrain else None
+        ensure_for_run(conn, measurement, run, tids)
         res = assess_run(
-            conn, run, profile, tids, _names([categories]), confidence, _approx(approximation)
+            conn,
+            run,
+            profile,
+            tids,
+            _names([categories]),
+            confidence,
+            _approx(approximation),
+            measurement=measurement,
         )
     if as_json:
         print_json(res)

@@ -65,9 +65,16 @@ def assess_values(
     }
 
 
-def run_metric_row(conn: psycopg.Connection, run_id: int) -> dict[str, Any]:
+def run_metric_row(
+    conn: psycopg.Connection, run_id: int, measurement: str = "raw"
+) -> dict[str, Any]:
+    """A run's metrics as measurement profile `measurement` measures them."""
     with conn.cursor(row_factory=dict_row) as cur:
-        cur.execute("SELECT * FROM iia.run_metrics WHERE run_id = %s", (run_id,))
+        cur.execute(
+            "SELECT * FROM iia.terrain_run_metrics("
+            " ARRAY(SELECT terrain_id FROM iia.run WHERE id = %s), %s) WHERE run_id = %s",
+            (run_id, measurement, run_id),
+        )
         row = cur.fetchone()
     if row is None:
         exists = conn.execute("SELECT 1 FROM iia.run WHERE id = %s", (run_id,)).fetchone()
@@ -93,11 +100,13 @@ def assess_run(
     confidence: float = 0.95,
     approximation: Approximation = "auto",
     joint: bool = True,
+    measurement: str = "raw",
 ) -> dict[str, Any]:
-    """Assess one stored run; reference bands come from `terrain_ids` (default: its terrain)."""
-    row = run_metric_row(conn, run_id)
+    """Assess one stored run; reference bands come from `terrain_ids` (default: its terrain);
+    the run and the reference runs as measurement profile `measurement` measures them."""
+    row = run_metric_row(conn, run_id, measurement)
     tids = list(terrain_ids) if terrain_ids else [int(row["terrain_id"])]
-    prof = get_profile(conn, profile, tids, categories, confidence, approximation)
+    prof = get_profile(conn, profile, tids, categories, confidence, approximation, measurement)
     values = {m: _clean(row.get(m)) for m in BAND_METRICS}
     out: dict[str, Any] = {
         "run_id": run_id,
@@ -105,12 +114,13 @@ def assess_run(
         "category": row["category"],
         "subject": row.get("subject"),
         "source": row.get("source"),
+        "measurement": measurement,
         "profile": {k: v for k, v in prof.as_dict().items() if k != "bands"},
         **assess_values(values, prof),
     }
     if joint:
         out["joint"] = joint_assessment(
-            conn, values, prof, tids, categories, confidence, approximation
+            conn, values, prof, tids, categories, confidence, approximation, measurement
         )
     return out
 
@@ -123,6 +133,7 @@ def joint_assessment(
     categories: Sequence[str],
     confidence: float,
     approximation: Approximation,
+    measurement: str = "raw",
 ) -> dict[str, Any]:
     """Bonferroni: every validated metric's band at confidence 1 − α/m, all must hold."""
     m = len(VALIDATED_METRICS)
@@ -141,7 +152,7 @@ def joint_assessment(
             "reason": "the published bands have no per-run data to widen; "
             "use the reference profile",
         }
-    wide = get_profile(conn, "reference", tids, categories, per_metric, approximation)
+    wide = get_profile(conn, "reference", tids, categories, per_metric, approximation, measurement)
     res = assess_values(values, wide)
     return {
         **base,
@@ -157,14 +168,15 @@ def classification_table(
     tids: Sequence[int],
     profile: BandProfile,
     human_categories: Sequence[str] = HUMAN_CATEGORIES,
+    measurement: str = "raw",
 ) -> list[dict[str, Any]]:
     """Counts assessed human / not human per category and metric (Tables 5.25–5.33), plus an
     `all_humans` row over `human_categories` and a `combined` metric (the verdict)."""
-    query = sql.SQL("SELECT run_id, category, {} FROM iia.terrain_run_metrics(%s::int[])").format(
-        sql.SQL(", ").join(sql.Identifier(m) for m in BAND_METRICS)
-    )
+    query = sql.SQL(
+        "SELECT run_id, category, {} FROM iia.terrain_run_metrics(%s::int[], %s)"
+    ).format(sql.SQL(", ").join(sql.Identifier(m) for m in BAND_METRICS))
     with conn.cursor(row_factory=dict_row) as cur:
-        cur.execute(query, (list(tids),))
+        cur.execute(query, (list(tids), measurement))
         rows = cur.fetchall()
     counts: dict[tuple[str, str], list[int]] = {}
 

@@ -120,9 +120,11 @@ def reference_profile(
     confidence: float = 0.95,
     approximation: Approximation = "auto",
     metrics: Sequence[str] = BAND_METRICS,
+    measurement: str = "raw",
 ) -> BandProfile:
-    """Bands from the stored runs of `categories` on the terrain set `tids` (computed now)."""
-    values = values_by_category(conn, tids, metrics)
+    """Bands from the stored runs of `categories` on the terrain set `tids` (computed now),
+    as measurement profile `measurement` measures them."""
+    values = values_by_category(conn, tids, metrics, measurement)
     bands, missing = bands_from_values(values, categories, metrics, confidence, approximation)
     return BandProfile(
         "reference",
@@ -142,8 +144,10 @@ def get_profile(
     categories: Sequence[str] = HUMAN_CATEGORIES,
     confidence: float = 0.95,
     approximation: Approximation = "auto",
+    measurement: str = "raw",
 ) -> BandProfile:
-    """A profile by name: `published` (built in) or `reference` (from stored runs)."""
+    """A profile by name: `published` (built in) or `reference` (from stored runs, as
+    measurement profile `measurement` measures them)."""
     if name == "published":
         if confidence != 0.95:
             raise InvalidInput(
@@ -151,7 +155,9 @@ def get_profile(
             )
         return published_profile()
     if name == "reference":
-        return reference_profile(conn, tids, categories, confidence, approximation)
+        return reference_profile(
+            conn, tids, categories, confidence, approximation, measurement=measurement
+        )
     raise InvalidInput(
         f"unknown band profile {name!r}; known: {', '.join(PROFILES)}", field="profile"
     )

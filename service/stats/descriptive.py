@@ -1,7 +1,10 @@
 """Per-category statistics: category groups and unions, SQL statistics, SPEC §8 intervals.
 
 N, mean, median, SD and SE come from SQL (`iia.category_stats_union`, sql/40_stats.sql);
-intervals are computed here from the per-run values of `iia.terrain_metric_values`.
+intervals are computed here from the per-run values of `iia.terrain_metric_values`. Every
+reader takes `measurement`, a measurement profile (docs/measurement.md): `raw`, the default,
+reads the stored `iia.run_metric`; another reads that profile's stored measurements, which
+the caller makes current first (`service.measure.store.ensure_measured`).
 """
 
 from __future__ import annotations
@@ -132,25 +135,33 @@ def default_groups(conn: psycopg.Connection, tids: Sequence[int], unions: bool) 
 
 
 def group_stats(
-    conn: psycopg.Connection, tids: Sequence[int], group: Group, metrics: Sequence[str] | None
+    conn: psycopg.Connection,
+    tids: Sequence[int],
+    group: Group,
+    metrics: Sequence[str] | None,
+    measurement: str = "raw",
 ) -> dict[str, dict[str, Any]]:
     """SQL statistics of one group, by metric."""
     with conn.cursor(row_factory=dict_row) as cur:
         cur.execute(
-            "SELECT * FROM iia.category_stats_union(%s::int[], %s::text[], %s::text[])",
-            (list(tids), list(group.members), list(metrics) if metrics else None),
+            "SELECT * FROM iia.category_stats_union(%s::int[], %s::text[], %s::text[], %s)",
+            (list(tids), list(group.members), list(metrics) if metrics else None, measurement),
         )
         return {r["metric"]: dict(r) for r in cur.fetchall()}
 
 
 def group_values(
-    conn: psycopg.Connection, tids: Sequence[int], members: Sequence[str], metric: str
+    conn: psycopg.Connection,
+    tids: Sequence[int],
+    members: Sequence[str],
+    metric: str,
+    measurement: str = "raw",
 ) -> list[float]:
     """The per-run values of `metric` over the union of `members` on the terrain set."""
     rows = conn.execute(
-        "SELECT value FROM iia.terrain_metric_values(%s::int[])"
+        "SELECT value FROM iia.terrain_metric_values(%s::int[], %s)"
         " WHERE category = ANY(%s::text[]) AND metric = %s ORDER BY run_id",
-        (list(tids), list(members), metric),
+        (list(tids), measurement, list(members), metric),
     ).fetchall()
     return [float(r[0]) for r in rows]
 
@@ -163,14 +174,17 @@ def pooled(
 
 
 def values_by_category(
-    conn: psycopg.Connection, tids: Sequence[int], metrics: Sequence[str]
+    conn: psycopg.Connection,
+    tids: Sequence[int],
+    metrics: Sequence[str],
+    measurement: str = "raw",
 ) -> dict[str, dict[str, list[float]]]:
     """{category: {metric: values}} for every stored category of the terrain set."""
     out: dict[str, dict[str, list[float]]] = {}
     rows = conn.execute(
-        "SELECT category, metric, value FROM iia.terrain_metric_values(%s::int[])"
+        "SELECT category, metric, value FROM iia.terrain_metric_values(%s::int[], %s)"
         " WHERE metric = ANY(%s::text[]) ORDER BY run_id",
-        (list(tids), list(metrics)),
+        (list(tids), measurement, list(metrics)),
     ).fetchall()
     for cat, metric, value in rows:
         out.setdefault(cat, {}).setdefault(metric, []).append(float(value))
@@ -184,13 +198,14 @@ def category_statistics(
     metrics: Sequence[str] | None = None,
     confidence: float = 0.95,
     approximation: Approximation = "auto",
+    measurement: str = "raw",
 ) -> list[dict[str, Any]]:
     """One row per group and metric: N, mean, median, SE, SD and the metric's interval."""
     wanted = [check_metric(m) for m in metrics] if metrics else list(REALISM_METRICS)
-    cache = values_by_category(conn, tids, wanted)
+    cache = values_by_category(conn, tids, wanted, measurement)
     rows: list[dict[str, Any]] = []
     for group in groups:
-        stats = group_stats(conn, tids, group, wanted)
+        stats = group_stats(conn, tids, group, wanted, measurement)
         for metric in wanted:
             s = stats.get(metric)
             row: dict[str, Any] = {
@@ -218,7 +233,12 @@ def category_statistics(
 
 
 def compare_groups(
-    conn: psycopg.Connection, tids: Sequence[int], metric: str, a: str, b: str
+    conn: psycopg.Connection,
+    tids: Sequence[int],
+    metric: str,
+    a: str,
+    b: str,
+    measurement: str = "raw",
 ) -> dict[str, Any]:
     """Mann–Whitney U, Welch t and normality tests of `metric` between groups `a` and `b`
     (a category or a union such as H1+H2 or H6): behind GET /stats/compare and the CLI."""
@@ -226,8 +246,8 @@ def compare_groups(
 
     check_metric(metric)
     ga, gb = (parse_groups(x) or [] for x in (a, b))
-    xa = group_values(conn, tids, ga[0].members, metric)
-    xb = group_values(conn, tids, gb[0].members, metric)
+    xa = group_values(conn, tids, ga[0].members, metric, measurement)
+    xb = group_values(conn, tids, gb[0].members, metric, measurement)
     return {
         "metric": metric,
         "a": ga[0].name,
