@@ -30,16 +30,16 @@ from psycopg.rows import dict_row
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.bench_observations import write_log  # noqa: E402
-from bench.benchlib import machine, throwaway_database, write_section  # noqa: E402
-from loaders.observation_files import Job, load_jobs, terrain  # noqa: E402
-from loaders.observations import RunMeta  # noqa: E402
-from service.measure.metrics import METRIC_KEYS, batch_metrics  # noqa: E402
-from service.measure.profiles import BUILTIN  # noqa: E402
-from service.measure.store import measure_traces, run_contexts  # noqa: E402
-from service.measure.trace import Trace, load_traces  # noqa: E402
-from service.metrics import V_MIN  # noqa: E402
-from service.terrains import UT2004_UNIT_M  # noqa: E402
+from bench.bench_observations import write_log
+from bench.benchlib import machine, throwaway_database, write_section
+from loaders.observation_files import Job, load_jobs, terrain
+from loaders.observations import RunMeta
+from service.measure.metrics import METRIC_KEYS, batch_metrics
+from service.measure.profiles import BUILTIN
+from service.measure.store import measure_traces, run_contexts
+from service.measure.trace import Trace, load_traces
+from service.metrics import V_MIN
+from service.terrains import UT2004_UNIT_M
 
 MARK = "metrics_numpy"
 #: Runs per load_traces call (bounds the client's memory).

@@ -61,7 +61,7 @@ def measurement_show(name: str = typer.Argument(..., help="Profile name.")) -> N
 def measurement_save(
     name: str = typer.Argument(..., help="Profile name."),
     spec: str = typer.Option(None, "--spec", help="The spec as JSON text."),
-    file: Path = typer.Option(None, "--file", help="A JSON file with the spec."),  # noqa: B008
+    file: Path = typer.Option(None, "--file", help="A JSON file with the spec."),
 ) -> None:
     """Create or replace a measurement profile from a JSON spec (its old measurements go)."""
     from service.measure.profiles import save_measurement
