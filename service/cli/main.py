@@ -11,6 +11,7 @@ from service.cli import (
     demo,
     legs,
     load,
+    measure_cmd,
     observations,
     route,
     serve,
@@ -39,6 +40,7 @@ for module in (
     up,
     demo,
     calibrate,
+    measure_cmd,
 ):
     module.register(app)
 
