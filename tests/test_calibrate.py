@@ -86,7 +86,7 @@ def test_in_memory_evaluation_equals_the_database_evaluation(
 
 def test_holdout_takes_whole_groups_of_walks() -> None:
     def walk(i: int, subject: str) -> Walk:
-        return Walk(i, 1, 1.0, None, None, subject, ((0, 0, 0), (1, 0, 0)), 1.0)
+        return Walk(i, 1, 1.0, None, None, subject, 1.0)
 
     walks = [walk(i, f"w{i % 3}") for i in range(12)]
     train, held = split_walks(walks, 4, 1 / 3, "subject")

@@ -172,10 +172,8 @@ class RunFactory:
         traces = self.traces(gen, pairs, seed)
         t0 = time.perf_counter()
         unit = self.units.unit_m
-        out = [
-            comparable(measurer(t, (p.start_xyz, p.dest_xyz), unit), unit)
-            for p, t in zip(pairs, traces, strict=True)
-        ]
+        rows = measurer.batch(traces, [(p.start_xyz, p.dest_xyz) for p in pairs], unit)
+        out = [comparable(r, unit) for r in rows]
         self.seconds["measuring"] += time.perf_counter() - t0
         return out
 

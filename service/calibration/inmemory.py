@@ -4,28 +4,32 @@ metrics, without a database round trip. The two seams of a calibration evaluatio
 - a *walker* turns a polyline into a trace (`RouteWalker`: the walker and sensor models of
   docs/locomotion.md, sample for sample what `service.follow.follow_run` stores;
   `constant_walker()` is the dissertation's bot, constant speed and instant turns);
-- a `Measurer` preprocesses a trace (a measurement profile; `raw` leaves it as recorded)
-  and computes its metrics with the definitions of sql/30_metrics.sql.
+- a `Measurer` preprocesses a trace with a measurement profile (`raw` leaves it as
+  recorded; `gps` removes stops, smooths and resamples) and computes its metrics in numpy
+  with the definitions of sql/30_metrics.sql (`service.measure`).
 
 Human walks and generated runs go through the same `Measurer`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
+import psycopg
 
 from service.locomotion import LocomotionParams
+from service.measure.metrics import batch_metrics, row_of
+from service.measure.preprocess import apply_profile
+from service.measure.profiles import BUILTIN, RAW
+from service.measure.spec import MeasurementSpec
 from service.measure.trace import Trace
 from service.sensor import SensorParams
-from service.terrains import UT2004_UNIT_M
 
 XYZ = tuple[float, float, float]
-
-#: The dissertation's v_min, 1 UT2004 unit per second, in metres per second.
-V_MIN_M_S = UT2004_UNIT_M
+Ends = tuple[XYZ, XYZ]
 
 
 @dataclass(frozen=True)
@@ -99,22 +103,38 @@ def constant_walker(dt_ms: int = 250) -> RouteWalker:
 
 @dataclass(frozen=True)
 class Measurer:
-    """How a trace is measured: a measurement profile (`spec`; None: `raw`, the trace as
-    recorded) and the metric thresholds (v_min in m/s, converted per terrain)."""
+    """How traces are measured: a measurement profile (`service.measure`; `raw` leaves a
+    trace as recorded) and its metric thresholds, with the numpy metrics that equal the SQL
+    (`service.measure.metrics`)."""
 
-    name: str = "raw"
-    spec: Any = None
-    v_min_m_s: float = V_MIN_M_S
-    ccd_jitter_deg: float = 0.0
-    hrl_jitter_deg: float = 0.005
+    name: str = RAW
+    spec: MeasurementSpec = field(default_factory=lambda: BUILTIN[RAW])
 
-    def __call__(self, trace: Trace, sl_from: tuple[XYZ, XYZ], unit_m: float) -> dict[str, Any]:
-        from service.calibration.interim_metrics import trace_metrics
+    def __call__(self, trace: Trace, sl_from: Ends | None, unit_m: float) -> dict[str, Any]:
+        """The metrics of one trace (`sl_from`: the straight line's ends, terrain units;
+        None: the first and last sample of the preprocessed trace)."""
+        return self.batch([trace], [sl_from], unit_m)[0]
 
-        return trace_metrics(
-            trace,
-            sl_from=sl_from,
-            v_min=self.v_min_m_s / unit_m,
-            ccd_jitter_deg=self.ccd_jitter_deg,
-            hrl_jitter_deg=self.hrl_jitter_deg,
+    def batch(
+        self, traces: Sequence[Trace], sl_from: Sequence[Ends | None], unit_m: float
+    ) -> list[dict[str, Any]]:
+        """The metrics of many traces of one terrain at once (vectorised)."""
+        pre = [apply_profile(self.spec, t, unit_m) for t in traces]
+        m = self.spec.metrics
+        cols = batch_metrics(
+            pre,
+            sl_from=[None if e is None else (np.asarray(e[0]), np.asarray(e[1])) for e in sl_from],
+            v_min=m.v_min_mps / unit_m,
+            ccd_jitter_deg=m.ccd_jitter_deg,
+            hrl_jitter_deg=m.hrl_jitter_deg,
         )
+        return [row_of(cols, i) for i in range(len(pre))]
+
+
+def measurer(conn: psycopg.Connection, name: str) -> Measurer:
+    """The `Measurer` of measurement profile `name` (built in or stored; NotFound)."""
+    from service.measure.profiles import get_measurement
+
+    spec = get_measurement(conn, name)
+    conn.commit()
+    return Measurer(name, spec)

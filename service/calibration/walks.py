@@ -25,7 +25,7 @@ import psycopg
 from service.calibration.inmemory import Measurer
 from service.calibration.objective import comparable
 from service.errors import InvalidInput
-from service.measure.trace import Trace, load_traces
+from service.measure.trace import load_traces
 from service.terrains import terrain_id
 
 XYZ = tuple[float, float, float]
@@ -46,9 +46,8 @@ class Walk:
     config_id: int | None
     config: str | None
     subject: str | None
-    #: the straight line's ends in the terrain's units (route configuration, else the run's
-    #: start/destination navpoints, else the first and last observation)
-    sl_from: tuple[XYZ, XYZ]
+    #: the straight line in metres (route configuration, else the run's start/destination
+    #: navpoints, else the first and last sample of the measured trace)
     sl_m: float
     metrics: dict[str, float] = field(default_factory=dict)
     samples: int = 0
@@ -129,48 +128,33 @@ def runs_as_walks(
 def _measured(
     conn: psycopg.Connection, rows: Sequence[Sequence[Any]], measurer: Measurer
 ) -> list[Walk]:
+    """Walks of the rows of `_SELECT`, each measured by `measurer` (a run without route
+    configuration or start/destination navpoints: its straight line is from the first to
+    the last sample of the measured trace, as `iia measure` takes it)."""
     traces = load_traces(conn, [int(r[0]) for r in rows])
     conn.commit()
     walks = []
     for r in rows:
         trace = traces[int(r[0])]
-        ends: tuple[XYZ, XYZ]
+        ends: tuple[XYZ, XYZ] | None = None
         if r[4] is not None and r[7] is not None:
             ends = ((r[4], r[5], r[6]), (r[7], r[8], r[9]))
-        else:
-            ends = (_xyz(trace, 0), _xyz(trace, -1))
-        walks.append(measure_walk(trace, r, int(r[10]), float(r[11]), ends, measurer))
+        unit_m = float(r[11])
+        row = measurer(trace, ends, unit_m)
+        walks.append(
+            Walk(
+                run_id=int(r[0]),
+                terrain_id=int(r[10]),
+                unit_m=unit_m,
+                config_id=None if r[1] is None else int(r[1]),
+                config=None if r[2] is None else str(r[2]),
+                subject=None if r[3] is None else str(r[3]),
+                sl_m=float(row["straight_line_distance"] or 0.0) * unit_m,
+                metrics=comparable(row, unit_m),
+                samples=len(trace),
+            )
+        )
     return walks
-
-
-def _xyz(trace: Trace, i: int) -> XYZ:
-    p = trace.xyz[i]
-    return (float(p[0]), float(p[1]), float(p[2]))
-
-
-def measure_walk(
-    trace: Trace,
-    row: Sequence[object],
-    tid: int,
-    unit_m: float,
-    ends: tuple[XYZ, XYZ],
-    measurer: Measurer,
-) -> Walk:
-    """A walk from its stored row and trace, measured by `measurer`."""
-    sl = math.dist(ends[0], ends[1]) * unit_m
-    metrics = comparable(measurer(trace, ends, unit_m), unit_m)
-    return Walk(
-        run_id=int(row[0]),  # type: ignore[call-overload]
-        terrain_id=tid,
-        unit_m=unit_m,
-        config_id=None if row[1] is None else int(row[1]),  # type: ignore[call-overload]
-        config=None if row[2] is None else str(row[2]),
-        subject=None if row[3] is None else str(row[3]),
-        sl_from=ends,
-        sl_m=sl,
-        metrics=metrics,
-        samples=len(trace),
-    )
 
 
 def usable(walks: Sequence[Walk]) -> tuple[list[Walk], list[Walk]]:

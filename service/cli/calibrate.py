@@ -122,6 +122,12 @@ _HUMAN_TERRAIN = typer.Option(
 _RUNS_PER_WALK = typer.Option(2, "--runs-per-walk", min=1, max=100, help="Generated runs per walk.")
 _WORKERS = typer.Option(2, "--workers", min=1, max=16, help="Connections planning in parallel.")
 _SEED = typer.Option(0, "--seed", min=0, help="Same seed, same result.")
+_MEASUREMENT = typer.Option(
+    "raw",
+    "--measurement",
+    help="Measurement profile applied alike to human and generated runs (docs/measurement.md):"
+    " raw, gps (for 1 s GPS walks) or a saved one.",
+)
 
 
 def calibrate_command(
@@ -159,6 +165,7 @@ def calibrate_command(
         help="Record the generated walks with a sensor model; default: when the humans are"
         " on a real-world terrain (GPS), or as the start profile says.",
     ),
+    measurement: str = _MEASUREMENT,
     workers: int = _WORKERS,
     as_json: bool = _JSON,
 ) -> None:
@@ -168,6 +175,7 @@ def calibrate_command(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from service.calibrate import CalibrationOptions, calibrate, calibration_start
+    from service.calibration.inmemory import measurer
     from service.calibration.walks import HOLDOUT_BY
     from service.planner.params import IIAParams
     from service.profiles import ProfileBody, check_name, save_profile
@@ -180,11 +188,13 @@ def calibrate_command(
         start, walker = calibration_start(
             conn, terrain, humans, profile=start_profile, sensor=sensor
         )
+        measure = measurer(conn, measurement)
     opts = CalibrationOptions(
         category=category,
         human_terrains=humans,
         start=start,
         walker=walker,
+        measurer=measure,
         configs=_names(configs),
         budget=budget,
         seed=seed,
@@ -261,6 +271,7 @@ def realism_command(
     figure: Path | None = typer.Option(
         None, "--figure", help="Also draw the distributions into this PNG file."
     ),
+    measurement: str = _MEASUREMENT,
     workers: int = _WORKERS,
     as_json: bool = _JSON,
 ) -> None:
@@ -268,10 +279,12 @@ def realism_command(
     human walks of a category: classifier AUC with its interval, the metric that gives each
     generator away, KS and Anderson–Darling distances, and the shares inside the human
     bands (tolerance and CI) beside the humans' own ceiling (docs/calibration.md)."""
+    from service.calibration.inmemory import measurer
     from service.realism import heldout_walks, realism_report, realism_rows
 
     with cli_connection() as conn:
         walks = heldout_walks(conn, heldout_of) if heldout_of else None
+        measure = measurer(conn, measurement)
         out = realism_report(
             conn,
             terrain,
@@ -282,6 +295,7 @@ def realism_command(
             seed=seed,
             configs=_names(configs),
             walks=walks,
+            measurer=measure,
             connect=_worker_connection,
             workers=workers,
             figure=figure,
@@ -292,7 +306,8 @@ def realism_command(
     tol = out["tolerance"]
     ceiling = tol["leave_one_out_all"]
     typer.echo(
-        f"{out['human_runs']} walks of {category} ({', '.join(out['human_terrains'])});"
+        f"{out['human_runs']} walks of {category} ({', '.join(out['human_terrains'])},"
+        f" measured {out['measurement']});"
         f" generated on {terrain} ({out['pairs']} pairs, {runs_per_walk} per walk);"
         f" humans inside all their own tolerance bands (leave-one-out):"
         f" {'–' if ceiling is None else f'{100 * ceiling:.0f} %'}"
