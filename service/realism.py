@@ -24,13 +24,13 @@ import psycopg
 from psycopg.rows import dict_row
 
 from service.calibration.factory import Connect, Generator, RunFactory, run_factory
-from service.calibration.inmemory import Measurer, Walker, constant_walker
+from service.calibration.inmemory import Measurer, RouteWalker, Walker, constant_walker
 from service.calibration.objective import comparable
 from service.calibration.pairs import Pair, pairs_for
 from service.calibration.walks import Walk, load_walks, usable
 from service.errors import InvalidInput
 from service.planner.params import IIAParams
-from service.profiles import get_profile, profile_params
+from service.profiles import get_profile
 from service.realism_stats import FEATURES, compare, human_ceiling, matrix
 from service.stats.bands import Band, bands_from_values
 
@@ -73,11 +73,19 @@ def compare_generators(
 def profile_generator(
     conn: psycopg.Connection, factory: RunFactory, name: str, walker: Walker | None = None
 ) -> Generator:
-    """The generator of a stored parameter profile (its IIA* parameters on the factory's
-    terrain, walked by `walker`, default the dissertation's follower)."""
-    params = profile_params(conn, name, factory.tid, IIAParams())
+    """The generator of a stored parameter profile: its IIA* parameters on the factory's
+    terrain, walked by `walker`, else by the profile's locomotion and sensor (the terrain's
+    walker when it has none), as `iia follow` walks the profile's runs."""
+    from service.locomotion import default_locomotion
+    from service.profiles import merge_params, profile_walk, usable_profile
+
+    stored = usable_profile(conn, name, factory.tid)
+    params = merge_params(stored, IIAParams())
+    loco, sensor = profile_walk(stored)
     conn.commit()
-    return Generator(f"profile {name}", factory.resolve(params), walker or constant_walker())
+    if walker is None:
+        walker = RouteWalker(loco or default_locomotion(factory.real_world), sensor)
+    return Generator(f"profile {name}", factory.resolve(params), walker)
 
 
 def heldout_walks(conn: psycopg.Connection, profile: str) -> list[int]:

@@ -30,7 +30,7 @@ from service.planner.iia import Plan, plan_astar, plan_iia
 from service.planner.params import IIAParams, ResolvedParams, resolve
 from service.planner.queries import PlannerDb
 from service.runs import store_run
-from service.terrains import terrain_id
+from service.terrains import real_world, terrain_id
 
 #: Plans kept in the cache (polylines; the oldest are dropped first).
 CACHE_PLANS = 50_000
@@ -71,6 +71,7 @@ class RunFactory:
         ).fetchone()
         assert row is not None
         self.units = TerrainUnits(self.db.frame.unit_m, float(row[0]))
+        self.real_world = real_world(self.db.frame.srid)
         conn.commit()
         self.workers = max(1, workers if connect is not None else 1)
         self._connect = connect

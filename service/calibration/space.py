@@ -37,9 +37,11 @@ class Dim:
 
 def route_dims(defaults: ResolvedParams, start: ResolvedParams) -> list[Dim]:
     """The route stage's parameters: bounds relative to the terrain's defaults `defaults`
-    (td and rl 0.25–3×, inc 0–3×, fov_deg 20–180°, goal_weight 0–1), starting at `start`."""
+    (td 0.25–12× — at the top the final A* starts at once on routes of up to about a
+    kilometre on a metre terrain, the walker who knows the way —, rl 0.25–3×, inc 0–3×,
+    fov_deg 20–180°, goal_weight 0–1), starting at `start`."""
     bounds = {
-        "td": (0.25 * defaults.td, 3.0 * defaults.td),
+        "td": (0.25 * defaults.td, 12.0 * defaults.td),
         "fov_deg": (20.0, 180.0),
         "rl": (0.25 * defaults.rl, 3.0 * defaults.rl),
         "inc": (0.0, 3.0 * defaults.inc),
