@@ -31,7 +31,7 @@ from service.calibration.walks import Walk, load_walks, usable
 from service.errors import InvalidInput
 from service.planner.params import IIAParams
 from service.profiles import get_profile
-from service.realism_stats import FEATURES, compare, human_ceiling, matrix
+from service.realism_stats import FEATURES, compare, human_ceiling, inside_shares, matrix
 from service.stats.bands import Band, bands_from_values
 
 Rows = Sequence[Mapping[str, float]]
@@ -62,9 +62,11 @@ def compare_generators(
     for label, rows, extra in generated:
         entry = compare(h, matrix(rows), ci_bands=bands, seed=seed, repeats=repeats)
         out.append({"generator": label, **extra, **entry})
+    _, humans_in_ci = inside_shares(h, bands)
     return {
         "features": list(FEATURES),
         "ci_bands": {m: [b.lower, b.upper] for m, b in bands.items()},
+        "humans_in_all_ci_bands": humans_in_ci,
         "tolerance": ceiling,
         "generators": out,
     }
