@@ -57,6 +57,7 @@ class CalibrationOptions:
     runs_per_walk: int = 2
     holdout: float = 1.0 / 3.0
     holdout_by: HoldoutBy = "run"
+    heldout_runs: Sequence[int] | None = None  # hold out exactly these walks (run ids)
     metrics: Sequence[str] = COMPARED_METRICS
     start: IIAParams = field(default_factory=IIAParams)
     max_segments: int = 500
@@ -185,7 +186,12 @@ def prepare(
             f" {len(bad)} without metrics, {len(unmatched)} longer than the terrain allows)",
             field="human_category",
         )
-    train, held = split_walks(matched, opts.seed, opts.holdout, opts.holdout_by)
+    if opts.heldout_runs is not None:
+        chosen = set(opts.heldout_runs)
+        train = [w for w in matched if w.run_id not in chosen]
+        held = [w for w in matched if w.run_id in chosen]
+    else:
+        train, held = split_walks(matched, opts.seed, opts.holdout, opts.holdout_by)
     left_out = {
         "without_metrics": [w.run_id for w in bad],
         "unmatched": [w.run_id for w in unmatched],

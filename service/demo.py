@@ -25,9 +25,18 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import psycopg
 
-from service.calibration.inmemory import CONSTANT
+from service.calibration.inmemory import (
+    CONSTANT,
+    Measurer,
+    RouteWalker,
+    TerrainUnits,
+    Walker,
+    constant_walker,
+)
+from service.calibration.objective import comparable
 from service.db import connect
 from service.demo_data import (
     DEMO_TERRAINS,
@@ -49,8 +58,8 @@ REALISTIC = "REALISTIC"
 class DemoOptions:
     out: Path = Path("demo-report")
     terrain: str = "demo-altona"
-    seeds: int = 30  # realistic runs per configuration
-    dissertation_seeds: int = 5  # dissertation IIA* runs per configuration
+    seeds: int = 20  # realistic runs per configuration
+    dissertation_seeds: int = 3  # dissertation IIA* runs per configuration
     base_seed: int = 2013
     configs: int | None = None  # the first N route configurations; None: all
     params: IIAParams = field(default_factory=IIAParams)  # the dissertation's IIA*
@@ -104,10 +113,48 @@ class Task:
     dissertation: bool = False
 
 
-def plan_and_follow(conn: psycopg.Connection, terrain: str, task: Task) -> int:
-    """Plan one route, store it, follow it into observations; the run id. The dissertation's
-    runs (A*, IIA* without a profile) are walked by the constant-speed follower; a profile's
-    runs as their profile says."""
+@dataclass
+class Measured:
+    """The comparable metrics of the demo's runs by category, measured in memory as they
+    are generated (`service.demo_summary` compares them with the real walks)."""
+
+    measurer: Measurer
+    walkers: dict[str, Walker]
+    rows: dict[str, list[dict[str, float]]] = field(default_factory=dict)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def add(self, conn: psycopg.Connection, run_id: int, task: Task) -> None:
+        """Walk the run's stored route again in memory and measure it. The realistic runs
+        walk exactly as stored (the same walker, sensor and seed); A* and the dissertation's
+        IIA* are walked by their bot once a second, as the GPS walks were recorded (the
+        stored 250 ms traces of a wandering IIA* hold millions of samples; the `gps`
+        measurement resamples every 5 m, so the rate changes little but the time)."""
+        row = conn.execute(
+            "SELECT t.unit_m, t.walk_speed, (SELECT array_agg(ARRAY[ST_X(d.geom), ST_Y(d.geom),"
+            " coalesce(ST_Z(d.geom), 0)] ORDER BY d.path) FROM ST_DumpPoints(r.geom) d),"
+            " ST_X(s.geom), ST_Y(s.geom), ST_Z(s.geom), ST_X(e.geom), ST_Y(e.geom), ST_Z(e.geom)"
+            " FROM iia.run r JOIN iia.terrain t ON t.id = r.terrain_id"
+            " JOIN iia.route_config c ON c.id = r.route_config_id"
+            " JOIN iia.navpoint s ON s.id = c.start_id JOIN iia.navpoint e ON e.id = c.dest_id"
+            " WHERE r.id = %s",
+            (run_id,),
+        ).fetchone()
+        conn.commit()
+        assert row is not None
+        units = TerrainUnits(float(row[0]), float(row[1]))
+        trace = self.walkers[task.category](np.asarray(row[2], float), units, task.follow_seed)
+        ends = ((row[3], row[4], row[5]), (row[6], row[7], row[8]))
+        values = comparable(self.measurer(trace, ends, units.unit_m), units.unit_m)
+        with self.lock:
+            self.rows.setdefault(task.category, []).append(values)
+
+
+def plan_and_follow(
+    conn: psycopg.Connection, terrain: str, task: Task, measured: Measured | None = None
+) -> int:
+    """Plan one route, store it, follow it into observations (and measure it into
+    `measured`); the run id. The dissertation's runs (A*, IIA* without a profile) are
+    walked by the constant-speed bot; a profile's runs as their profile says."""
     from service.follow import follow_run
 
     run = plan_and_store(conn, terrain, task.request)
@@ -117,10 +164,18 @@ def plan_and_follow(conn: psycopg.Connection, terrain: str, task: Task) -> int:
     conn.commit()
     locomotion = CONSTANT if task.dissertation else None
     follow_run(conn, run_id, seed=task.follow_seed, locomotion=locomotion)
+    if measured is not None:
+        measured.add(conn, run_id, task)
     return run_id
 
 
-def plan_all(opts: DemoOptions, tasks: list[Task], progress: Progress, offset: int = 0) -> None:
+def plan_all(
+    opts: DemoOptions,
+    tasks: list[Task],
+    progress: Progress,
+    offset: int = 0,
+    measured: Measured | None = None,
+) -> None:
     """Plan and follow every task on `opts.workers` connections in parallel. Each route
     depends only on its own request and seed, so the results do not depend on the order."""
     pending = queue.SimpleQueue[Task]()
@@ -139,7 +194,7 @@ def plan_all(opts: DemoOptions, tasks: list[Task], progress: Progress, offset: i
                 except queue.Empty:
                     return
                 try:
-                    plan_and_follow(conn, opts.terrain, task)
+                    plan_and_follow(conn, opts.terrain, task, measured)
                 except BaseException as exc:  # re-raised in the caller's thread
                     failures.append(exc)
                     return
@@ -154,6 +209,23 @@ def plan_all(opts: DemoOptions, tasks: list[Task], progress: Progress, offset: i
         t.join()
     if failures:
         raise failures[0]
+
+
+def demo_walkers(conn: psycopg.Connection, profile: str) -> dict[str, Walker]:
+    """How each category is walked for the comparison with the real walks: A* and the
+    dissertation's IIA* by the bot once a second, the profile as it says (its locomotion
+    and sensor; the human walker without)."""
+    from service.locomotion import default_locomotion
+    from service.profiles import get_profile, profile_walk
+
+    loco, sensor = profile_walk(get_profile(conn, profile))
+    conn.commit()
+    bot = constant_walker(dt_ms=1000)
+    return {
+        "BOT": bot,
+        "IIA": bot,
+        REALISTIC: RouteWalker(loco or default_locomotion(True), sensor),
+    }
 
 
 def demo_tasks(opts: DemoOptions, configs: list[str]) -> list[Task]:
@@ -193,13 +265,15 @@ def run_demo(conn: psycopg.Connection, opts: DemoOptions, progress: Progress = _
     t0 = time.perf_counter()
     tasks = demo_tasks(opts, configs)
     total = len(configs) + len(tasks)
+    from service.demo_summary import demo_measurer
+
+    measured = Measured(demo_measurer(), demo_walkers(conn, opts.profile)) if walks else None
     # A* first, on this connection: it also fills the terrain's component cache once.
     for k, c in enumerate(configs, start=1):
-        plan_and_follow(
-            conn, opts.terrain, Task(RouteRequest(config=c, algorithm="astar"), "BOT", 0)
-        )
+        astar = Task(RouteRequest(config=c, algorithm="astar"), "BOT", 0, dissertation=True)
+        plan_and_follow(conn, opts.terrain, astar, measured)
         progress("routes", k, total)
-    plan_all(opts, tasks, progress, len(configs))
+    plan_all(opts, tasks, progress, len(configs), measured)
     runs = {"BOT": len(configs)}
     for t in tasks:
         runs[t.category] = runs.get(t.category, 0) + 1
@@ -215,7 +289,7 @@ def run_demo(conn: psycopg.Connection, opts: DemoOptions, progress: Progress = _
     files = write_report(conn, opts.terrain, out)
     seconds["report"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    summary, extra = write_summary(conn, opts, configs, runs, walks, out)
+    summary, extra = write_summary(conn, opts, configs, runs, walks, measured, out)
     conn.commit()
     seconds["summary"] = time.perf_counter() - t0
     return DemoResult(opts.terrain, configs, runs, [*files, *extra, summary], summary, seconds)

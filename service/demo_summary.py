@@ -10,8 +10,9 @@ from typing import TYPE_CHECKING, Any
 import psycopg
 
 from service.calibration.inmemory import Measurer
-from service.calibration.walks import Walk, load_walks, runs_as_walks
+from service.calibration.walks import Walk, load_walks
 from service.demo_data import ATTRIBUTION, LEG_CATEGORY, LEG_M
+from service.measure.profiles import BUILTIN
 from service.realism import compare_generators
 from service.stats.assess import classification_table
 from service.stats.bands import VALIDATED_METRICS, published_profile
@@ -19,7 +20,7 @@ from service.stats.descriptive import Group, category_statistics
 from service.terrains import terrain_id
 
 if TYPE_CHECKING:
-    from service.demo import DemoOptions
+    from service.demo import DemoOptions, Measured
 
 METRIC_NAMES = {"cd": "CD", "ccd": "CCD", "nrd_r": "NRD R", "hrl": "HRL", "mcdd": "MCDD"}
 FEATURE_NAMES = {"cd": "CD", "ccd_per_sl": "CCD/SL", "nrd_r": "NRD R", "hrl": "HRL"}
@@ -32,8 +33,9 @@ def _fmt(v: float | None, digits: int = 3) -> str:
 
 
 def demo_measurer() -> Measurer:
-    """How the demo measures human walks and generated runs alike."""
-    return Measurer()
+    """How the demo measures human walks and generated runs alike: `gps`, the profile for
+    1 s GPS walks (stops removed, smoothed, resampled every 5 m; docs/measurement.md)."""
+    return Measurer("gps", BUILTIN["gps"])
 
 
 def _interval(r: dict[str, Any]) -> str:
@@ -62,15 +64,15 @@ Rows = list[dict[str, float]]
 
 
 def realism_against_walks(
-    conn: psycopg.Connection, tid: int, walks: Sequence[str], measurer: Measurer
+    conn: psycopg.Connection, walks: Sequence[str], measured: Measured
 ) -> tuple[list[Walk], list[tuple[str, Rows]], dict[str, Any]] | None:
-    """The shipped walks' legs against each generator's stored runs on the demo terrain,
-    both measured by `measurer`: the legs, the generated metric rows by generator, and
+    """The shipped walks' legs against each generator's runs (measured as they were
+    generated), both measured alike: the legs, the generated metric rows by generator, and
     `compare_generators`' result; None without walks."""
     if not walks:
         return None
-    humans = [w for t in walks for w in load_walks(conn, t, LEG_CATEGORY, measurer)]
-    generated = _generated_rows(conn, tid, measurer)
+    humans = [w for t in walks for w in load_walks(conn, t, LEG_CATEGORY, measured.measurer)]
+    generated = [(label, measured.rows[c]) for c, label in GENERATORS if measured.rows.get(c)]
     found = compare_generators(
         "walks", [w.metrics for w in humans], [(g, rows, {}) for g, rows in generated]
     )
@@ -157,6 +159,7 @@ def write_summary(
     configs: list[str],
     runs: dict[str, int],
     walks: Sequence[str],
+    measured: Measured | None,
     out: Path,
 ) -> tuple[Path, list[Path]]:
     """`summary.md` (and its realism figure); the summary's path and the other files."""
@@ -168,8 +171,7 @@ def write_summary(
         conn, [tid], [Group(c, (c,)) for c in cats], metrics=list(VALIDATED_METRICS)
     )
     by = {(r["category"], r["metric"]): r for r in stats}
-    measurer = demo_measurer()
-    found = realism_against_walks(conn, tid, walks, measurer)
+    found = None if measured is None else realism_against_walks(conn, walks, measured)
     lines = [
         f"# A*, the dissertation's IIA* and the realistic walker on {opts.terrain}",
         "",
@@ -191,7 +193,8 @@ def write_summary(
     result = None
     if found is not None:
         humans, generated, result = found
-        lines += realism_lines(humans, result, measurer)
+        assert measured is not None
+        lines += realism_lines(humans, result, measured.measurer)
         extra.append(
             distribution_figure(
                 [w.metrics for w in humans],
@@ -216,22 +219,3 @@ def write_summary(
     path = out / "summary.md"
     path.write_text("\n".join(lines), encoding="utf-8")
     return path, extra
-
-
-def _generated_rows(
-    conn: psycopg.Connection, tid: int, measurer: Measurer
-) -> list[tuple[str, Rows]]:
-    """Each generator's stored runs on the terrain, measured by `measurer`."""
-    out = []
-    for cat, label in GENERATORS:
-        ids = [
-            int(r[0])
-            for r in conn.execute(
-                "SELECT id FROM iia.run WHERE terrain_id = %s AND category = %s ORDER BY id",
-                (tid, cat),
-            ).fetchall()
-        ]
-        if ids:
-            out.append((label, [w.metrics for w in runs_as_walks(conn, ids, measurer)]))
-    conn.commit()
-    return out

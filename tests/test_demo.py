@@ -1,4 +1,5 @@
-"""`iia demo` end to end on a small scale: runs, report, summary, determinism."""
+"""`iia demo` end to end on a small scale: A*, the dissertation's IIA* and the shipped
+realistic profile, the shipped walks as the humans, report, summary, determinism."""
 
 from __future__ import annotations
 
@@ -8,7 +9,6 @@ import psycopg
 import pytest
 
 from service.demo import DemoOptions, run_demo
-from service.planner.params import IIAParams
 from service.settings import Settings
 from tests.conftest import fresh_database
 
@@ -29,24 +29,38 @@ def test_demo_runs_reports_and_is_deterministic(tmp_path: Path) -> None:
     with fresh_database("iia_demo") as url:
         settings = Settings(database_url=url)  # type: ignore[arg-type]
         opts = DemoOptions(
-            out=tmp_path / "a",
-            seeds=3,
-            configs=2,
-            params=IIAParams(goal_weight=1.0),
-            settings=settings,
+            out=tmp_path / "a", seeds=3, dissertation_seeds=1, configs=2, settings=settings
         )
         with psycopg.connect(url) as conn:
             result = run_demo(conn, opts)
             first = _metrics(conn, opts.terrain)
-            assert result.runs == {"BOT": 2, "IIA": 6}
-            assert len(first) == 8
-            assert {r[0] for r in first} == {"BOT", "IIA"}
-            # A* walks the shortest path: CD close to its planned length ratio, never < 1
+            assert result.runs == {"BOT": 2, "REALISTIC": 6, "IIA": 2}
+            assert len(first) == 10 and {r[0] for r in first} == {"BOT", "IIA", "REALISTIC"}
             assert all(float(r[3]) >= 1.0 for r in first)  # type: ignore[arg-type]
+            # the realistic walker walks as its profile says (sensor: one fix a second),
+            # the dissertation's runs at the bot's 250 ms
+            follow = dict(
+                conn.execute(
+                    "SELECT DISTINCT r.category, r.params->'follow'->>'model' FROM iia.run r"
+                    " JOIN iia.terrain t ON t.id = r.terrain_id WHERE t.name = %s",
+                    (opts.terrain,),
+                ).fetchall()
+            )
+            assert follow == {"BOT": "constant", "IIA": "constant", "REALISTIC": "human"}
+            walks = conn.execute(
+                "SELECT t.name, count(*) FROM iia.run r JOIN iia.terrain t ON t.id = r.terrain_id"
+                " WHERE r.category = 'LEGS' GROUP BY t.name ORDER BY t.name"
+            ).fetchall()
+            assert [w[0] for w in walks] == ["walk-hamburg", "walk-luebeck", "walk-stockholm"]
             summary = result.summary.read_text()
-            assert "A* walks" in summary and "IIA*" in summary and "Mann–Whitney" in summary
+            for label in ("| A* |", "| IIA* (dissertation) |", "| realistic profile |"):
+                assert label in summary
+            assert "Can they be told apart from real walks?" in summary and "gps" in summary
             assert (tmp_path / "a" / "report.md").exists()
-            assert any(p.suffix == ".png" for p in result.files)
+            assert (tmp_path / "a" / "realism_walks.png").stat().st_size > 20_000
             # the same options again (the terrain is reloaded): the same runs, value for value
-            run_demo(conn, DemoOptions(**{**opts.__dict__, "out": tmp_path / "b"}))
+            again = run_demo(conn, DemoOptions(**{**opts.__dict__, "out": tmp_path / "b"}))
             assert _metrics(conn, opts.terrain) == first
+            assert again.summary.read_text().split("## In plain words")[0] == summary.split(
+                "## In plain words"
+            )[0]

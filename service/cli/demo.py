@@ -14,10 +14,10 @@ from service.cli.common import batch_connection, err_console
 def demo(
     out: Path = typer.Option(Path("demo-report"), "--out", help="Report directory."),
     seeds: int = typer.Option(
-        30, "--seeds", min=0, max=1000, help="Runs of the realistic profile per configuration."
+        20, "--seeds", min=0, max=1000, help="Runs of the realistic profile per configuration."
     ),
     dissertation_seeds: int = typer.Option(
-        5,
+        3,
         "--dissertation-seeds",
         min=0,
         max=1000,
