@@ -7,6 +7,7 @@ import datetime as dt
 import os
 import platform
 import re
+import signal
 import subprocess
 import sys
 import tempfile
@@ -75,23 +76,24 @@ def write_section(mark: str, lines: list[str]) -> None:
 
 
 def spawn_service(
-    url: str, *, ready: str = "/health", timeout_s: float = 60, **env: str
+    url: str, *, ready: str = "/health", timeout_s: float = 60, workers: int = 1, **env: str
 ) -> tuple[subprocess.Popen[bytes], str]:
-    """Start `iia serve` (uvicorn) on the database `url` in a subprocess on a free loopback
-    port, with `env` added to the environment; wait until `ready` answers 200. Returns the
-    process and its base URL; a service that does not come up is a RuntimeError with the
-    end of its stderr."""
+    """Start `iia serve --workers N` (uvicorn) on the database `url` in a subprocess on a free
+    loopback port, with `env` added to the environment; wait until `ready` answers 200 (from
+    any worker). Returns the process and its base URL; a service that does not come up is a
+    RuntimeError with the end of its stderr."""
     from service.localdb import free_port
 
     port = free_port()
     errors = tempfile.TemporaryFile()  # a file, not a pipe: it never fills
     proc = subprocess.Popen(
         [sys.executable, "-m", "service.cli.main", "serve", "--host", "127.0.0.1",
-         "--port", str(port)],
+         "--port", str(port), "--workers", str(workers)],
         env=dict(os.environ, IIA_DATABASE_URL=url, **env),
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
         stderr=errors,
+        start_new_session=True,  # its own process group: workers go with it on a kill
     )  # fmt: skip
     base = f"http://127.0.0.1:{port}"
     deadline = time.monotonic() + timeout_s
@@ -108,12 +110,14 @@ def spawn_service(
 
 
 def stop_service(proc: subprocess.Popen[bytes]) -> None:
-    """Terminate a spawned service, killing it if it does not stop within 10 s."""
+    """Terminate a spawned service (its supervisor stops the workers), killing it if it does
+    not stop within 10 s."""
     proc.terminate()
     try:
         proc.wait(timeout=10)
     except subprocess.TimeoutExpired:
-        proc.kill()
+        with suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)
 
 

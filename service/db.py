@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -34,7 +35,8 @@ def make_pool(settings: Settings) -> ConnectionPool:
         check=ConnectionPool.check_connection,
         open=False,
         name="iia",
-        kwargs={"connect_timeout": 5, "application_name": "iia-service"},
+        # the worker's pid: pg_stat_activity tells the workers of `iia serve --workers` apart
+        kwargs={"connect_timeout": 5, "application_name": f"iia-service/{os.getpid()}"},
     )
 
 
