@@ -12,8 +12,8 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service import __version__
-from service.db import make_pool
 from service.errors import DomainError
+from service.replicas import ReadRouter, RetryOnPrimary
 from service.settings import Settings
 
 
@@ -74,13 +74,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        pool = make_pool(settings)
-        pool.open(wait=False)
-        app.state.pool = pool
+        router = ReadRouter(settings)  # the primary's pool and one per read replica
+        router.open()
+        app.state.read_router = router
+        app.state.pool = router.primary
         try:
             yield
         finally:
-            pool.close()
+            router.close()
 
     app = FastAPI(
         title="Route realism service",
@@ -104,6 +105,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     from service.api import limits, routers
 
     limits.install(app, settings.max_body_bytes)
+    app.add_middleware(RetryOnPrimary)  # a read whose replica failed runs again on the primary
 
     for router in routers():
         app.include_router(router)

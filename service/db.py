@@ -23,18 +23,19 @@ def _configure(conn: psycopg.Connection, statement_timeout_ms: int) -> None:
     conn.commit()
 
 
-def make_pool(settings: Settings) -> ConnectionPool:
-    """A connection pool for the service; opened by the app's lifespan."""
+def make_pool(settings: Settings, url: str | None = None, name: str = "iia") -> ConnectionPool:
+    """A connection pool for the service (the primary's, or a replica's `url`); opened by the
+    app's lifespan."""
     timeout = settings.statement_timeout_ms
     return ConnectionPool(
-        settings.resolved_database_url(),
+        url or settings.resolved_database_url(),
         min_size=settings.pool_min_size,
         max_size=settings.pool_max_size,
         timeout=settings.pool_timeout_s,
         configure=lambda conn: _configure(conn, timeout),
         check=ConnectionPool.check_connection,
         open=False,
-        name="iia",
+        name=name,
         # the worker's pid: pg_stat_activity tells the workers of `iia serve --workers` apart
         kwargs={"connect_timeout": 5, "application_name": f"iia-service/{os.getpid()}"},
     )

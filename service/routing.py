@@ -140,15 +140,21 @@ def _ends(
 
 
 def plan_and_store(
-    conn: psycopg.Connection, terrain_name: str, req: RouteRequest
+    conn: psycopg.Connection,
+    terrain_name: str,
+    req: RouteRequest,
+    read: psycopg.Connection | None = None,
 ) -> dict[str, Any]:
     """Plan the requested route, store it as a run (one transaction) and return it as stored,
-    with the snap distances and timings (ms: total, planning queries)."""
+    with the snap distances and timings (ms: total, planning queries). The terrain reads of
+    planning go to `read` (a read replica's connection) when given; profiles and the run to
+    `conn`."""
     t0 = time.perf_counter()
     was_idle = conn.info.transaction_status == TransactionStatus.IDLE
-    tid = terrain_id(conn, terrain_name)
-    db = PlannerDb(conn, tid)
-    start, dest, config_id, snaps = _ends(conn, tid, req)
+    read = read or conn
+    tid = terrain_id(read, terrain_name)
+    db = PlannerDb(read, tid, writer=conn)
+    start, dest, config_id, snaps = _ends(read, tid, req)
     a, b = db.position(start), db.position(dest)
     if not db.connected(start, dest):
         raise NotConnected(

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 from pydantic import Field, SecretStr, field_validator
-from pydantic_settings import BaseSettings, SettingsConfigDict
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from service import PROJECT_DIR
 
@@ -19,6 +19,24 @@ class Settings(BaseSettings):
     database_url: SecretStr | None = Field(
         default=None,
         description="PostgreSQL URL of a PostGIS + pgRouting database; unset: the local cluster.",
+    )
+    read_database_urls: Annotated[list[SecretStr], NoDecode] = Field(
+        default_factory=list,
+        description="Hot standbys of the database (comma-separated URLs) for planning, metric,"
+        " statistics and viewer reads; empty: every read goes to the primary (docs/scaling.md).",
+    )
+    replica_wait_ms: int = Field(
+        default=200,
+        ge=0,
+        le=10_000,
+        description="How long a read waits for a replica to replay the primary's WAL position"
+        " before it goes to the primary instead.",
+    )
+    replica_retry_s: float = Field(
+        default=2.0,
+        gt=0,
+        le=300,
+        description="How often a replica out of rotation (down or lagging) is tried again.",
     )
     state_dir: Path = Field(
         default=PROJECT_DIR / ".iia",
@@ -49,6 +67,19 @@ class Settings(BaseSettings):
     def _empty_is_unset(cls, value: Any) -> Any:
         """An empty variable (`IIA_API_KEY=`, as compose files write) means unset."""
         return None if isinstance(value, str) and not value.strip() else value
+
+    @field_validator("read_database_urls", mode="before")
+    @classmethod
+    def _url_list(cls, value: Any) -> Any:
+        """`IIA_READ_DATABASE_URLS=url1,url2` (or a JSON list)."""
+        if isinstance(value, str):
+            text = value.strip()
+            if text.startswith("["):
+                import json
+
+                return json.loads(text)
+            return [u.strip() for u in text.split(",") if u.strip()]
+        return value
 
     def resolved_database_url(self) -> str:
         """The URL every command uses: IIA_DATABASE_URL, else the local cluster's."""

@@ -1,4 +1,5 @@
-"""FastAPI dependencies: a pooled connection with error translation, the API-key check."""
+"""FastAPI dependencies: a pooled connection with error translation (the primary's, or for
+reads a replica's), the API-key check."""
 
 from __future__ import annotations
 
@@ -7,10 +8,11 @@ from collections.abc import Iterator
 from typing import Annotated
 
 import psycopg
-from fastapi import Depends, Header, Request
+from fastapi import Depends, Header, Request, Response
 
 from service.db import translate_errors
 from service.errors import Unauthorized
+from service.replicas import PRIMARY_ONLY, ReadRouter
 from service.settings import Settings
 
 
@@ -23,6 +25,21 @@ def get_conn(request: Request) -> Iterator[psycopg.Connection]:
     """A connection from the pool for one request; database errors become 503/4xx."""
     pool = request.app.state.pool
     with translate_errors(), pool.connection() as conn:
+        yield conn
+
+
+def get_read_conn(
+    request: Request,
+    response: Response,
+    primary: Annotated[psycopg.Connection, Depends(get_conn)],
+) -> Iterator[psycopg.Connection]:
+    """A connection for a read-only request: a replica that has replayed every write committed
+    before the request (service/replicas.py), else the primary's connection of `Conn`. The
+    header X-Read-Server names the server (`primary`, `replica0`, ...)."""
+    router: ReadRouter = request.app.state.read_router
+    only = bool(getattr(request.state, PRIMARY_ONLY, False))
+    with router.read(primary, primary_only=only) as (server, conn):
+        response.headers["X-Read-Server"] = server
         yield conn
 
 
@@ -39,4 +56,6 @@ def require_api_key(
 
 
 Conn = Annotated[psycopg.Connection, Depends(get_conn)]
+#: Reads of terrain, runs, metrics and statistics: a replica's connection when one is fit.
+ReadConn = Annotated[psycopg.Connection, Depends(get_read_conn)]
 WriteAccess = Depends(require_api_key)

@@ -6,7 +6,7 @@ from typing import Any
 
 from fastapi import APIRouter, Path, Query
 
-from service.api.deps import Conn
+from service.api.deps import ReadConn
 from service.metrics import (
     CCD_JITTER_DEG,
     HRL_JITTER_DEG,
@@ -30,7 +30,7 @@ HrlJitter = Query(HRL_JITTER_DEG, ge=0, le=180, description="HRL jitter threshol
 
 @router.get("/runs/{run_id}/metrics")
 def get_run_metrics(
-    conn: Conn,
+    conn: ReadConn,
     run_id: int = Path(ge=1, le=2**63 - 1),
     v_min: float = VMin,
     ccd_jitter_deg: float = CcdJitter,
@@ -43,7 +43,7 @@ def get_run_metrics(
 
 @router.get("/terrains/{name}/metrics")
 def get_terrain_metrics(
-    conn: Conn,
+    conn: ReadConn,
     name: str = Path(min_length=1, max_length=200),
     v_min: float = VMin,
     ccd_jitter_deg: float = CcdJitter,

@@ -6,7 +6,7 @@ from typing import Any
 
 from fastapi import APIRouter, Path
 
-from service.api.deps import Conn, WriteAccess
+from service.api.deps import Conn, ReadConn, WriteAccess
 from service.routing import RouteRequest, plan_and_store
 
 router = APIRouter(tags=["routes"])
@@ -15,6 +15,7 @@ router = APIRouter(tags=["routes"])
 @router.post("/terrains/{name}/routes", status_code=201, dependencies=[WriteAccess])
 def post_route(
     conn: Conn,
+    read: ReadConn,
     request: RouteRequest,
     name: str = Path(min_length=1, max_length=200, description="The terrain's unique name."),
 ) -> dict[str, Any]:
@@ -28,4 +29,4 @@ def post_route(
     404: unknown terrain or navpoint; 422: invalid parameters or `not_connected`; 503: the
     database is unavailable or too slow.
     """
-    return plan_and_store(conn, name, request)
+    return plan_and_store(conn, name, request, read=read)

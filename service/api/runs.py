@@ -6,7 +6,7 @@ from typing import Any
 
 from fastapi import APIRouter, Path, Query
 
-from service.api.deps import Conn
+from service.api.deps import ReadConn
 from service.runs import get_run, list_runs
 from service.terrains import terrain_id
 
@@ -15,7 +15,7 @@ router = APIRouter(tags=["runs"])
 
 @router.get("/runs")
 def get_runs(
-    conn: Conn,
+    conn: ReadConn,
     terrain: str | None = Query(None, min_length=1, max_length=200, description="Terrain name."),
     category: str | None = Query(None, min_length=1, max_length=50, description="e.g. IIA, BOT."),
     config: str | None = Query(
@@ -34,7 +34,7 @@ def get_runs(
 
 @router.get("/runs/{run_id}")
 def get_one_run(
-    conn: Conn, run_id: int = Path(ge=1, le=2**63 - 1, description="The run's id.")
+    conn: ReadConn, run_id: int = Path(ge=1, le=2**63 - 1, description="The run's id.")
 ) -> dict[str, Any]:
     """One stored run: parameters, seed, navpoint sequence, GeoJSON path, segments."""
     return get_run(conn, run_id)

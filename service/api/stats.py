@@ -7,7 +7,7 @@ from typing import Annotated, Any, Literal
 import psycopg
 from fastapi import APIRouter, Path, Query
 
-from service.api.deps import Conn
+from service.api.deps import ReadConn
 from service.stats.assess import assess_run, classification_table
 from service.stats.bands import HUMAN_CATEGORIES, get_profile
 from service.stats.descriptive import (
@@ -51,7 +51,7 @@ def _tids(conn: psycopg.Connection, names: list[str] | None) -> list[int]:
 
 @router.get("/stats")
 def get_stats(
-    conn: Conn,
+    conn: ReadConn,
     terrain: Terrains,
     metric: Annotated[list[str] | None, Query(max_length=50)] = None,
     categories: Categories = None,
@@ -69,7 +69,7 @@ def get_stats(
 
 @router.get("/stats/compare")
 def get_compare(
-    conn: Conn,
+    conn: ReadConn,
     terrain: Terrains,
     metric: Annotated[str, Query(max_length=100)],
     a: Annotated[str, Query(max_length=500, description="A category or union.")],
@@ -81,7 +81,7 @@ def get_compare(
 
 @router.get("/bands")
 def get_bands(
-    conn: Conn,
+    conn: ReadConn,
     terrain: Annotated[list[str] | None, Query(max_length=50)] = None,
     profile: Profile = "reference",
     categories: Humans = _HUMANS,
@@ -97,7 +97,7 @@ def get_bands(
 
 @router.get("/stats/classification")
 def get_classification(
-    conn: Conn,
+    conn: ReadConn,
     terrain: Terrains,
     profile: Profile = "published",
     bands_terrain: OptTerrains = None,
@@ -110,7 +110,7 @@ def get_classification(
 
 @router.get("/runs/{run_id}/assessment")
 def get_assessment(
-    conn: Conn,
+    conn: ReadConn,
     run_id: Annotated[int, Path(ge=1, le=2**63 - 1)],
     profile: Profile = "published",
     bands_terrain: OptTerrains = None,

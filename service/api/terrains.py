@@ -6,7 +6,7 @@ from typing import Any
 
 from fastapi import APIRouter, Path
 
-from service.api.deps import Conn
+from service.api.deps import ReadConn
 from service.terrains import list_terrains, terrain_info
 
 router = APIRouter(tags=["terrains"])
@@ -14,12 +14,12 @@ TerrainName = Path(min_length=1, max_length=200, description="The terrain's uniq
 
 
 @router.get("/terrains")
-def get_terrains(conn: Conn) -> list[dict[str, Any]]:
+def get_terrains(conn: ReadConn) -> list[dict[str, Any]]:
     """All terrains with their counts."""
     return list_terrains(conn)
 
 
 @router.get("/terrains/{name}")
-def get_terrain(conn: Conn, name: str = TerrainName) -> dict[str, Any]:
+def get_terrain(conn: ReadConn, name: str = TerrainName) -> dict[str, Any]:
     """One terrain: counts, extent, units, connected components."""
     return terrain_info(conn, name)

@@ -137,8 +137,11 @@ _COMPONENTS_LOCK = 0x11A_C0C0
 class PlannerDb:
     """The planner's connection to one terrain, with a timer over every query."""
 
-    def __init__(self, conn: psycopg.Connection, terrain_id: int) -> None:
+    def __init__(
+        self, conn: psycopg.Connection, terrain_id: int, writer: psycopg.Connection | None = None
+    ) -> None:
         self.conn = conn
+        self.writer = writer or conn  # the primary's, for the component cache (conn: a replica's)
         self.query_ms = 0.0
         self.queries = 0
         with self._timed():
@@ -263,36 +266,40 @@ class PlannerDb:
                 found = self._refresh_components(a, b)
         return len(found) == 2 and found[a] == found[b]
 
-    def _cached_components(self, a: int, b: int) -> dict[int, int]:
-        rows = self.conn.execute(
-            "SELECT navpoint_id, component FROM iia.navpoint_component"
-            " WHERE terrain_id = %s AND navpoint_id IN (%s, %s)",
-            (self.frame.id, a, b),
-        ).fetchall()
+    def _cached_components(
+        self, a: int, b: int, conn: psycopg.Connection | None = None
+    ) -> dict[int, int]:
+        rows = (
+            (conn or self.conn)
+            .execute(
+                "SELECT navpoint_id, component FROM iia.navpoint_component"
+                " WHERE terrain_id = %s AND navpoint_id IN (%s, %s)",
+                (self.frame.id, a, b),
+            )
+            .fetchall()
+        )
         return {int(r[0]): int(r[1]) for r in rows}
 
     def _refresh_components(self, a: int, b: int) -> dict[int, int]:
         """Recompute the terrain's components (serialised per terrain; once, if concurrent)."""
-        tid = self.frame.id
-        with self.conn.transaction():
-            self.conn.execute(
-                "SELECT pg_advisory_xact_lock(%s::int, %s::int)", (_COMPONENTS_LOCK, tid)
-            )
-            found = self._cached_components(a, b)
+        tid, w = self.frame.id, self.writer
+        with w.transaction():
+            w.execute("SELECT pg_advisory_xact_lock(%s::int, %s::int)", (_COMPONENTS_LOCK, tid))
+            found = self._cached_components(a, b, w)
             if len(found) == 2:  # another request computed them meanwhile
                 return found
-            self.conn.execute("DELETE FROM iia.component_cache WHERE terrain_id = %s", (tid,))
-            self.conn.execute(
+            w.execute("DELETE FROM iia.component_cache WHERE terrain_id = %s", (tid,))
+            w.execute(
                 "INSERT INTO iia.component_cache (terrain_id, components) VALUES (%s, 0)", (tid,)
             )
-            self.conn.execute(
+            w.execute(
                 "INSERT INTO iia.navpoint_component (terrain_id, navpoint_id, component)"
                 " SELECT %s, navpoint_id, component FROM iia.terrain_components(%s)",
                 (tid, tid),
             )
-            self.conn.execute(
+            w.execute(
                 "UPDATE iia.component_cache SET components = (SELECT count(DISTINCT component)"
                 " FROM iia.navpoint_component WHERE terrain_id = %s) WHERE terrain_id = %s",
                 (tid, tid),
             )
-            return self._cached_components(a, b)
+            return self._cached_components(a, b, w)
