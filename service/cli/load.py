@@ -1,4 +1,4 @@
-"""`iia load navgraph|configs`: terrains and route configurations from files.
+"""`iia load navgraph|navmesh|configs`: terrains and route configurations from files.
 
 `app` is the module-level Typer of the `load` group; other modules may add commands to it
 (e.g. `iia load observations`).
@@ -83,6 +83,55 @@ def configs_cmd(
 
     with cli_connection() as conn:
         report = load_configs(conn, terrain, file, replace=replace)
+    print_report(report, as_json)
+
+
+@app.command("navmesh")
+def navmesh_cmd(
+    file: Annotated[Path, typer.Argument(help="Pogamut .navmesh or OBJ polygon mesh.")],
+    terrain: str = TERRAIN,
+    fmt: str | None = typer.Option(
+        None, "--format", help="pogamut, obj or recast; default: from the file name."
+    ),
+    unit_m: float = typer.Option(
+        0.01905, "--unit-m", help="Metres per file unit (UT2004: 0.01905)."
+    ),
+    up: str | None = typer.Option(
+        None, "--up", help="The file's up axis, y or z (default: Pogamut z, OBJ y)."
+    ),
+    tolerance: float | None = typer.Option(
+        None,
+        "--tolerance",
+        help="Join polygons closer than this (file units; default 1e-5 of the extent).",
+    ),
+    links: Path | None = typer.Option(
+        None,
+        "--links",
+        help="CSV of off-mesh links: from_x,from_y,from_z,to_x,to_y,to_z[,two_way].",
+    ),
+    jump_gap: float | None = typer.Option(
+        None, "--jump-gap", help="Generate links between components across gaps up to this wide."
+    ),
+    max_drop: float = typer.Option(
+        0.0, "--max-drop", help="Largest height difference of a generated link."
+    ),
+    max_climb: float = typer.Option(
+        0.0,
+        "--max-climb",
+        help="A generated link rising at most this much is two-way (else a drop).",
+    ),
+    replace: bool = REPLACE,
+    as_json: bool = AS_JSON,
+) -> None:
+    """Create terrain TERRAIN from a navigation mesh (docs/navmesh.md)."""
+    from loaders.navmesh import NavmeshOptions, load_navmesh
+
+    with cli_connection() as conn:
+        options = NavmeshOptions(
+            fmt=fmt, unit_m=unit_m, up=up, tolerance=tolerance, links=links,
+            jump_gap=jump_gap, max_drop=max_drop, max_climb=max_climb,
+        )  # fmt: skip
+        report = load_navmesh(conn, terrain, file, options, replace=replace)
     print_report(report, as_json)
 
 
