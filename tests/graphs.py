@@ -173,3 +173,14 @@ def ensure_altona(database_url: str, path: str, name: str = "altona-planner") ->
             found = conn.execute("SELECT id FROM iia.terrain WHERE name = %s", (name,)).fetchone()
         assert found is not None
         return int(found[0])
+
+
+def navpoint_positions(
+    conn: psycopg.Connection, terrain_id: int
+) -> dict[str, tuple[float, float, float]]:
+    """ext_id → (x, y, z) of a terrain's navpoints."""
+    rows = conn.execute(
+        "SELECT ext_id, ST_X(geom), ST_Y(geom), ST_Z(geom) FROM iia.navpoint WHERE terrain_id = %s",
+        (terrain_id,),
+    ).fetchall()
+    return {str(r[0]): (float(r[1]), float(r[2]), float(r[3])) for r in rows}
