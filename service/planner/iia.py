@@ -8,7 +8,9 @@ destination is within `td` (and in sight) it walks the shortest path there.
 Fallbacks, in order, when a segment has no candidate with a path inside the box:
 `widened_box` (the reach grows by max(inc, rl/2), twice), then `relaxed_turn` (any turn, at
 the widest box), then `no_candidate` (the shortest path to the destination on the whole
-graph ends the route). A candidate without a path inside the box is dropped and another one
+graph ends the route); with `no_candidate="final"`, or once `max_widenings` segments of the
+route needed a fallback stage, no fallback stage is tried and `no_candidate` (or
+`widen_cap`) ends the route at once (docs/algorithm.md). A candidate without a path inside the box is dropped and another one
 picked (`no_path_in_box`, counted in `rejected`; at most 8 per stage). `segment_cap`: after
 `max_segments` exploring segments the route ends with the shortest path. A walk that reaches
 the destination stops there.
@@ -121,17 +123,18 @@ def _choose(
     heading: float,
     reach: float,
     p: ResolvedParams,
+    widen: bool = True,
 ) -> _Choice | None:
     step = max(p.inc, 0.5 * p.rl)
     stages: list[tuple[float, float, float, tuple[str, ...]]] = [
         (reach, p.min_turn_deg, p.max_turn_deg, ())
     ]
-    if step > 0:
+    if step > 0 and widen:
         stages += [
             (reach + step, p.min_turn_deg, p.max_turn_deg, ("widened_box",)),
             (reach + 2 * step, p.min_turn_deg, p.max_turn_deg, ("widened_box",)),
         ]
-    if p.min_turn_deg > 0 or p.max_turn_deg < 180:
+    if widen and (p.min_turn_deg > 0 or p.max_turn_deg < 180):
         stages.append((stages[-1][0], 0.0, 180.0, stages[-1][3] + ("relaxed_turn",)))
     rejected = 0
     for window_reach, tmin, tmax, labels in stages:
@@ -187,7 +190,7 @@ def plan_iia(
     plan = Plan([start], [start_xyz])
     prev_xyz = start_xyz  # no last move yet: the reference heading is the bearing to dest
     reach = p.rl
-    explored = 0
+    explored = widened = 0
     while plan.navpoints[-1] != dest:
         cur, cur_xyz = plan.navpoints[-1], plan.positions[-1]
         k = len(plan.segments)
@@ -198,10 +201,13 @@ def plan_iia(
             _final(db, plan, dest, dest_xyz, k, "segment_cap")
             break
         heading = reference_heading(prev_xyz, cur_xyz, dest_xyz, p.goal_weight)
-        choice = _choose(db, rng, cur, cur_xyz, heading, reach, p)
+        widen = p.no_candidate == "widen" and widened < p.max_widenings
+        choice = _choose(db, rng, cur, cur_xyz, heading, reach, p, widen)
         if choice is None:
-            _final(db, plan, dest, dest_xyz, k, "no_candidate")
+            capped = p.no_candidate == "widen" and not widen
+            _final(db, plan, dest, dest_xyz, k, "widen_cap" if capped else "no_candidate")
             break
+        widened += any(label in choice.labels for label in ("widened_box", "relaxed_turn"))
         steps = _steps_to_walk(choice.rows, reach, dest)
         plan.walk(choice.rows, steps)
         plan.segments.append(

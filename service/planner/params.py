@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -53,6 +53,14 @@ class IIAParams(BaseModel):
         description="Pull of the reference heading towards the destination (0: last move).",
     )
     max_segments: int = Field(default=500, ge=1, le=5000, description="Cap on exploring segments.")
+    no_candidate: Literal["widen", "final"] = Field(
+        default="widen",
+        description="When no candidate is left: widen the box, then relax the turn limit"
+        " (the dissertation's listing), or plan A* to the destination at once (final).",
+    )
+    max_widenings: int = Field(
+        default=20, ge=0, le=500, description="Cap on widened segments per route (widen)."
+    )
 
     @model_validator(mode="after")
     def _turn_window(self) -> IIAParams:
@@ -72,6 +80,8 @@ class ResolvedParams:
     inc: float
     goal_weight: float
     max_segments: int
+    no_candidate: str = "widen"
+    max_widenings: int = 20
 
     @property
     def max_turn_deg(self) -> float:
@@ -97,6 +107,8 @@ def resolve(params: IIAParams, unit_m: float) -> ResolvedParams:
         inc=dist("inc", params.inc),
         goal_weight=params.goal_weight,
         max_segments=params.max_segments,
+        no_candidate=params.no_candidate,
+        max_widenings=params.max_widenings,
     )
 
 
