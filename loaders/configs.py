@@ -3,7 +3,8 @@
 Two layouts, told apart by the header:
 - `name,start,destination`: navpoint external ids;
 - `name,start_x,start_y,dest_x,dest_y`: positions in the terrain's units, snapped to the
-  nearest navpoint (`iia.nearest_navpoint`); the snap distances are reported.
+  nearest navpoint (`iia.nearest_navpoint`); the snap distances are reported, and a snap
+  beyond the limit (`max_snap_distance`, default `iia.snap_limit`) is an error.
 An existing name is an error unless `replace` (then its start and destination are updated
 in place, so runs that refer to it keep the reference).
 """
@@ -14,11 +15,13 @@ import csv
 import io
 import math
 from pathlib import Path
+from typing import cast
 
 import psycopg
 
 from loaders.copy import LoadReport, bulk_transaction, copy_rows, create_staging
 from service.errors import LoadError
+from service.snap import Snap, SnapLimit
 from service.terrains import terrain_id
 
 BY_ID = ("name", "start", "destination")
@@ -91,10 +94,28 @@ def _rows(path: Path) -> tuple[bool, list[tuple[object, ...]]]:
     return by_xy, rows
 
 
+def _check_snaps(
+    file: str, line: int, limit: SnapLimit, coords: list[float], *ends: tuple[str, float]
+) -> None:
+    """A LoadError naming the coordinate column of the first end snapped beyond `limit`."""
+    for (ext_id, distance), k, field in zip(ends, (0, 2), ("start_x", "dest_x"), strict=True):
+        if limit.exceeded_by(distance):
+            reason = limit.reason(coords[k], coords[k + 1], Snap(0, ext_id, distance))
+            err = LoadError(file, reason, line=line, field=field)
+            err.details["option"] = "max_snap_distance"  # the CLI names its own flag
+            raise err
+
+
 def load_configs(
-    conn: psycopg.Connection, terrain: str, path: Path, *, replace: bool = False
+    conn: psycopg.Connection,
+    terrain: str,
+    path: Path,
+    *,
+    replace: bool = False,
+    max_snap_distance: float | None = None,
 ) -> LoadReport:
-    """Load the route configurations of `path` into existing terrain `terrain`.
+    """Load the route configurations of `path` into existing terrain `terrain`; coordinates
+    snap at most `max_snap_distance` terrain units (default: the terrain's, service.snap).
 
     Runs in one `bulk_transaction` (commits when `conn` is idle); all or nothing.
     """
@@ -111,7 +132,9 @@ def load_configs(
         copy_rows(conn, STAGE, ["line", "name", "start_ext", "dest_ext", "sx", "sy", "dx", "dy"],
                   rows)  # fmt: skip
         resolved = conn.execute(_RESOLVE_XY if by_xy else _RESOLVE_IDS, {"tid": tid}).fetchall()
+        xy = {cast(int, r[0]): [cast(float, v) for v in r[4:8]] for r in rows} if by_xy else {}
         seen: dict[str, int] = {}
+        limit = SnapLimit(conn, tid, max_snap_distance) if by_xy else None
         for line, name, start, dest, start_ext, dest_ext, d_start, d_dest in resolved:
             if name in seen:
                 raise LoadError(file, f"duplicate name {name!r} (first at line {seen[name]})",
@@ -125,6 +148,8 @@ def load_configs(
                 )
                 field = "start" if start is None else "destination"
                 raise LoadError(file, what, line=line, field=field)
+            if limit is not None:
+                _check_snaps(file, line, limit, xy[line], (start_ext, d_start), (dest_ext, d_dest))
             if start == dest:
                 raise LoadError(file, f"start and destination are the same navpoint {start_ext!r}",
                                 line=line, record=name)  # fmt: skip

@@ -16,6 +16,7 @@ from service.planner.params import IIAParams, resolve
 from service.planner.queries import PlannerDb
 from service.profiles import profile_params
 from service.runs import get_run, store_run
+from service.snap import SnapLimit, snap
 from service.terrains import terrain_id
 
 MAX_COORD = 1e10
@@ -70,6 +71,15 @@ class RouteRequest(BaseModel):
         le=MAX_SEED,
         description="IIA*'s random seed; drawn and returned when absent.",
     )
+    max_snap_distance: float | None = Field(
+        default=None,
+        gt=0,
+        le=MAX_COORD,
+        allow_inf_nan=False,
+        description="Largest distance (terrain units) at which coordinates snap to a navpoint;"
+        " default 10 % of the diagonal of the terrain's extent, at least 100 m. Farther is a 422"
+        " that says how far the nearest navpoint is.",
+    )
 
     @field_validator("start", "destination", mode="before")
     @classmethod
@@ -96,7 +106,7 @@ class RouteRequest(BaseModel):
 
 
 def _endpoint(
-    conn: psycopg.Connection, tid: int, end: Endpoint, field: str
+    conn: psycopg.Connection, tid: int, end: Endpoint, field: str, limit: SnapLimit
 ) -> tuple[int, dict[str, Any] | None]:
     if end.navpoint is not None:
         row = conn.execute(
@@ -105,12 +115,14 @@ def _endpoint(
         if row is None:
             raise NotFound(f"no navpoint {end.navpoint!r} on this terrain", field=field)
         return int(row[0]), None
-    row = conn.execute(
-        "SELECT * FROM iia.nearest_navpoint(%s, %s, %s)", (tid, end.x, end.y)
-    ).fetchone()
-    if row is None:
-        raise NotFound("the terrain has no navpoints", field=field)
-    return int(row[0]), {"x": end.x, "y": end.y, "navpoint": row[1], "distance": float(row[2])}
+    assert end.x is not None and end.y is not None
+    found = snap(conn, limit, end.x, end.y, field=field)
+    return found.navpoint_id, {
+        "x": end.x,
+        "y": end.y,
+        "navpoint": found.ext_id,
+        "distance": found.distance,
+    }
 
 
 def _ends(
@@ -126,8 +138,9 @@ def _ends(
             raise NotFound(f"no route configuration {req.config!r} on this terrain", field="config")
         return int(row[1]), int(row[2]), int(row[0]), {}
     assert req.start is not None and req.destination is not None
-    start, snap_s = _endpoint(conn, tid, req.start, "start")
-    dest, snap_d = _endpoint(conn, tid, req.destination, "destination")
+    limit = SnapLimit(conn, tid, req.max_snap_distance)
+    start, snap_s = _endpoint(conn, tid, req.start, "start", limit)
+    dest, snap_d = _endpoint(conn, tid, req.destination, "destination", limit)
     if start == dest:
         raise InvalidInput("start and destination are the same navpoint", field="destination")
     row = conn.execute(

@@ -34,21 +34,82 @@ BEGIN
     WHERE n.terrain_id = p_terrain_id;
 END $$;
 
--- The navpoint nearest to (x, y) in the plane, with its distance. `geom <-> point` is the
--- 2-D distance and the GiST index of navpoint.geom serves it (KNN), so this is an index
--- walk, not a scan of the terrain: the left operand must stay the bare column and the right
--- one constant in the query (the SRID of the terrain's stored points, as the planner uses).
+-- The exact nearest of a terrain's navpoints within the box of radius p_d around (x, y): the
+-- fallback of iia.nearest_navpoint below. PL/pgSQL, so that it is planned when it runs and
+-- weighs little on the plans of its callers (a batch of snaps would otherwise cost enough
+-- to be JIT-compiled).
+CREATE OR REPLACE FUNCTION iia.nearest_navpoint_in_box(p_terrain_id integer, p_x float8,
+                                                       p_y float8, p_d float8)
+RETURNS TABLE (navpoint_id bigint, ext_id text, distance float8)
+LANGUAGE plpgsql STABLE ROWS 1 AS $$
+BEGIN
+    RETURN QUERY
+    SELECT n.id, n.ext_id,
+           sqrt((ST_X(n.geom) - p_x) * (ST_X(n.geom) - p_x)
+                + (ST_Y(n.geom) - p_y) * (ST_Y(n.geom) - p_y)) AS d
+    FROM iia.navpoint n
+    WHERE n.terrain_id = p_terrain_id
+      AND n.geom && ST_Expand(ST_SetSRID(ST_MakePoint(p_x, p_y),
+                                         (SELECT t.srid FROM iia.terrain t
+                                          WHERE t.id = p_terrain_id)), p_d)
+    ORDER BY 3, 1
+    LIMIT 1;
+END $$;
+
+-- The navpoint of a terrain nearest to (x, y) in the plane, with its distance; ties go to the
+-- lowest id. An index walk confined to the terrain, whatever else shares its coordinates:
+-- - the candidates: a KNN walk of the GiST index of navpoint.geom by `<#>` (the distance of
+--   the index boxes; the left operand the bare column, the right one constant) with the
+--   terrain filter, the first 16, with their exact distances d in the plane. `<#>` compares
+--   boxes only, so the navpoints of other terrains the walk passes (another SRID, where
+--   frames overlap) raise no mixed-SRID error, which `<->` did: its exact recheck runs
+--   before the terrain filter;
+-- - the answer: the candidate of the least d. The boxes are float4, rounded outwards, so a
+--   box distance never exceeds the exact one: every navpoint after the candidates is at
+--   least their largest box distance away, and when that exceeds d (all but always: the
+--   candidates' box distances span the 16 nearest) d is the least of all;
+-- - otherwise (16 navpoints in a ring as wide as the float4 rounding, or equidistant)
+--   iia.nearest_navpoint_in_box with radius d decides.
 CREATE OR REPLACE FUNCTION iia.nearest_navpoint(p_terrain_id integer, p_x float8, p_y float8)
 RETURNS TABLE (navpoint_id bigint, ext_id text, distance float8)
 LANGUAGE sql STABLE AS $$
-    SELECT n.id, n.ext_id,
-           ST_Distance(ST_Force2D(n.geom), ST_SetSRID(ST_MakePoint(p_x, p_y), ST_SRID(n.geom)))
-    FROM iia.navpoint n
-    WHERE n.terrain_id = p_terrain_id
-    ORDER BY n.geom <-> ST_SetSRID(ST_MakePoint(p_x, p_y),
-                                   (SELECT ST_SRID(m.geom) FROM iia.navpoint m
-                                    WHERE m.terrain_id = p_terrain_id LIMIT 1))
-    LIMIT 1
+    WITH c AS MATERIALIZED (
+        SELECT n.id, n.ext_id,
+               n.geom <#> ST_SetSRID(ST_MakePoint(p_x, p_y),
+                                     (SELECT t.srid FROM iia.terrain t
+                                      WHERE t.id = p_terrain_id)) AS bd,
+               sqrt((ST_X(n.geom) - p_x) * (ST_X(n.geom) - p_x)
+                    + (ST_Y(n.geom) - p_y) * (ST_Y(n.geom) - p_y)) AS d
+        FROM iia.navpoint n
+        WHERE n.terrain_id = p_terrain_id
+        ORDER BY n.geom <#> ST_SetSRID(ST_MakePoint(p_x, p_y),
+                                       (SELECT t.srid FROM iia.terrain t
+                                        WHERE t.id = p_terrain_id))
+        LIMIT 16
+    ), best AS MATERIALIZED (
+        SELECT c.id, c.ext_id, c.d,
+               (SELECT count(*) < 16 OR max(a.bd) > c.d FROM c a) AS exact
+        FROM c ORDER BY c.d, c.id LIMIT 1
+    )
+    SELECT b.id, b.ext_id, b.d FROM best b WHERE b.exact
+    UNION ALL
+    SELECT r.navpoint_id, r.ext_id, r.distance
+    FROM best b, iia.nearest_navpoint_in_box(p_terrain_id, p_x, p_y, b.d) r
+    WHERE NOT b.exact
+$$;
+
+-- The default largest snap distance of a terrain, in its units: 10 % of the diagonal of its
+-- navpoints' extent, and at least 100 m (docs/navgraph-format.md, "Snapping"). It reads the
+-- terrain's navpoints, so callers ask for it only when a snap is longer than 100 m.
+CREATE OR REPLACE FUNCTION iia.snap_limit(p_terrain_id integer)
+RETURNS float8
+LANGUAGE sql STABLE AS $$
+    SELECT greatest(100.0 / t.unit_m,
+                    0.1 * coalesce((SELECT sqrt((ST_XMax(e) - ST_XMin(e)) ^ 2
+                                                + (ST_YMax(e) - ST_YMin(e)) ^ 2)
+                                    FROM (SELECT ST_Extent(n.geom) AS e FROM iia.navpoint n
+                                          WHERE n.terrain_id = t.id) x), 0))
+    FROM iia.terrain t WHERE t.id = p_terrain_id
 $$;
 
 -- Per-terrain summary used by `iia terrain show` and GET /terrains/{name}.

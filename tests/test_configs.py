@@ -97,6 +97,7 @@ def test_unknown_terrain(tmp_path: Path, conn: psycopg.Connection) -> None:
         load_configs(conn, "no-such", write(tmp_path, "name,start,destination\na,b,c\n"))
 
 
+# The plan of iia.nearest_navpoint and terrains of other SRIDs: tests/test_snap.py.
 def test_nearest_is_in_the_plane_of_its_own_terrain(graph: str, tmp_path: Path,
                                                      conn: psycopg.Connection) -> None:  # fmt: skip
     """The snap ignores z and other terrains sharing the frame (as UT2004 maps do)."""
@@ -110,15 +111,3 @@ def test_nearest_is_in_the_plane_of_its_own_terrain(graph: str, tmp_path: Path,
     ext, dist = conn.execute(near, (tid, 300, 401)).fetchone()  # type: ignore[misc]
     assert ext in ("Map.PathNode1", "Map.PathNode2") and dist == 1
     assert conn.execute(near, (tid, -50.25, 12)).fetchone() == ("Map.PathNode3", 2)
-
-
-def test_nearest_walks_the_gist_index(graph: str, conn: psycopg.Connection) -> None:
-    """Ordered by the GiST's KNN operator, not by sorting the terrain (which it did when the
-    ordering expression was ST_Force2D(geom))."""
-    tid = conn.execute("SELECT id FROM iia.terrain WHERE name = %s", (graph,)).fetchone()[0]  # type: ignore[index]  # fmt: skip
-    conn.execute("SET LOCAL enable_sort = off")
-    conn.execute("SET LOCAL enable_seqscan = off")
-    plan = "\n".join(r[0] for r in conn.execute(
-        "EXPLAIN SELECT * FROM iia.nearest_navpoint(%s, 1.0, 2.0)", (tid,)).fetchall())  # fmt: skip
-    assert "Index Scan using navpoint_geom_gix" in plan and "Order By" in plan, plan
-    assert "Sort" not in plan, plan

@@ -18,6 +18,19 @@ from service.settings import Settings
 
 err_console = Console(stderr=True)
 
+#: The CLI's words for the remedy of a domain error whose `option` detail names the keyword
+#: (Python) or field (HTTP) that resolves it.
+OPTION_HINTS = {
+    "replace": "use --replace to replace it",
+    "max_snap_distance": "a larger --max-snap-distance allows a longer snap",
+}
+
+
+def cli_message(exc: DomainError) -> str:
+    """The error's message, with the CLI's hint when it names an option."""
+    hint = OPTION_HINTS.get(str(exc.details.get("option")))
+    return f"{exc.message}; {hint}" if hint else exc.message
+
 
 def fail(message: str, code: int = 1) -> NoReturn:
     err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
@@ -32,7 +45,7 @@ def cli_errors() -> Iterator[None]:
     try:
         yield
     except DomainError as exc:
-        fail(exc.message, 2 if exc.status < 500 else 3)
+        fail(cli_message(exc), 2 if exc.status < 500 else 3)
     except ClusterError as exc:
         fail(str(exc), 3)
 

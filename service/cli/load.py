@@ -76,13 +76,22 @@ def configs_cmd(
     ],
     terrain: str = TERRAIN,
     replace: bool = REPLACE,
+    max_snap_distance: float | None = typer.Option(
+        None,
+        "--max-snap-distance",
+        min=0,
+        help="Coordinates: largest snap to a navpoint, terrain units (default: 10 % of the"
+        " terrain's extent diagonal, at least 100 m).",
+    ),
     as_json: bool = AS_JSON,
 ) -> None:
     """Load named route configurations (start/destination pairs) into terrain TERRAIN."""
     from loaders.configs import load_configs
 
     with cli_connection() as conn:
-        report = load_configs(conn, terrain, file, replace=replace)
+        report = load_configs(
+            conn, terrain, file, replace=replace, max_snap_distance=max_snap_distance
+        )
     print_report(report, as_json)
 
 
