@@ -61,8 +61,14 @@ def detect_format(path: Path, fmt: str | None = None) -> str:
     if name.endswith(".json"):
         if name.endswith((".overpass.json", ".osm.json")):
             return "overpass"
-        with open(path, "rb") as f:
-            head = f.read(1 << 16)
+        # Sniffed before load_navgraph checks the path: say what is wrong, no traceback.
+        try:
+            with open(path, "rb") as f:
+                head = f.read(1 << 16)
+        except FileNotFoundError as exc:
+            raise LoadError(str(path), "no such file") from exc
+        except OSError as exc:
+            raise LoadError(str(path), f"cannot read the file: {exc.strerror}") from exc
         return "overpass" if b'"elements"' in head and b'"navpoints"' not in head else "json"
     raise LoadError(str(path), "unknown format: name it .json, .csv or .osm.pbf, or pass --format")
 

@@ -255,6 +255,7 @@ def _load_one(
             line=first.line,
             field="category",
         )
+    outcome.category = category
     for name, value, most in (
         ("category", category, 50),
         ("subject", subject, 200),

@@ -115,6 +115,7 @@ def load_jobs(
     `workers` > 1: a big multi-run CSV log is loaded by that many processes at once
     (`loaders.observation_parallel`); other files load serially.
     """
+    from loaders.observation_checks import annotate
     from loaders.observations import RunOutcome
 
     result = LoadResult()
@@ -156,6 +157,7 @@ def load_jobs(
                     error=f"{name}: cannot read: {exc.strerror}",
                 )
             )
+    annotate(conn, result.runs)
     return result
 
 

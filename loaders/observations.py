@@ -56,6 +56,11 @@ class RunOutcome:
     observations: int = 0
     error: str | None = None
     first_line: int | None = None
+    category: str | None = None  # asked for (a duplicate's stored run may have another)
+    warnings: list[str] | None = None  # loaders.observation_checks
+
+    def warn(self, message: str) -> None:
+        self.warnings = [*(self.warnings or []), message]
 
     def as_dict(self) -> dict[str, Any]:
         return {k: v for k, v in self.__dict__.items() if v is not None}
@@ -279,11 +284,12 @@ def load_into_run(
     NotFound for an unknown run, Conflict when it has observations already or when the
     terrain stores the same samples as another run; LoadError for a bad row.
     """
+    from loaders.observation_checks import coverage_warnings, other_category
     from service.errors import Conflict, NotFound
 
     run = conn.execute(
-        "SELECT r.terrain_id, t.srid FROM iia.run r JOIN iia.terrain t ON t.id = r.terrain_id"
-        " WHERE r.id = %s FOR UPDATE OF r",
+        "SELECT r.terrain_id, t.srid, r.category FROM iia.run r"
+        " JOIN iia.terrain t ON t.id = r.terrain_id WHERE r.id = %s FOR UPDATE OF r",
         (run_id,),
     ).fetchone()
     if run is None:
@@ -312,10 +318,14 @@ def load_into_run(
             )
         other = stored_run_with_hash(conn, terrain_id, sha)
         if other is not None:
-            raise Conflict(f"run {other} stores these observations already", run_id=other)
+            note = other_category(conn, other, run[2])
+            message = f"run {other} stores these observations already"
+            raise Conflict(f"{message}; {note}" if note else message, run_id=other)
         conn.execute("UPDATE iia.run SET content_sha256 = %s WHERE id = %s", (sha, run_id))
+        warnings = coverage_warnings(conn, [run_id]).get(run_id)
         conn.commit()
     except BaseException:
         conn.rollback()
         raise
-    return RunOutcome(file=file, key=None, status="loaded", run_id=run_id, observations=n)
+    return RunOutcome(file=file, key=None, status="loaded", run_id=run_id, observations=n,
+                      category=run[2], warnings=warnings)  # fmt: skip

@@ -58,10 +58,8 @@ def create_terrain(
     messages: list[str] = []
     if row is not None:
         if not replace:
-            raise Conflict(
-                f"terrain {name!r} exists already; use --replace (replace=True) to replace it",
-                field="terrain",
-            )
+            # `option`: what replaces it; the CLI and the API each say so in their own terms.
+            raise Conflict(f"terrain {name!r} exists already", field="terrain", option="replace")
         messages.append(f"replaced terrain {name!r} ({_contents(conn, int(row[0]))})")
         # Reachspecs first: one set-based delete instead of per-row cascades from navpoints.
         conn.execute("DELETE FROM iia.reachspec WHERE terrain_id = %s", (row[0],))

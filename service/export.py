@@ -41,6 +41,20 @@ def check_run(conn: psycopg.Connection, run_id: int) -> int:
     return int(row[0])
 
 
+def no_observations_hint(conn: psycopg.Connection, run_id: int) -> str:
+    """Why a run has nothing to export, and how to give it observations."""
+    row = conn.execute("SELECT source FROM iia.run WHERE id = %s", (run_id,)).fetchone()
+    if row is not None and row[0] in ("iia", "astar"):
+        return (
+            f"run {run_id} has no observations: it is a planned route that was never followed;"
+            f" `iia follow --run {run_id}` (POST /runs/{run_id}/follow) samples it"
+        )
+    return (
+        f"run {run_id} has no observations yet: load its log with `iia load observations`"
+        f" (POST /runs/{run_id}/observations)"
+    )
+
+
 def _num(v: float | int | None) -> str:
     return "" if v is None else repr(v)
 

@@ -142,3 +142,23 @@ def test_unknown_run_and_bad_format(client: TestClient) -> None:
     assert bad.status_code == 422
     res = CliRunner().invoke(cli, ["export", "--run", "999999999"])
     assert res.exit_code != 0 and "no run with id 999999999" in res.output
+
+
+def test_cli_export_of_a_run_without_observations_says_how_to_get_some(
+    conn: psycopg.Connection, tmp_path: Path
+) -> None:
+    """Nothing written (not even the header), exit 1, and the command that gives it samples."""
+    tid = terrain(conn, new_terrain(conn)).id
+    planned, human = (conn.execute(
+        "INSERT INTO iia.run (terrain_id, category, source) VALUES (%s, %s, %s) RETURNING id",
+        (tid, category, source)).fetchone()[0] for category, source in  # type: ignore[index]
+        (("BOT", "astar"), ("H1", "human")))  # fmt: skip
+    conn.commit()
+    out = tmp_path / "never.csv"
+    res = CliRunner().invoke(cli, ["export", "--run", str(planned), "--out", str(out)])
+    assert res.exit_code == 1 and res.stdout == "" and not out.exists()
+    assert f"run {planned} has no observations: it is a planned route that was never followed;" \
+        f" `iia follow --run {planned}`" in " ".join(res.stderr.split())  # fmt: skip
+    res = CliRunner().invoke(cli, ["export", "--run", str(human)])
+    assert res.exit_code == 1 and res.stdout == ""
+    assert "`iia load observations`" in res.stderr

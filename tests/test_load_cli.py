@@ -22,11 +22,22 @@ def test_load_navgraph_json_then_replace(tmp_path: Path, conn: psycopg.Connectio
     assert json.loads(result.stdout)["counts"] == {"navpoints": 4, "reachspecs": 3}
     again = runner.invoke(app, ["load", "navgraph", "--terrain", "cli-nav", str(path)])
     assert again.exit_code == 2
-    assert "exists already; use --replace" in again.stderr
+    # the CLI's own words, no Python keyword (it said "(replace=True)")
+    assert "terrain 'cli-nav' exists already; use --replace to replace it" in again.stderr
+    assert "replace=True" not in again.stderr
     replaced = runner.invoke(app, ["load", "navgraph", "--terrain", "cli-nav", str(path),
                                    "--replace"])  # fmt: skip
     assert replaced.exit_code == 0, replaced.output
     assert "replaced terrain 'cli-nav'" in replaced.stdout
+
+
+def test_a_missing_json_file_is_one_line_not_a_traceback(tmp_path: Path) -> None:
+    """The format is sniffed from a .json file's head before the load checks that it exists."""
+    missing = tmp_path / "nowhere.navgraph.json"
+    result = runner.invoke(app, ["load", "navgraph", "--terrain", "cli-missing", str(missing)])
+    assert result.exit_code == 2
+    assert result.stderr.strip() == f"error: {missing}: no such file"
+    assert result.exception is None or isinstance(result.exception, SystemExit)
 
 
 def test_load_navgraph_csv_and_bad_file(tmp_path: Path, conn: psycopg.Connection) -> None:

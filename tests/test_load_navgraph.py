@@ -136,8 +136,12 @@ def test_terrain_metadata_from_json(tmp_path: Path, conn: psycopg.Connection) ->
 def test_replace(tmp_path: Path, conn: psycopg.Connection) -> None:
     load_navgraph(conn, "nav-r", dump(tmp_path))
     smaller = dump(tmp_path, NAVPOINTS[:2], REACHSPECS[:1], name="small.json")
-    with pytest.raises(Conflict, match="exists already"):
+    with pytest.raises(Conflict, match="exists already") as raised:
         load_navgraph(conn, "nav-r", smaller)
+    # neutral words: each interface names its own option (CLI --replace, Python replace=True)
+    assert raised.value.body() == {"error": {
+        "code": "conflict", "message": "terrain 'nav-r' exists already", "field": "terrain",
+        "option": "replace"}}  # fmt: skip
     assert len(stored(conn, "nav-r")["navpoints"]) == 4
     report = load_navgraph(conn, "nav-r", smaller, replace=True)
     assert "4 navpoints removed" in report.messages[0]

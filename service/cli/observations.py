@@ -25,6 +25,8 @@ from service.settings import Settings
 
 #: Files larger than this get a progress bar.
 PROGRESS_BYTES = 8 << 20
+#: Loaded runs listed one by one (id, category, observations) in the text report up to this.
+LIST_RUNS = 20
 
 
 def observations_cmd(
@@ -87,11 +89,22 @@ def _report(result: LoadResult, as_json: bool) -> None:
         f"{result.count('loaded')} run(s) loaded ({result.observations} observations), "
         f"{result.count('duplicate')} already stored, {result.count('rejected')} rejected"
     )
+    loaded = [r for r in result.runs if r.status == "loaded"]
     for r in result.runs:
-        if r.status == "duplicate":
+        if r.status == "loaded":
+            if len(loaded) <= LIST_RUNS:
+                typer.echo(f"loaded: {r.file} {r.key or ''} = run {r.run_id} ({r.category}, "
+                           f"{r.observations} observations)")  # fmt: skip
+        elif r.status == "duplicate":
             typer.echo(f"already stored: {r.file} {r.key or ''} = run {r.run_id}")
         elif r.status == "rejected":
             err_console.print(f"[red]rejected:[/] {r.error}", highlight=False, soft_wrap=True)
+        for warning in r.warnings or []:
+            err_console.print(f"[yellow]warning:[/] run {r.run_id} ({r.file} {r.key or ''}):"
+                              f" {warning}", highlight=False, soft_wrap=True)  # fmt: skip
+    if len(loaded) > LIST_RUNS:
+        ids = [r.run_id or 0 for r in loaded]
+        typer.echo(f"loaded runs {min(ids)}…{max(ids)} (--json lists them one by one)")
 
 
 def export_cmd(
@@ -99,13 +112,16 @@ def export_cmd(
     fmt: str = typer.Option("csv", "--format", help="csv or ndjson."),
     out: Path = typer.Option(None, "--out", help="File to write; default standard output."),  # noqa: B008
 ) -> None:
-    """Write a run's observations (timestamp_ms, x, y, z, vx, vy, vz, yaw) as CSV or NDJSON."""
-    from service.export import check_run, observation_chunks
+    """Write a run's observations (timestamp_ms, x, y, z, vx, vy, vz, yaw) as CSV or NDJSON.
+    A run without observations writes nothing and exits 1, saying how to get some."""
+    from service.export import check_run, no_observations_hint, observation_chunks
 
     if fmt not in ("csv", "ndjson"):
         fail(f"--format must be csv or ndjson, not {fmt!r}")
     with cli_connection() as conn:
         n = check_run(conn, run)
+        if n == 0:
+            fail(no_observations_hint(conn, run), 1)
         stream = out.open("w", encoding="utf-8", newline="") if out else sys.stdout
         try:
             for chunk in observation_chunks(conn, run, fmt):  # type: ignore[arg-type]
