@@ -1,14 +1,16 @@
-"""Stored runs: writing a planned route (run + run_segment rows) and reading runs back."""
+"""Stored runs: writing a planned route (run + run_segment rows), reading runs back, deleting
+them."""
 
 from __future__ import annotations
 
 from typing import Any
 
 import psycopg
+from psycopg import sql
 from psycopg.rows import dict_row
 from psycopg.types.json import Jsonb
 
-from service.errors import NotFound
+from service.errors import InvalidInput, NotFound
 from service.planner.iia import Plan
 
 _INSERT_RUN = """
@@ -230,3 +232,44 @@ def list_runs(
     for r in rows:
         r["created_at"] = r["created_at"].isoformat()
     return rows
+
+
+#: Runs one `delete_runs` call takes at most (the CLI's list; HTTP deletes one).
+MAX_DELETE = 10_000
+
+
+def delete_runs(conn: psycopg.Connection, run_ids: list[int]) -> dict[str, int]:
+    """Delete runs with their observations, segments and stored metrics, in one transaction;
+    all or nothing: NotFound (naming them) when any id is not a run. Returns the counts."""
+    ids = sorted(set(run_ids))
+    if not ids or len(ids) > MAX_DELETE:
+        raise InvalidInput(f"give 1 to {MAX_DELETE} run ids", field="run_id")
+    with conn.transaction():
+        found = {
+            int(r[0])
+            for r in conn.execute(
+                "SELECT id FROM iia.run WHERE id = ANY(%s) FOR UPDATE", (ids,)
+            ).fetchall()
+        }
+        missing = [i for i in ids if i not in found]
+        if missing:
+            listed = ", ".join(map(str, missing[:10])) + (" …" if len(missing) > 10 else "")
+            word = "id" if len(missing) == 1 else "ids"
+            raise NotFound(f"no run with {word} {listed}; nothing deleted", field="run_id")
+        counts: dict[str, int] = {"runs": len(ids)}
+        for key, table in (
+            ("observations", "observation"),
+            ("segments", "run_segment"),
+            ("metrics", "run_metric"),
+        ):
+            row = conn.execute(
+                sql.SQL("SELECT count(*) FROM {} WHERE run_id = ANY(%s)").format(
+                    sql.Identifier("iia", table)
+                ),
+                (ids,),
+            ).fetchone()
+            counts[key] = int(row[0]) if row else 0
+        # run_segment and run_metric go by ON DELETE CASCADE, the observations by the
+        # statement trigger of iia.run (migration 0003).
+        conn.execute("DELETE FROM iia.run WHERE id = ANY(%s)", (ids,))
+    return counts

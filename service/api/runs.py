@@ -1,4 +1,4 @@
-"""GET /runs and GET /runs/{id}: stored runs (planned routes and loaded traces)."""
+"""GET /runs, GET and DELETE /runs/{id}: stored runs (planned routes and loaded traces)."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ from typing import Any
 
 from fastapi import APIRouter, Path, Query
 
-from service.api.deps import Conn
-from service.runs import get_run, list_runs
+from service.api.deps import Conn, WriteAccess
+from service.runs import delete_runs, get_run, list_runs
 from service.terrains import terrain_id
 
 router = APIRouter(tags=["runs"])
@@ -32,3 +32,16 @@ def get_one_run(
 ) -> dict[str, Any]:
     """One stored run: parameters, seed, navpoint sequence, GeoJSON path, segments."""
     return get_run(conn, run_id)
+
+
+@router.delete(
+    "/runs/{run_id}",
+    dependencies=[WriteAccess],
+    responses={404: {"description": "no such run"}},
+)
+def delete_one_run(
+    conn: Conn, run_id: int = Path(ge=1, le=2**63 - 1, description="The run's id.")
+) -> dict[str, Any]:
+    """Delete a run with its observations, IIA* segments and stored metrics, in one
+    transaction; answers what was deleted (counts). 404 for an unknown run."""
+    return {"run_id": run_id, "deleted": delete_runs(conn, [run_id])}

@@ -12,6 +12,7 @@ from service.cli import (
     load,
     observations,
     route,
+    runs,
     serve,
     stats_cmd,
     terrain,
@@ -26,7 +27,9 @@ app = typer.Typer(
 app.add_typer(db.app, name="db")
 app.command("migrate")(db.migrate_command)
 # `load` before `observations`: the latter adds `iia load observations` to the load group.
-for module in (terrain, load, build, route, serve, observations, stats_cmd, up, demo, calibrate):
+for module in (
+    terrain, load, build, route, runs, serve, observations, stats_cmd, up, demo, calibrate,
+):  # fmt: skip
     module.register(app)
 
 if __name__ == "__main__":
