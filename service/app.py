@@ -87,6 +87,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version=__version__,
         description="Human-like walking routes (IIA*) and route realism metrics on PostGIS + pgRouting.",
         lifespan=lifespan,
+        docs_url=None,  # served by service.api.pages with local assets (no CDN)
+        redoc_url=None,
     )
     app.state.settings = settings
     app.add_exception_handler(DomainError, _domain_error)
@@ -101,10 +103,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             allow_headers=["*"],
         )
 
-    from service.api import limits, routers
+    from service.api import limits, pages, routers
 
     limits.install(app, settings.max_body_bytes)
 
     for router in routers():
         app.include_router(router)
+    pages.install(app)
     return app
