@@ -4,8 +4,21 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
+# apt-get waits for the dpkg lock: unattended upgrades hold it on a freshly booted Ubuntu.
+APT_WAIT=(-o DPkg::Lock::Timeout=600)
 if [ ! -x .venv/bin/python ]; then
-  "$PY" -m venv .venv
+  if ! "$PY" -m venv .venv 2>/dev/null; then
+    # Debian and Ubuntu ship venv apart (python3-venv).
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+      apt-get "${APT_WAIT[@]}" update -qq
+      DEBIAN_FRONTEND=noninteractive apt-get "${APT_WAIT[@]}" install -y -qq python3-venv
+      rm -rf .venv
+      "$PY" -m venv .venv
+    else
+      echo "error: '$PY -m venv' failed; install python3-venv (sudo apt-get install python3-venv)" >&2
+      exit 1
+    fi
+  fi
 fi
 stamp=.venv/.installed-$(sha1sum pyproject.toml | cut -c1-12)
 if [ ! -f "$stamp" ]; then

@@ -44,6 +44,36 @@ def missing_packages() -> list[str]:
     return missing
 
 
+#: How long apt-get waits for the package manager's locks, which unattended upgrades hold for
+#: minutes on a freshly booted Ubuntu machine.
+APT_LOCK_TIMEOUT_S = 600
+_LOCKED = ("Could not get lock", "Unable to lock", "is another process using it")
+
+
+def apt_commands(packages: list[str]) -> list[list[str]]:
+    """`apt-get update` and `apt-get install` of `packages`, waiting for the dpkg lock."""
+    wait = ["-o", f"DPkg::Lock::Timeout={APT_LOCK_TIMEOUT_S}"]
+    return [
+        ["apt-get", *wait, "update", "-qq"],
+        ["apt-get", *wait, "install", "-y", "-qq", *packages],
+    ]
+
+
+def run_apt(step: list[str], timeout_s: float = APT_LOCK_TIMEOUT_S, poll_s: float = 5.0) -> None:
+    """Run an apt-get command; while another process holds a lock that DPkg::Lock::Timeout
+    does not cover (apt-get update's lists lock on older apt), retry until `timeout_s`."""
+    env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
+    deadline = time.monotonic() + timeout_s
+    while True:
+        done = subprocess.run(step, env=env, capture_output=True, text=True)
+        if done.returncode == 0:
+            return
+        locked = any(m in done.stderr for m in _LOCKED)
+        if not locked or time.monotonic() + poll_s > deadline:
+            raise ClusterError(f"`{' '.join(step)}` failed:\n{done.stderr[-2000:]}")
+        time.sleep(poll_s)
+
+
 def ensure_packages() -> None:
     """Install the missing Debian packages when we can, else say exactly what is missing."""
     missing = missing_packages()
@@ -55,11 +85,8 @@ def ensure_packages() -> None:
             f"missing Debian packages: {', '.join(missing)}. Install them with: sudo {command} "
             "(or set IIA_DATABASE_URL to an existing PostGIS + pgRouting server)"
         )
-    env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
-    for step in (["apt-get", "update", "-qq"], ["apt-get", "install", "-y", "-qq", *missing]):
-        done = subprocess.run(step, env=env, capture_output=True, text=True)
-        if done.returncode != 0:
-            raise ClusterError(f"`{' '.join(step)}` failed:\n{done.stderr[-2000:]}")
+    for step in apt_commands(missing):
+        run_apt(step)
     if still := missing_packages():
         raise ClusterError(f"installed, yet still missing: {', '.join(still)}")
 
