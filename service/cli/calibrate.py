@@ -6,7 +6,6 @@ import json
 from typing import Any
 
 import typer
-from pydantic import ValidationError
 
 from service.cli.common import cli_connection, fail, print_json
 
@@ -62,6 +61,8 @@ def profile_save(
     description: str | None = typer.Option(None, "--description"),
 ) -> None:
     """Create or replace a parameter profile."""
+    from pydantic import ValidationError
+
     from service.profiles import ProfileBody, save_profile
 
     try:

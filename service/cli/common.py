@@ -1,22 +1,36 @@
-"""Helpers shared by the CLI command groups: settings, output, error reporting."""
+"""Helpers shared by the CLI command groups: settings, output, error reporting.
+
+The CLI starts fast (`iia --help` in well under a second): the command modules import
+typer and the standard library only, and everything else (psycopg, pydantic, rich, numpy…)
+inside the commands that use it. tests/test_cli_startup.py guards that.
+"""
 
 from __future__ import annotations
 
+import functools
 import json
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
-import psycopg
 import typer
-from rich.console import Console
 
-from service.db import connect
-from service.errors import DomainError
-from service.settings import Settings
+if TYPE_CHECKING:
+    import psycopg
+    from rich.console import Console
+    from rich.table import Table
 
-err_console = Console(stderr=True)
+    from service.errors import DomainError
+
+
+@functools.cache
+def err_console() -> Console:
+    """rich's console on standard error, made on first use."""
+    from rich.console import Console
+
+    return Console(stderr=True)
+
 
 #: The CLI's words for the remedy of a domain error whose `option` detail names the keyword
 #: (Python) or field (HTTP) that resolves it.
@@ -33,13 +47,14 @@ def cli_message(exc: DomainError) -> str:
 
 
 def fail(message: str, code: int = 1) -> NoReturn:
-    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    err_console().print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
     raise typer.Exit(code)
 
 
 @contextmanager
 def cli_errors() -> Iterator[None]:
     """Print domain errors as one clear line and exit non-zero, instead of a traceback."""
+    from service.errors import DomainError
     from service.localdb import ClusterError
 
     try:
@@ -53,6 +68,9 @@ def cli_errors() -> Iterator[None]:
 @contextmanager
 def cli_connection() -> Iterator[psycopg.Connection]:
     """A database connection for a CLI command, with domain errors reported cleanly."""
+    from service.db import connect
+    from service.settings import Settings
+
     with cli_errors(), connect(Settings()) as conn:
         yield conn
 
@@ -74,3 +92,17 @@ def batch_connection() -> Iterator[psycopg.Connection]:
 
 def print_json(data: Any) -> None:
     sys.stdout.write(json.dumps(data, indent=2, default=str) + "\n")
+
+
+def new_table(*columns: str, **options: Any) -> Table:
+    """A rich table (rich imported on first use)."""
+    from rich.table import Table
+
+    return Table(*columns, **options)
+
+
+def print_table(table: Table) -> None:
+    """Print a rich table on standard output."""
+    from rich.console import Console
+
+    Console().print(table)

@@ -2,16 +2,27 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import typer
 
 from service.cli.common import cli_errors, err_console
-from service.localdb import LocalCluster
-from service.settings import Settings
+
+if TYPE_CHECKING:
+    from service.localdb import LocalCluster
 
 app = typer.Typer(help="The project-owned local PostgreSQL + PostGIS + pgRouting cluster.")
 
 
+def _database_url() -> str:
+    from service.settings import Settings
+
+    return Settings().resolved_database_url()
+
+
 def _cluster() -> LocalCluster:
+    from service.localdb import LocalCluster
+    from service.settings import Settings
 
     return LocalCluster(Settings().state_dir)
 
@@ -21,7 +32,7 @@ def start() -> None:
     """Install what is missing, initialise the cluster once, start it, create the database."""
     with cli_errors():
         url = _cluster().start()
-    err_console.print(f"local database running: {_redact(url)}")
+    err_console().print(f"local database running: {_redact(url)}")
 
 
 @app.command()
@@ -29,14 +40,14 @@ def stop() -> None:
     """Stop the local cluster (its data is kept)."""
     with cli_errors():
         was = _cluster().stop()
-    err_console.print("stopped" if was else "not running")
+    err_console().print("stopped" if was else "not running")
 
 
 @app.command()
 def url() -> None:
     """Print the connection URL every command uses (IIA_DATABASE_URL, else the local cluster)."""
     with cli_errors():
-        typer.echo(Settings().resolved_database_url())
+        typer.echo(_database_url())
 
 
 @app.command()
@@ -57,15 +68,15 @@ def migrate_command() -> None:
     from service.migrate import migrate
 
     with cli_errors():
-        report = migrate(Settings().resolved_database_url())
+        report = migrate(_database_url())
     if report.applied:
-        err_console.print(
+        err_console().print(
             f"applied {len(report.applied)} migration(s): {', '.join(report.applied)}"
         )
     if report.sql_reapplied:
-        err_console.print("views and functions in sql/ (re)applied")
+        err_console().print("views and functions in sql/ (re)applied")
     if not report.changed:
-        err_console.print("database is current; nothing to do")
+        err_console().print("database is current; nothing to do")
 
 
 @app.command("create-readonly-role")
@@ -81,4 +92,4 @@ def create_readonly_role_command(
 
     with cli_errors(), connect() as conn:
         create_readonly_role(conn, role, password)
-    err_console.print(f"read-only role {role!r} ready")
+    err_console().print(f"read-only role {role!r} ready")

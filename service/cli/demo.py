@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TimeElapsedColumn
 
 from service.cli.common import batch_connection, err_console
+
+if TYPE_CHECKING:
+    from rich.progress import TaskID
 
 
 def demo(
@@ -26,6 +29,8 @@ def demo(
     workers: int = typer.Option(2, "--workers", min=1, max=16, help="Parallel connections."),
 ) -> None:
     """Plan A* and IIA* routes for every route configuration, follow, measure, assess, report."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
     from service.demo import DemoOptions, run_demo
     from service.planner.params import IIAParams
 
@@ -44,7 +49,7 @@ def demo(
         BarColumn(),
         MofNCompleteColumn(),
         TimeElapsedColumn(),
-        console=err_console,
+        console=err_console(),
     ) as bar:
         tasks: dict[str, TaskID] = {}
 
@@ -54,13 +59,13 @@ def demo(
             bar.update(tasks[stage], completed=done)
 
         with batch_connection() as conn:
-            err_console.print(f"loading terrain {terrain!r} (Altona, OpenStreetMap)…")
+            err_console().print(f"loading terrain {terrain!r} (Altona, OpenStreetMap)…")
             result = run_demo(conn, opts, progress)
-    err_console.print(
+    err_console().print(
         f"{sum(result.runs.values())} runs on {len(result.configs)} route configurations; "
         f"report: {out}/report.md, summary: {result.summary}"
     )
-    err_console.print("seconds: " + ", ".join(f"{k} {v:.1f}" for k, v in result.seconds.items()))
+    err_console().print("seconds: " + ", ".join(f"{k} {v:.1f}" for k, v in result.seconds.items()))
     typer.echo(result.summary.read_text())
 
 

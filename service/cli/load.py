@@ -7,12 +7,14 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from loaders.copy import LoadReport
 from service.cli.common import cli_connection, print_json
+
+if TYPE_CHECKING:
+    from loaders.copy import LoadReport
 
 app = typer.Typer(help="Load terrains and route configurations from files.", no_args_is_help=True)
 

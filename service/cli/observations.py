@@ -6,22 +6,14 @@ import csv
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
-from rich.progress import BarColumn, DownloadColumn, Progress, TimeRemainingColumn
 
-from loaders.observation_files import Job, load_jobs, read_manifest, terrain
-from loaders.observations import LoadResult, RunMeta
 from service.cli.common import cli_connection, cli_errors, err_console, fail, print_json
-from service.db import translate_errors
-from service.metrics import (
-    MetricParams,
-    metrics_of_run,
-    metrics_of_terrain,
-    refresh_metrics,
-    refresh_metrics_parallel,
-)
-from service.settings import Settings
+
+if TYPE_CHECKING:
+    from loaders.observations import LoadResult
 
 #: Files larger than this get a progress bar.
 PROGRESS_BYTES = 8 << 20
@@ -48,6 +40,11 @@ def observations_cmd(
     """Load observation logs, each run whole or not at all; a run already stored is skipped."""
     if source not in ("human", "imported"):
         fail("--source must be human or imported")
+    from rich.progress import BarColumn, DownloadColumn, Progress, TimeRemainingColumn
+
+    from loaders.observation_files import Job, load_jobs, read_manifest, terrain
+    from loaders.observations import RunMeta
+
     defaults = RunMeta(category or "", subject, config, source)
     jobs: list[Job] = [Job(Path(f), defaults) for f in files or []]
     if manifest is not None:
@@ -63,7 +60,7 @@ def observations_cmd(
                 BarColumn(),
                 DownloadColumn(),
                 TimeRemainingColumn(),
-                console=err_console,
+                console=err_console(),
             ) as bar:
                 task = bar.add_task("loading", total=total)
                 result = load_jobs(
@@ -98,9 +95,9 @@ def _report(result: LoadResult, as_json: bool) -> None:
         elif r.status == "duplicate":
             typer.echo(f"already stored: {r.file} {r.key or ''} = run {r.run_id}")
         elif r.status == "rejected":
-            err_console.print(f"[red]rejected:[/] {r.error}", highlight=False, soft_wrap=True)
+            err_console().print(f"[red]rejected:[/] {r.error}", highlight=False, soft_wrap=True)
         for warning in r.warnings or []:
-            err_console.print(f"[yellow]warning:[/] run {r.run_id} ({r.file} {r.key or ''}):"
+            err_console().print(f"[yellow]warning:[/] run {r.run_id} ({r.file} {r.key or ''}):"
                               f" {warning}", highlight=False, soft_wrap=True)  # fmt: skip
     if len(loaded) > LIST_RUNS:
         ids = [r.run_id or 0 for r in loaded]
@@ -134,7 +131,7 @@ def export_cmd(
             if out:
                 stream.close()
     if out:
-        err_console.print(f"{n} observations of run {run} written to {out}", highlight=False)
+        err_console().print(f"{n} observations of run {run} written to {out}", highlight=False)
 
 
 def follow_cmd(
@@ -177,6 +174,14 @@ def metrics_cmd(
     ),
 ) -> None:
     """Realism metrics (CD, CCD, MCDD, NRD, HRL, FCD, times, lengths) of runs."""
+    from service.metrics import (
+        MetricParams,
+        metrics_of_run,
+        metrics_of_terrain,
+        refresh_metrics,
+        refresh_metrics_parallel,
+    )
+
     if refresh:
         if run is not None:
             fail("--refresh takes --terrain or nothing (all runs)")
@@ -184,6 +189,9 @@ def metrics_cmd(
             with cli_connection() as conn:
                 print_json({"refreshed_runs": refresh_metrics(conn, terrain_name)})
             return
+        from service.db import translate_errors
+        from service.settings import Settings
+
         with cli_errors(), translate_errors():
             url = Settings().resolved_database_url()
             print_json({"refreshed_runs": refresh_metrics_parallel(url, terrain_name, jobs=jobs)})

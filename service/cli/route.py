@@ -5,12 +5,13 @@ from __future__ import annotations
 from typing import Any
 
 import typer
-from pydantic import ValidationError
 
 from service.cli.common import cli_connection, fail, print_json
 
 
 def _request(**fields: Any) -> Any:
+    from pydantic import ValidationError
+
     from service.routing import RouteRequest
 
     try:

@@ -7,10 +7,16 @@ from pathlib import Path
 from typing import Any
 
 import typer
-from rich.console import Console
-from rich.table import Table
 
-from service.cli.common import batch_connection, cli_connection, cli_errors, fail, print_json
+from service.cli.common import (
+    batch_connection,
+    cli_connection,
+    cli_errors,
+    fail,
+    new_table,
+    print_json,
+    print_table,
+)
 from service.errors import InvalidInput
 
 stats_app = typer.Typer(
@@ -93,7 +99,7 @@ def stats_main(
     if as_json:
         print_json({"terrains": names, "confidence": confidence, "rows": rows})
         return
-    table = Table(
+    table = new_table(
         "category",
         "metric",
         "N",
@@ -121,7 +127,7 @@ def stats_main(
             _fmt(iv.get("upper")),
             _fmt(iv.get("confidence")),
         )
-    Console().print(table)
+    print_table(table)
 
 
 @stats_app.command("interval")
@@ -184,10 +190,10 @@ def bands_cmd(
     if as_json:
         print_json(data)
         return
-    table = Table("metric", "lower", "upper", "method", "source")
+    table = new_table("metric", "lower", "upper", "method", "source")
     for b in data["bands"]:
         table.add_row(b["metric"], _fmt(b["lower"]), _fmt(b["upper"]), b["method"], b["source"])
-    Console().print(table)
+    print_table(table)
     for metric, why in data["missing"].items():
         typer.echo(f"{metric}: {why}")
 
@@ -211,7 +217,7 @@ def classification_cmd(
     if as_json:
         print_json(rows)
         return
-    table = Table("metric", "category", "# not human", "# human", "unassessed")
+    table = new_table("metric", "category", "# not human", "# human", "unassessed")
     for r in rows:
         table.add_row(
             r["metric"],
@@ -220,7 +226,7 @@ def classification_cmd(
             str(r["assessed_human"]),
             str(r["unassessed"]),
         )
-    Console().print(table)
+    print_table(table)
 
 
 @stats_app.command("compare")
@@ -259,7 +265,7 @@ def assess_cmd(
     if as_json:
         print_json(res)
         return
-    table = Table("metric", "value", "lower", "upper", "inside", "validated")
+    table = new_table("metric", "value", "lower", "upper", "inside", "validated")
     for m in res["metrics"]:
         table.add_row(
             m["metric"],
@@ -269,7 +275,7 @@ def assess_cmd(
             _fmt(m["inside"]),
             "yes" if m["validated"] else "no",
         )
-    Console().print(table)
+    print_table(table)
     typer.echo(
         f"verdict: {res['verdict']} ({res['validated_inside']}/{res['validated_total']}"
         " validated metrics inside their bands)"
@@ -291,13 +297,13 @@ def turing_cmd(
     if as_json:
         print_json(res)
         return
-    table = Table("judge", "responses", "correct", "%")
+    table = new_table("judge", "responses", "correct", "%")
     for j in res["judges"]:
         table.add_row(j["judge"], str(j["responses"]), str(j["correct"]), _fmt(j["percent"]))
     table.add_row(
         "Total", str(res["trials"]), str(res["total_correct"]), _fmt(res["percent_correct"])
     )
-    Console().print(table)
+    print_table(table)
     typer.echo(
         f"expected by chance: {res['expected_correct']:g}; "
         f"binomial p two-sided {res['p_two_sided']:.4g}, "

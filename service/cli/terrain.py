@@ -3,11 +3,8 @@
 from __future__ import annotations
 
 import typer
-from rich.console import Console
-from rich.table import Table
 
-from service.cli.common import cli_connection, print_json
-from service.terrains import list_terrains, terrain_info
+from service.cli.common import cli_connection, new_table, print_json, print_table
 
 app = typer.Typer(help="Inspect the stored terrains.")
 
@@ -15,12 +12,14 @@ app = typer.Typer(help="Inspect the stored terrains.")
 @app.command("list")
 def list_cmd(as_json: bool = typer.Option(False, "--json", help="Print JSON.")) -> None:
     """List the terrains with their counts."""
+    from service.terrains import list_terrains
+
     with cli_connection() as conn:
         rows = list_terrains(conn)
     if as_json:
         print_json(rows)
         return
-    table = Table("name", "srid", "unit_m", "navpoints", "reachspecs", "obstacles", "configs")
+    table = new_table("name", "srid", "unit_m", "navpoints", "reachspecs", "obstacles", "configs")
     for r in rows:
         table.add_row(
             r["name"],
@@ -31,12 +30,14 @@ def list_cmd(as_json: bool = typer.Option(False, "--json", help="Print JSON.")) 
             str(r["obstacles"]),
             str(r["route_configs"]),
         )
-    Console().print(table)
+    print_table(table)
 
 
 @app.command()
 def show(name: str, as_json: bool = typer.Option(False, "--json", help="Print JSON.")) -> None:
     """Counts, extent, units and connected components of one terrain."""
+    from service.terrains import terrain_info
+
     with cli_connection() as conn:
         info = terrain_info(conn, name)
     if as_json:

@@ -8,7 +8,6 @@ import shlex
 import typer
 
 from service.cli.common import cli_errors, err_console
-from service.settings import Settings
 
 
 def example_request(host: str, port: int) -> str:
@@ -33,6 +32,7 @@ def up(
     from service.demo_data import ensure_demo_terrains
     from service.localdb import LocalCluster
     from service.migrate import migrate
+    from service.settings import Settings
     from service.terrains import terrain_info
 
     settings = Settings()
@@ -42,9 +42,9 @@ def up(
         migrate(settings.resolved_database_url())
         with connect(settings) as conn:
             for message in ensure_demo_terrains(conn):
-                err_console.print(message, highlight=False)
+                err_console().print(message, highlight=False)
             info = terrain_info(conn, "altona")
-    err_console.print(
+    err_console().print(
         f"terrain altona: {info['navpoints']} navpoints, {info['reachspecs']} reachspecs, "
         f"{info['route_configs']} route configurations, {info['components']} component(s), "
         f"EPSG:{info['srid']}",
@@ -54,8 +54,8 @@ def up(
     port = port or settings.port
     if no_serve:
         return
-    err_console.print(f"\nservice on http://{host}:{port}  (API docs: http://{host}:{port}/docs)")
-    err_console.print(
+    err_console().print(f"\nservice on http://{host}:{port}  (API docs: http://{host}:{port}/docs)")
+    err_console().print(
         "try:\n  " + example_request(host, port) + "\n", highlight=False, soft_wrap=True
     )
     import uvicorn

@@ -1,0 +1,57 @@
+"""The `iia` command starts fast because its modules import typer and the standard library
+only: which modules an import of the CLI, and `iia --help`, leave out (values, not timings;
+the times are in BENCHMARKS.md, bench/bench_cli_startup.py)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+from service import PROJECT_DIR
+
+#: Imported by the commands that need them, never at start-up.
+HEAVY = {
+    "numpy", "scipy", "matplotlib", "sklearn", "statsmodels", "pandas", "networkx", "shapely",
+    "pyproj", "osmium", "defusedxml", "fastapi", "starlette", "uvicorn", "httpx", "psycopg",
+    "psycopg_pool", "pydantic", "pydantic_settings", "rich", "loaders",
+}  # fmt: skip
+#: Our own modules that pull the database driver or the settings in.
+OWN = {"service.db", "service.settings", "service.localdb", "service.terrains",
+       "service.metrics", "service.routing", "service.runs"}  # fmt: skip
+
+PROBE = """
+import json, sys
+{setup}
+print(json.dumps(sorted(sys.modules)), file=sys.__stderr__)
+"""
+
+
+def modules_after(setup: str, *args: str) -> set[str]:
+    """The modules a fresh interpreter holds after running `setup`."""
+    env = dict(os.environ, PYTHONPATH=str(PROJECT_DIR))
+    done = subprocess.run(
+        [sys.executable, "-c", PROBE.format(setup=setup), *args],
+        env=env, cwd=PROJECT_DIR, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    return set(json.loads(done.stderr.strip().splitlines()[-1]))
+
+
+def test_importing_the_cli_imports_nothing_heavy() -> None:
+    loaded = modules_after("import service.cli.main")
+    assert "service.cli.main" in loaded and "typer" in loaded
+    assert {m.split(".")[0] for m in loaded} & HEAVY == set()
+    assert loaded & OWN == set()
+
+
+def test_help_imports_nothing_heavy_either() -> None:
+    """`iia --help` renders with rich, and needs nothing else."""
+    setup = (
+        "sys.argv = ['iia', '--help']\nfrom service.cli.main import app\n"
+        "try:\n    app()\nexcept SystemExit:\n    pass"
+    )
+    loaded = modules_after(setup)
+    assert {m.split(".")[0] for m in loaded} & (HEAVY - {"rich"}) == set()
+    assert loaded & OWN == set()
