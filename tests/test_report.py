@@ -137,3 +137,57 @@ def test_cli_report_on_a_game_terrain(database_url: str, tmp_path: Path) -> None
             drop_terrain(conn, t)
     r = CliRunner().invoke(app, ["report", "--terrain", "missing", "--out", str(tmp_path)])
     assert r.exit_code == 2 and "no terrain named" in r.output
+
+
+def _sections(md: str) -> list[str]:
+    return [line[3:] for line in md.splitlines() if line.startswith("## ")]
+
+
+def test_report_opens_with_the_summary_and_figures_and_appends_the_runs(
+    osm_terrain: tuple, report: tuple
+) -> None:
+    """Overview, basic statistics, figures, then the other tables; the per-run tables are
+    linked CSV appendices, not hundreds of rows in report.md; no empty table or row."""
+    out = report[0]
+    md = (out / "report.md").read_text()
+    sections = _sections(md)
+    assert sections[:2] == ["Basic statistics by category", "Figures"], sections
+    assert sections[-1] == "Appendices"
+    assert (
+        "Metrics per run" not in sections and "Normalized route direction per run" not in sections
+    )
+    assert "| run_id |" not in md and "(no data)" not in md
+    assert "- [runs.csv](runs.csv) ([Markdown](runs.md)): metrics per run, 20 rows" in md
+    assert md.index("![heading_histograms]") < md.index("## Confidence intervals by category")
+    assert md.splitlines()[4].startswith(
+        "20 runs with observations (BOT 4, H1 4, H2 4, H3 4, H4 4)"
+    )
+    with open(out / "bands.csv", newline="") as f:
+        bands = list(csv.DictReader(f))
+    assert bands and all(b["lower"] and b["upper"] for b in bands)
+
+
+def test_a_report_without_human_runs_leaves_out_what_has_no_data(
+    database_url: str, tmp_path: Path
+) -> None:
+    """No human runs: no reference bands, so no band-less rows and no reference
+    classification (every run would be unassessed); the report names what it left out."""
+    with psycopg.connect(database_url) as conn:
+        t = create_terrain(conn, srid=32632, source="OSM Overpass extract")
+        try:
+            populate(conn, t, per_category=3, seed=7)
+            conn.execute("DELETE FROM iia.run WHERE terrain_id = %s AND category <> 'BOT'", (t.id,))
+            conn.commit()
+            names = {p.name for p in write_report(conn, t.name, tmp_path)}
+            assert "classification_reference.csv" not in names
+            assert "classification_published.csv" in names
+            with open(tmp_path / "bands.csv", newline="") as f:
+                bands = list(csv.DictReader(f))
+            assert {b["profile"] for b in bands} == {"published"}
+            assert all(b["lower"] and b["upper"] for b in bands)
+            md = (tmp_path / "report.md").read_text()
+            assert "No band: reference cd" in md
+            assert "No data for: " in md and "Classification of runs by the reference bands" in md
+            assert "| reference |" not in md
+        finally:
+            drop_terrain(conn, t)

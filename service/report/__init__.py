@@ -1,10 +1,12 @@
 """Dissertation-style report of a terrain: tables (Markdown, CSV) and figures (PNG).
 
-`write_report(conn, terrain, out_dir)` writes, into `out_dir`:
-`summary`, `intervals`, `bands`, `classification_reference`, `classification_published`,
-`mann_whitney`, `runs`, `nrd_runs` (each `.csv` and `.md`), `route_<config>.png` per route
-configuration, `heading_histograms.png`, `intervals_<metric>.png` per banded metric, and
-`report.md` with every table and figure.
+`write_report(conn, terrain, out_dir)` writes, into `out_dir`: `summary`, `intervals`,
+`bands`, `classification_reference`, `classification_published`, `mann_whitney`, `runs`,
+`nrd_runs` (each `.csv` and `.md`; a table without rows is left out and named in the
+report), `route_<config>.png` per route configuration, `heading_histograms.png`,
+`intervals_<metric>.png` per banded metric, and `report.md`: the overview and the basic
+statistics first, then the figures, the other tables, and the per-run tables as linked CSV
+appendices (they have a row per run: hundreds in `iia demo`).
 """
 
 from __future__ import annotations
@@ -58,17 +60,46 @@ def write_report(conn: psycopg.Connection, terrain: str, out_dir: Path) -> list[
 
     if (realism := realism_table(conn, tid)) is not None:
         table_list.append(realism)
-    for t in table_list:
+    shown = [t for t in table_list if t.rows]
+    for t in shown:
         written += tables.write_table(t, out)
     figs = figures.route_figures(conn, info, out)
     figs += figures.heading_histograms(conn, info, out)
     figs += figures.interval_charts(stat_rows, profiles, info, out, BAND_METRICS)
     written += figs
     index = out / "report.md"
+    index.write_text(_index(info, table_list, figs), encoding="utf-8")
+    return [*written, index]
+
+
+#: Tables with a row per run: appendices (CSV, linked), not in report.md.
+APPENDICES = ("runs", "nrd_runs")
+
+
+def _index(info: dict[str, object], table_list: list[tables.Table], figs: list[Path]) -> str:
+    """report.md: overview, basic statistics, figures, the other tables, the appendices."""
+    by_name = {t.name: t for t in table_list if t.rows}
     parts = [f"# Route realism report – {info['name']}", ""]
     if figures.is_osm(info):
         parts += [f"Terrain data {figures.OSM_ATTRIBUTION}.", ""]
-    parts += [tables.markdown(t) for t in table_list]
-    parts += ["## Figures", ""] + [f"![{p.stem}]({p.name})" for p in figs]
-    index.write_text("\n".join(parts) + "\n", encoding="utf-8")
-    return [*written, index]
+    runs = by_name.get("runs")
+    if runs is not None:
+        per: dict[str, int] = {}
+        for r in runs.rows:
+            per[str(r["category"])] = per.get(str(r["category"]), 0) + 1
+        counts = ", ".join(f"{c} {n}" for c, n in sorted(per.items()))
+        parts += [f"{len(runs.rows)} runs with observations ({counts}). Sections: basic "
+                  "statistics, figures, intervals, bands, classification, tests; every run's "
+                  "metrics are in the appendices.", ""]  # fmt: skip
+    if "summary" in by_name:
+        parts.append(tables.markdown(by_name["summary"]))
+    parts += ["## Figures", ""] + [f"![{p.stem}]({p.name})" for p in figs] + [""]
+    parts += [tables.markdown(t) for name, t in by_name.items()
+              if name != "summary" and name not in APPENDICES]  # fmt: skip
+    appendix = [f"- [{name}.csv]({name}.csv) ([Markdown]({name}.md)): {t.title.lower()}, "
+                f"{len(t.rows)} rows" for name, t in by_name.items() if name in APPENDICES]  # fmt: skip
+    if appendix:
+        parts += ["## Appendices", "", *appendix, ""]
+    if empty := [t.title for t in table_list if not t.rows]:
+        parts += ["No data for: " + "; ".join(empty) + ".", ""]
+    return "\n".join(parts) + "\n"

@@ -100,9 +100,12 @@ def summary_table(stat_rows: Sequence[dict[str, Any]]) -> Table:
 
 def interval_table(stat_rows: Sequence[dict[str, Any]]) -> Table:
     """The SPEC §8 interval per category and metric (Tables 5.6, 5.11, 5.14, 5.15, 5.21)."""
-    rows = []
+    rows, without = [], 0
     for r in stat_rows:
         iv = r["interval"] or {}
+        if iv.get("lower") is None and iv.get("upper") is None:
+            without += 1  # too few runs for an interval: the summary table has the group
+            continue
         rows.append(
             {
                 "metric": r["metric"],
@@ -132,39 +135,55 @@ def interval_table(stat_rows: Sequence[dict[str, Any]]) -> Table:
         ],
         rows,
         "CD: Wilcoxon signed-rank interval of the (pseudo)median; MCDD: exponential "
-        "mean; others: one-sample t. `confidence` is the achieved confidence.",
+        "mean; others: one-sample t. `confidence` is the achieved confidence."
+        + (
+            f" {without} category–metric pairs have too few runs for an interval."
+            if without
+            else ""
+        ),
     )
 
 
 def bands_table(profiles: Sequence[BandProfile]) -> Table:
-    rows = []
+    """The bands of each profile; a metric a profile has no band for is a note, not a row."""
+    rows, missing = [], []
     for prof in profiles:
         for metric in BAND_METRICS:
             b = prof.bands.get(metric)
+            if b is None:
+                why = prof.missing.get(metric)
+                missing.append(f"{prof.name} {metric}" + (f" ({why})" if why else ""))
+                continue
             rows.append(
                 {
                     "profile": prof.name,
                     "metric": metric,
-                    "lower": b.lower if b else None,
-                    "upper": b.upper if b else None,
-                    "method": b.method if b else None,
-                    "source": b.source if b else prof.missing.get(metric, ""),
+                    "lower": b.lower,
+                    "upper": b.upper,
+                    "method": b.method,
+                    "source": b.source,
                 }
             )
+    note = (
+        "A band runs from the lowest lower to the highest upper bound of the human "
+        f"categories' intervals ({', '.join(HUMAN_CATEGORIES)}); `published` is "
+        "Hanold (2013), §5.4."
+    )
+    if missing:
+        note += " No band: " + "; ".join(missing) + "."
     return Table(
         "bands",
         "Human bands",
         ["profile", "metric", "lower", "upper", "method", "source"],
         rows,
-        "A band runs from the lowest lower to the highest upper bound of the human "
-        f"categories' intervals ({', '.join(HUMAN_CATEGORIES)}); `published` is "
-        "Hanold (2013), §5.4.",
+        note,
     )
 
 
 def classification(conn: psycopg.Connection, tid: int, profile: BandProfile) -> Table:
-    """Runs assessed human / not human per category and metric (Tables 5.25–5.33)."""
-    rows = classification_table(conn, [tid], profile)
+    """Runs assessed human / not human per category and metric (Tables 5.25–5.33); no rows
+    for a profile without bands (every run would be unassessed)."""
+    rows = classification_table(conn, [tid], profile) if profile.bands else []
     return Table(
         f"classification_{profile.name}",
         f"Classification of runs by the {profile.name} bands",
