@@ -20,6 +20,11 @@ if [ ! -x .venv/bin/python ]; then
     fi
   fi
 fi
+# jq: the user's guide takes run ids from JSON output with it (docs/guide.md).
+if ! command -v jq >/dev/null && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+  apt-get "${APT_WAIT[@]}" update -qq
+  DEBIAN_FRONTEND=noninteractive apt-get "${APT_WAIT[@]}" install -y -qq jq
+fi
 stamp=.venv/.installed-$(sha1sum pyproject.toml | cut -c1-12)
 if [ ! -f "$stamp" ]; then
   .venv/bin/pip install -q --upgrade pip

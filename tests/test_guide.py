@@ -1,16 +1,21 @@
-"""The user's guide works as written: every `sh` block of docs/guide.md runs, in order,
-against a live `iia serve` on a fresh database (its own, so run ids start at 1)."""
+"""The user's guide works as written: every `sh` block of docs/guide.md runs, in order and in
+one shell (run ids go from command to command in shell variables), against a live
+`iia serve` — on a fresh database, and on a used one: after `iia up` and runs of its own,
+whose observations the guide must leave alone (a hard-coded run id once re-followed one)."""
 
 from __future__ import annotations
 
 import json
 import os
 import re
+import shlex
 import subprocess
 import sys
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
+import psycopg
 import pytest
 
 from bench.benchlib import live_service
@@ -19,6 +24,10 @@ from tests.conftest import fresh_database
 
 GUIDE = PROJECT_DIR / "docs" / "guide.md"
 DOC_URL = "http://127.0.0.1:8000"
+ASSIGN = re.compile(r"^([A-Z_][A-Z0-9_]*)=\$\(")
+#: Observation count and the sum of sample times, per run: what following would change.
+SAMPLES = """SELECT r.id, count(o.seq), coalesce(sum(o.t_ms), 0) FROM iia.run r
+LEFT JOIN iia.observation o ON o.run_id = r.id GROUP BY r.id ORDER BY r.id"""
 
 
 def guide_commands(text: str) -> list[str]:
@@ -31,14 +40,73 @@ def guide_commands(text: str) -> list[str]:
     return commands
 
 
-@pytest.fixture(scope="module")
-def live() -> Iterator[tuple[str, dict[str, str]]]:
-    """A fresh database and `iia serve` on a free port; yields (base URL, environment)."""
+@dataclass
+class Step:
+    command: str
+    out: str
+    value: str | None  # what an assignment `VAR=$(…)` stored
+
+
+def run_guide(base: str, env: dict[str, str], tmp: Path) -> list[Step]:
+    """All commands in one bash, each one's output in its own file; stops at the first
+    command that fails, naming it."""
+    commands = guide_commands(GUIDE.read_text())
+    lines = ["set -euo pipefail"]
+    for i, command in enumerate(commands):
+        run = command.replace(DOC_URL, base)
+        # `&&`: the group's status is the assignment's, not the printf's
+        show = f' && printf "%s\\n" "${m.group(1)}"' if (m := ASSIGN.match(command)) else ""
+        lines.append(
+            f"{{ {run}{show}\n}} > {tmp}/{i}.out 2> {tmp}/{i}.err"
+            f" || {{ echo {shlex.quote(command)} >&2; cat {tmp}/{i}.err >&2; exit 1; }}"
+        )
+    done = subprocess.run(
+        ["bash", "-c", "\n".join(lines)],
+        env=env, cwd=PROJECT_DIR, capture_output=True, text=True, timeout=1200,
+    )  # fmt: skip
+    assert done.returncode == 0, f"a guide command failed:\n{done.stderr[-3000:]}"
+    steps = []
+    for i, command in enumerate(commands):
+        out = (tmp / f"{i}.out").read_text()
+        value = out.strip() if ASSIGN.match(command) else None
+        steps.append(Step(command, out, value))
+    return steps
+
+
+def _env(url: str) -> dict[str, str]:
+    env = dict(os.environ, IIA_DATABASE_URL=url)
+    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
+    return env
+
+
+def _use(url: str) -> None:
+    """What a user's database holds after `iia up` and some work: the demo terrains, and
+    planned, followed runs on them (so the guide's runs get other ids than on a fresh one)."""
+    env = _env(url)
+    up = subprocess.run(["iia", "up", "--no-serve"], env=env, capture_output=True, text=True,
+                        timeout=600, cwd=PROJECT_DIR)  # fmt: skip
+    assert up.returncode == 0, up.stderr[-2000:]
+    for seed in (1, 2, 3):
+        routed = subprocess.run(
+            ["iia", "route", "--terrain", "altona", "--config", "altona-1", "--seed", str(seed),
+             "--json"], env=env, capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+        assert routed.returncode == 0, routed.stderr[-2000:]
+        rid = str(json.loads(routed.stdout)["run_id"])
+        followed = subprocess.run(["iia", "follow", "--run", rid], env=env, capture_output=True,
+                                  text=True, timeout=300)  # fmt: skip
+        assert followed.returncode == 0, followed.stderr[-2000:]
+
+
+@pytest.fixture(scope="module", params=["fresh", "used"])
+def live(request: pytest.FixtureRequest) -> Iterator[tuple[str, str, dict[str, str]]]:
+    """A database (fresh, or used as above) and `iia serve` on a free port; yields (kind,
+    base URL, environment)."""
     with fresh_database("iia_guide") as url:
-        env = dict(os.environ, IIA_DATABASE_URL=url)
-        env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
+        if request.param == "used":
+            _use(url)
         with live_service(url, timeout_s=30) as base:
-            yield base, env
+            yield request.param, base, _env(url)
 
 
 def test_guide_has_the_documented_examples() -> None:
@@ -49,29 +117,39 @@ def test_guide_has_the_documented_examples() -> None:
     # every CLI command the guide uses exists
     tops = {c.split()[1] for c in commands if c.startswith("iia ")}
     assert {"load", "build", "route", "follow", "metrics", "stats", "assess", "report"} <= tops
+    # no run id written into the guide: they come from the commands that create the runs
+    for c in commands:
+        assert not re.search(r"--run \d|/runs/\d", c), c
 
 
-def test_every_guide_example_runs(live: tuple[str, dict[str, str]]) -> None:
-    base, env = live
-    outputs: dict[str, str] = {}
-    for command in guide_commands(GUIDE.read_text()):
-        run = command.replace(DOC_URL, base)
-        done = subprocess.run(
-            ["bash", "-c", run],
-            env=env,
-            cwd=PROJECT_DIR,
-            capture_output=True,
-            text=True,
-            timeout=600,
-        )
-        assert done.returncode == 0, f"{command}\n{done.stdout[-2000:]}\n{done.stderr[-2000:]}"
-        outputs[command] = done.stdout
-        if command.startswith("curl"):
-            json.loads(done.stdout)  # every API answer is JSON
-    # the run ids the guide refers to are the runs it created
-    first = next(o for c, o in outputs.items() if "--algorithm astar --json" in c)
-    assert json.loads(first)["run_id"] == 1
-    upload = next(o for c, o in outputs.items() if "runs/8/observations" in c)
-    assert "8" in upload
-    metrics = next(o for c, o in outputs.items() if c.endswith("/runs/6/metrics"))
-    assert json.loads(metrics)["cd"] >= 1.0
+def test_every_guide_example_runs(live: tuple[str, str, dict[str, str]],
+                                  tmp_path: Path) -> None:  # fmt: skip
+    kind, base, env = live
+    url = env["IIA_DATABASE_URL"]
+    with psycopg.connect(url) as conn:
+        before = conn.execute(SAMPLES).fetchall()
+    assert (len(before) == 3) == (kind == "used")
+    steps = run_guide(base, env, tmp_path)
+    for step in steps:
+        if step.command.startswith("curl") and step.value is None:
+            json.loads(step.out.splitlines()[0])  # every API answer is JSON
+    values = {ASSIGN.match(s.command).group(1): int(s.value)  # type: ignore[union-attr]
+              for s in steps if s.value is not None}  # fmt: skip
+    assert set(values) == {"ASTAR", "IIA", "ROUTE", "HUMAN"}
+    # the guide's runs are new, never one that was there before it
+    assert min(values.values()) > max((r[0] for r in before), default=0)
+    with psycopg.connect(url) as conn:
+        after = {r[0]: r[1:] for r in conn.execute(SAMPLES).fetchall()}
+        kinds: dict[int, str] = dict(conn.execute("SELECT id, category FROM iia.run").fetchall())
+    assert {r[0]: r[1:] for r in before}.items() <= after.items()  # untouched
+    assert kinds[values["IIA"]] == "IIA" and kinds[values["HUMAN"]] == "H1"
+    assert values["ASTAR"] not in after and values["ROUTE"] not in after  # deleted at the end
+    upload = next(s for s in steps if "/observations\" -H 'Content-Type: text/csv'" in s.command)
+    assert json.loads(upload.out)["run_id"] == values["HUMAN"]
+    metrics = next(s for s in steps if s.command.startswith("iia metrics --run"))
+    assert json.loads(metrics.out)["run_id"] == values["IIA"]
+    assert json.loads(metrics.out)["cd"] >= 1.0
+    route_text = next(
+        s for s in steps if s.command.startswith("iia route --terrain mini-mout --from")
+    )
+    assert re.match(r"run \d+ \(IIA, seed 1\): ", route_text.out), route_text.out
