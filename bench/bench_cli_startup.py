@@ -66,6 +66,7 @@ def main() -> None:
         with psycopg.connect(url) as conn:
             load_navgraph(conn, "mini-mout", ROOT / "data" / "examples" / "mini-mout.navgraph.json")
         env = dict(os.environ, IIA_DATABASE_URL=url, PYTHONPATH=str(ROOT))
+        env.pop("PYTHONDONTWRITEBYTECODE", None)  # bytecode caches on, as by default
         for cmd in FORMS.values():  # warm the page cache and the bytecode caches
             timed(cmd, env)
         samples: dict[str, list[tuple[float, float]]] = {k: [] for k in FORMS}
@@ -89,8 +90,9 @@ def write(r: dict[str, Any], runs: int) -> None:
     lines = [
         "## CLI start-up (bench/bench_cli_startup.py)",
         "",
-        f"{machine()}; `iia` of this checkout, on a throwaway database with one small "
-        f"terrain; {runs} runs of each command, the commands taking turns. Baseline: the "
+        f"{machine()}; `iia` of this checkout (bytecode caches on), on a throwaway database "
+        f"with one small terrain; {runs} runs of each command, the commands taking turns. "
+        "Baseline: the "
         "interpreter alone, and `iia --help` with the modules the command modules imported "
         "eagerly before (psycopg, pydantic, pydantic-settings, rich, the loaders, the "
         "metrics), both measured in the same run.",

@@ -55,3 +55,19 @@ def test_help_imports_nothing_heavy_either() -> None:
     loaded = modules_after(setup)
     assert {m.split(".")[0] for m in loaded} & (HEAVY - {"rich"}) == set()
     assert loaded & OWN == set()
+
+
+def test_terrain_list_is_a_plain_aligned_table(database_url: str) -> None:
+    """`iia terrain list` prints columns aligned by spaces (no rich table to import)."""
+    from typer.testing import CliRunner
+
+    from service.cli.main import app
+    from tests.graphs import ensure_grid
+
+    ensure_grid(database_url, "startup-grid", 4, 3)
+    out = CliRunner().invoke(app, ["terrain", "list"]).stdout.splitlines()
+    assert out[0].split() == ["name", "srid", "unit_m", "navpoints", "reachspecs", "obstacles",
+                              "configs"]  # fmt: skip
+    row = next(line for line in out if line.startswith("startup-grid "))
+    assert row.split() == ["startup-grid", "0", "0.01905", "12", "17", "0", "0"]
+    assert len({len(line) for line in out if line.strip()}) == 1  # right-aligned numbers

@@ -10,7 +10,7 @@ from __future__ import annotations
 import functools
 import json
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from typing import TYPE_CHECKING, Any, NoReturn
 
@@ -106,3 +106,24 @@ def print_table(table: Table) -> None:
     from rich.console import Console
 
     Console().print(table)
+
+
+def print_columns(header: Sequence[str], rows: Sequence[Sequence[str]]) -> None:
+    """A plain table, columns aligned by spaces (names left, numbers right): cheap to print,
+    easy to read and to cut apart in a script."""
+    widths = [max(len(v) for v in col) for col in zip(header, *rows, strict=True)]
+    numeric = [all(_is_number(r[k]) for r in rows) and bool(rows) for k in range(len(header))]
+    for line in (header, *rows):
+        cells = [
+            v.rjust(w) if num else v.ljust(w)
+            for v, w, num in zip(line, widths, numeric, strict=True)
+        ]
+        typer.echo("  ".join(cells).rstrip())
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True

@@ -2,7 +2,14 @@
 
 from __future__ import annotations
 
+import os
+
 import typer
+
+# pydantic looks for plugins in every installed distribution's entry points the first time
+# it builds a model (typer converts parameters with pydantic): 30-50 ms of each call. The
+# project uses no pydantic plugin; set the variable to load some anyway.
+os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
 
 from service.cli import (
     build,

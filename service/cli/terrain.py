@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from service.cli.common import cli_connection, new_table, print_json, print_table
+from service.cli.common import cli_connection, print_columns, print_json
 
 app = typer.Typer(help="Inspect the stored terrains.")
 
@@ -19,18 +19,13 @@ def list_cmd(as_json: bool = typer.Option(False, "--json", help="Print JSON.")) 
     if as_json:
         print_json(rows)
         return
-    table = new_table("name", "srid", "unit_m", "navpoints", "reachspecs", "obstacles", "configs")
-    for r in rows:
-        table.add_row(
-            r["name"],
-            str(r["srid"]),
-            f"{r['unit_m']:g}",
-            str(r["navpoints"]),
-            str(r["reachspecs"]),
-            str(r["obstacles"]),
-            str(r["route_configs"]),
-        )
-    print_table(table)
+    header = ("name", "srid", "unit_m", "navpoints", "reachspecs", "obstacles", "configs")
+    body = [
+        (r["name"], str(r["srid"]), f"{r['unit_m']:g}", str(r["navpoints"]),
+         str(r["reachspecs"]), str(r["obstacles"]), str(r["route_configs"]))
+        for r in rows
+    ]  # fmt: skip
+    print_columns(header, body)
 
 
 @app.command()
