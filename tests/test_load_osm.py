@@ -104,8 +104,9 @@ def test_all_components_keeps_every_node(database_url: str, conn: psycopg.Connec
 
 
 def test_existing_terrain_needs_replace(altona: str, conn: psycopg.Connection) -> None:
-    with pytest.raises(Conflict, match="replace"):
+    with pytest.raises(Conflict, match="exists already") as raised:
         load_osm(conn, altona, ALTONA)
+    assert raised.value.details == {"option": "replace"}  # each interface names its option
     report = load_osm(conn, "altona-r", ALTONA)
     report = load_osm(conn, "altona-r", ALTONA, replace=True)
     assert any("replaced terrain" in m for m in report.messages)

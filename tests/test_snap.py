@@ -109,7 +109,12 @@ def test_nearest_walks_the_gist_index_of_its_terrain(
     """A KNN walk of navpoint_geom_gix (`<#>`) filtered to the terrain that stops after 16
     candidates, also far outside the terrain and with an overlapping terrain of another SRID
     in every box; the box query (the fallback for a ring of 16 equidistant candidates) does
-    not run. No scan of the table."""
+    not run. No scan of the table. (For a terrain this small among many navpoints of others
+    the planner may rightly take the terrain's rows by the btree of (terrain_id, ext_id) and
+    sort them, which is exact too; with sorting priced out the walk must be there. A large
+    terrain gets it unforced: bench/bench_nearest.py checks its plan.)"""
+    conn.execute("SET LOCAL enable_sort = off")
+    conn.execute("SET LOCAL jit = off")
     nodes = _plan(conn, overlap.id, x, y)
     assert not [n for n in nodes if "Seq Scan" in n["Node Type"]], nodes
     knn, box = _scans(nodes)

@@ -31,7 +31,7 @@ ASSETS = "/static/docs"
 #: from a checkout.
 GUIDES = "/guide"
 DOCS_DIR = PROJECT_DIR / "docs"
-#: Terrains listed by name on the landing page (GET /terrains has them all).
+#: Terrains listed on the landing page, the newest first (GET /terrains has them all).
 LIST_TERRAINS = 50
 
 router = APIRouter(include_in_schema=False)
@@ -95,7 +95,7 @@ def _terrain_items(request: Request) -> str:
             rows = conn.execute(
                 "SELECT name, navpoints, route_configs,"
                 " (SELECT count(*) FROM iia.run r WHERE r.terrain_id = s.id)"
-                " FROM iia.terrain_summary s ORDER BY name LIMIT %s",
+                " FROM iia.terrain_summary s ORDER BY id DESC LIMIT %s",
                 (LIST_TERRAINS + 1,),
             ).fetchall()
     except DomainError as exc:
@@ -109,7 +109,9 @@ def _terrain_items(request: Request) -> str:
         for name, navpoints, configs, runs in rows[:LIST_TERRAINS]
     ]
     if len(rows) > LIST_TERRAINS:
-        items.append('<li><a href="terrains">all terrains…</a></li>')
+        items.append(
+            f'<li><a href="terrains">all terrains…</a> (the {LIST_TERRAINS} newest above)</li>'
+        )
     return "\n".join(items)
 
 
