@@ -54,7 +54,9 @@ def up(
     port = port or settings.port
     if no_serve:
         return
-    err_console().print(f"\nservice on http://{host}:{port}  (API docs: http://{host}:{port}/docs)")
+    err_console().print(
+        f"\nservice on http://{host}:{port}  (start page; API docs: http://{host}:{port}/docs)"
+    )
     err_console().print(
         "try:\n  " + example_request(host, port) + "\n", highlight=False, soft_wrap=True
     )
