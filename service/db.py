@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import TYPE_CHECKING
 
 import psycopg
 from psycopg import errors as pgerr
-from psycopg_pool import ConnectionPool, PoolTimeout
 
 from service.errors import Conflict, DomainError, Forbidden, InvalidInput, Unavailable
 from service.settings import Settings
+
+if TYPE_CHECKING:
+    from psycopg_pool import ConnectionPool
 
 
 def _configure(conn: psycopg.Connection, statement_timeout_ms: int) -> None:
@@ -24,6 +28,8 @@ def _configure(conn: psycopg.Connection, statement_timeout_ms: int) -> None:
 
 def make_pool(settings: Settings) -> ConnectionPool:
     """A connection pool for the service; opened by the app's lifespan."""
+    from psycopg_pool import ConnectionPool  # the service's only: the CLI starts without it
+
     timeout = settings.statement_timeout_ms
     return ConnectionPool(
         settings.resolved_database_url(),
@@ -56,6 +62,18 @@ def connect(
         conn.close()
 
 
+def _unavailable(exc: psycopg.OperationalError) -> Unavailable:
+    """The 503 of an operational error: the pool's timeout (psycopg_pool is imported only
+    where a pool is made, so a CLI command starts without it), a cancelled statement, or
+    the database gone (shutdown, cannot connect now, connection lost)."""
+    pool = sys.modules.get("psycopg_pool")
+    if pool is not None and isinstance(exc, pool.PoolTimeout):
+        return Unavailable("the service is at capacity; retry shortly", retry_after=2)
+    if isinstance(exc, pgerr.QueryCanceled):
+        return Unavailable("the query took too long and was cancelled", retry_after=5)
+    return Unavailable("the database is unavailable; retry shortly", retry_after=5)
+
+
 @contextmanager
 def translate_errors() -> Iterator[None]:
     """Turn database errors into domain errors whose messages hold no database internals."""
@@ -63,12 +81,8 @@ def translate_errors() -> Iterator[None]:
         yield
     except DomainError:
         raise
-    except PoolTimeout as exc:
-        raise Unavailable("the service is at capacity; retry shortly", retry_after=2) from exc
-    except pgerr.QueryCanceled as exc:
-        raise Unavailable("the query took too long and was cancelled", retry_after=5) from exc
-    except (psycopg.OperationalError, pgerr.AdminShutdown, pgerr.CannotConnectNow) as exc:
-        raise Unavailable("the database is unavailable; retry shortly", retry_after=5) from exc
+    except psycopg.OperationalError as exc:  # also the pool's timeout, cancel, shutdown
+        raise _unavailable(exc) from exc
     except (pgerr.InsufficientPrivilege, pgerr.ReadOnlySqlTransaction) as exc:
         raise Forbidden("the service's database role may not change data") from exc
     except pgerr.UniqueViolation as exc:

@@ -9,7 +9,12 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from service import PROJECT_DIR
+from service.db import make_pool, translate_errors
+from service.errors import Unavailable
+from service.settings import Settings
 
 #: Imported by the commands that need them, never at start-up.
 HEAVY = {
@@ -71,3 +76,33 @@ def test_terrain_list_is_a_plain_aligned_table(database_url: str) -> None:
     row = next(line for line in out if line.startswith("startup-grid "))
     assert row.split() == ["startup-grid", "0", "0.01905", "12", "17", "0", "0"]
     assert len({len(line) for line in out if line.strip()}) == 1  # right-aligned numbers
+
+
+def test_a_database_command_imports_the_driver_and_no_more(database_url: str) -> None:
+    """`iia terrain list` needs psycopg and the settings; not the service's pool, the web
+    framework or the numeric stack."""
+    setup = (
+        "sys.argv = ['iia', 'terrain', 'list']\nfrom service.cli.main import app\n"
+        "try:\n    app()\nexcept SystemExit:\n    pass"
+    )
+    loaded = modules_after(setup)
+    assert {"psycopg", "pydantic_settings", "service.db"} <= loaded
+    top = {m.split(".")[0] for m in loaded}
+    assert top & {"psycopg_pool", "fastapi", "starlette", "uvicorn", "numpy", "scipy",
+                  "matplotlib", "sklearn", "statsmodels", "shapely", "pyproj", "rich"} == set()  # fmt: skip
+
+
+def test_the_pools_timeout_is_still_a_503_at_capacity(settings: Settings) -> None:
+    """service.db imports psycopg_pool only to make a pool; its timeout still maps to 503."""
+    busy = settings.model_copy(update={"pool_min_size": 1, "pool_max_size": 1,
+                                       "pool_timeout_s": 0.2})  # fmt: skip
+    pool = make_pool(busy)
+    pool.open(wait=True)
+    try:
+        with pool.connection(), pytest.raises(Unavailable) as raised, translate_errors():
+            with pool.connection():
+                pass
+        assert raised.value.message == "the service is at capacity; retry shortly"
+        assert raised.value.details == {"retry_after": 2}
+    finally:
+        pool.close()
