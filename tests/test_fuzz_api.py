@@ -7,17 +7,20 @@ from fastapi.testclient import TestClient
 from bench.fuzz_api import check_response, fuzz, seed_database
 from service.app import create_app
 from service.settings import Settings
+from tests.conftest import fresh_database
 
 PER_OPERATION = 12  # × ~17 operations ≈ 200 requests
 
 
-def test_generated_requests_get_no_5xx_and_readable_4xx(
-    settings: Settings, database_url: str
-) -> None:
-    seed_database(database_url, "fuzz-grid")
-    with TestClient(create_app(settings), raise_server_exceptions=False) as client:
-        doc = client.get("/openapi.json").json()
-        result = fuzz(doc, client, PER_OPERATION, seed=7)
+def test_generated_requests_get_no_5xx_and_readable_4xx() -> None:
+    # A database of its own: the fuzzer writes (POST) and deletes (DELETE /runs/{id} with
+    # generated ids), which must not touch the runs of the other tests.
+    with fresh_database("iia_fuzz") as url:
+        seed_database(url, "fuzz-grid")
+        settings = Settings(database_url=url)  # type: ignore[arg-type]
+        with TestClient(create_app(settings), raise_server_exceptions=False) as client:
+            doc = client.get("/openapi.json").json()
+            result = fuzz(doc, client, PER_OPERATION, seed=7)
     assert result.requests >= 150, result.per_operation
     assert len(result.per_operation) == len([m for p in doc["paths"].values() for m in p]), (
         "every operation was fuzzed"
