@@ -119,6 +119,8 @@ async def post_observations(request: Request, conn: Conn, run_id: int = RunId) -
     """Store the samples of the body (CSV or NDJSON, streamed) as the run's observations.
 
     All or nothing: a bad line is a 422 naming the line, field and reason; nothing is stored.
+    The answer has `warnings` when the samples start or end far from the run's route
+    configuration's ends (they cover part of the route), with the distances.
     """
     ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
     fmt = BODY_TYPES.get(ctype)
