@@ -144,7 +144,7 @@ def _sections(md: str) -> list[str]:
 
 
 def test_report_opens_with_the_summary_and_figures_and_appends_the_runs(
-    osm_terrain: tuple, report: tuple
+    report: tuple[Path, list[Path]],
 ) -> None:
     """Overview, basic statistics, figures, then the other tables; the per-run tables are
     linked CSV appendices, not hundreds of rows in report.md; no empty table or row."""
