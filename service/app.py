@@ -88,6 +88,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version=__version__,
         description="Human-like walking routes (IIA*) and route realism metrics on PostGIS + pgRouting.",
         lifespan=lifespan,
+        docs_url=None,  # served by service.api.pages with local assets (no CDN)
+        redoc_url=None,
     )
     app.state.settings = settings
     app.add_exception_handler(DomainError, _domain_error)
@@ -102,7 +104,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             allow_headers=["*"],
         )
 
-    from service.api import limits, routers
+    from service.api import limits, pages, routers
 
     limits.install(app, settings.max_body_bytes)
     app.add_middleware(RetryOnPrimary)  # a read whose replica failed runs again on the primary
@@ -112,4 +114,5 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     from service.api import viewer
 
     viewer.install(app)  # the route viewer at /viewer/, its tiles, Turing sheets
+    pages.install(app)
     return app

@@ -16,14 +16,10 @@ import psycopg
 from psycopg.rows import dict_row
 
 from service.errors import InvalidInput, NotFound
-from service.terrains import UT2004_UNIT_M, terrain_id
-
-#: The dissertation's defaults: v_min in metres per second (1 uu/s = 0.01905 m/s, converted
-#: per run by its terrain's unit_m: 1.0 on a UT2004 terrain, 0.01905 on a metre terrain),
-#: jitters in degrees.
-V_MIN = UT2004_UNIT_M
-CCD_JITTER_DEG = 0.0
-HRL_JITTER_DEG = 0.005
+from service.terrains import terrain_id
+from service.units import CCD_JITTER_DEG as CCD_JITTER_DEG  # the defaults, re-exported
+from service.units import HRL_JITTER_DEG as HRL_JITTER_DEG
+from service.units import V_MIN as V_MIN
 
 
 @dataclass(frozen=True)

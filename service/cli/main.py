@@ -2,7 +2,14 @@
 
 from __future__ import annotations
 
+import os
+
 import typer
+
+# pydantic looks for plugins in every installed distribution's entry points the first time
+# it builds a model (typer converts parameters with pydantic): 30-50 ms of each call. The
+# project uses no pydantic plugin; set the variable to load some anyway.
+os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
 
 from service.cli import (
     build,
@@ -13,6 +20,7 @@ from service.cli import (
     measure_cmd,
     observations,
     route,
+    runs,
     serve,
     stats_cmd,
     terrain,
@@ -28,18 +36,9 @@ app.add_typer(db.app, name="db")
 app.command("migrate")(db.migrate_command)
 # `load` before `observations`: the latter adds `iia load observations` to the load group.
 for module in (
-    terrain,
-    load,
-    build,
-    route,
-    serve,
-    observations,
-    stats_cmd,
-    up,
-    demo,
-    calibrate,
+    terrain, load, build, route, runs, serve, observations, stats_cmd, up, demo, calibrate,
     measure_cmd,
-):
+):  # fmt: skip
     module.register(app)
 
 if __name__ == "__main__":
