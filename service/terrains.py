@@ -8,8 +8,9 @@ import psycopg
 from psycopg.rows import dict_row
 
 from service.errors import NotFound
+from service.units import UT2004_UNIT_M
 
-UT2004_UNIT_M = 0.01905
+__all__ = ["UT2004_UNIT_M", "list_terrains", "terrain_id", "terrain_info"]
 
 
 def real_world(srid: int) -> bool:

@@ -61,6 +61,7 @@ def test_demo_runs_reports_and_is_deterministic(tmp_path: Path) -> None:
             # the same options again (the terrain is reloaded): the same runs, value for value
             again = run_demo(conn, DemoOptions(**{**opts.__dict__, "out": tmp_path / "b"}))
             assert _metrics(conn, opts.terrain) == first
-            assert again.summary.read_text().split("## In plain words")[0] == summary.split(
-                "## In plain words"
-            )[0]
+            assert (
+                again.summary.read_text().split("## In plain words")[0]
+                == summary.split("## In plain words")[0]
+            )

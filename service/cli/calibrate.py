@@ -8,7 +8,6 @@ from typing import Any
 
 import psycopg
 import typer
-from pydantic import ValidationError
 
 from service.cli.common import cli_connection, fail, print_json
 
@@ -70,6 +69,8 @@ def profile_save(
     ),
 ) -> None:
     """Create or replace a parameter profile."""
+    from pydantic import ValidationError
+
     from service.profiles import ProfileBody, save_profile
 
     try:

@@ -4,11 +4,14 @@ walker and real GPS walks, with progress bars."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TimeElapsedColumn
 
 from service.cli.common import batch_connection, err_console
+
+if TYPE_CHECKING:
+    from rich.progress import TaskID
 
 
 def demo(
@@ -47,6 +50,8 @@ def demo(
 ) -> None:
     """A*, the dissertation's IIA* and the realistic profile on every route configuration of
     Altona: plan, follow, measure, assess, report, and compare with real GPS walks."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
     from service.demo import DemoOptions, run_demo
     from service.planner.params import IIAParams
 
@@ -68,7 +73,7 @@ def demo(
         BarColumn(),
         MofNCompleteColumn(),
         TimeElapsedColumn(),
-        console=err_console,
+        console=err_console(),
     ) as bar:
         tasks: dict[str, TaskID] = {}
 
@@ -78,13 +83,13 @@ def demo(
             bar.update(tasks[stage], completed=done)
 
         with batch_connection() as conn:
-            err_console.print(f"loading terrain {terrain!r} (Altona, OpenStreetMap)…")
+            err_console().print(f"loading terrain {terrain!r} (Altona, OpenStreetMap)…")
             result = run_demo(conn, opts, progress)
-    err_console.print(
+    err_console().print(
         f"{sum(result.runs.values())} runs on {len(result.configs)} route configurations; "
         f"report: {out}/report.md, summary: {result.summary}"
     )
-    err_console.print("seconds: " + ", ".join(f"{k} {v:.1f}" for k, v in result.seconds.items()))
+    err_console().print("seconds: " + ", ".join(f"{k} {v:.1f}" for k, v in result.seconds.items()))
     typer.echo(result.summary.read_text())
 
 

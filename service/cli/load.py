@@ -1,4 +1,4 @@
-"""`iia load navgraph|configs`: terrains and route configurations from files.
+"""`iia load navgraph|navmesh|configs`: terrains and route configurations from files.
 
 `app` is the module-level Typer of the `load` group; other modules may add commands to it
 (e.g. `iia load observations`).
@@ -7,12 +7,14 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from loaders.copy import LoadReport
 from service.cli.common import cli_connection, print_json
+
+if TYPE_CHECKING:
+    from loaders.copy import LoadReport
 
 app = typer.Typer(help="Load terrains and route configurations from files.", no_args_is_help=True)
 
@@ -76,13 +78,71 @@ def configs_cmd(
     ],
     terrain: str = TERRAIN,
     replace: bool = REPLACE,
+    max_snap_distance: float | None = typer.Option(
+        None,
+        "--max-snap-distance",
+        min=0,
+        help="Coordinates: largest snap to a navpoint, terrain units (default: 10 % of the"
+        " terrain's extent diagonal, at least 100 m).",
+    ),
     as_json: bool = AS_JSON,
 ) -> None:
     """Load named route configurations (start/destination pairs) into terrain TERRAIN."""
     from loaders.configs import load_configs
 
     with cli_connection() as conn:
-        report = load_configs(conn, terrain, file, replace=replace)
+        report = load_configs(
+            conn, terrain, file, replace=replace, max_snap_distance=max_snap_distance
+        )
+    print_report(report, as_json)
+
+
+@app.command("navmesh")
+def navmesh_cmd(
+    file: Annotated[Path, typer.Argument(help="Pogamut .navmesh or OBJ polygon mesh.")],
+    terrain: str = TERRAIN,
+    fmt: str | None = typer.Option(
+        None, "--format", help="pogamut, obj or recast; default: from the file name."
+    ),
+    unit_m: float = typer.Option(
+        0.01905, "--unit-m", help="Metres per file unit (UT2004: 0.01905)."
+    ),
+    up: str | None = typer.Option(
+        None, "--up", help="The file's up axis, y or z (default: Pogamut z, OBJ y)."
+    ),
+    tolerance: float | None = typer.Option(
+        None,
+        "--tolerance",
+        help="Join polygons closer than this (file units; default 1e-5 of the extent).",
+    ),
+    links: Path | None = typer.Option(
+        None,
+        "--links",
+        help="CSV of off-mesh links: from_x,from_y,from_z,to_x,to_y,to_z[,two_way].",
+    ),
+    jump_gap: float | None = typer.Option(
+        None, "--jump-gap", help="Generate links between components across gaps up to this wide."
+    ),
+    max_drop: float = typer.Option(
+        0.0, "--max-drop", help="Largest height difference of a generated link."
+    ),
+    max_climb: float = typer.Option(
+        0.0,
+        "--max-climb",
+        help="A generated link rising at most this much is two-way (else a drop).",
+    ),
+    replace: bool = REPLACE,
+    as_json: bool = AS_JSON,
+) -> None:
+    """Create terrain TERRAIN from a navigation mesh (docs/navmesh.md)."""
+    from loaders.navmesh import NavmeshOptions, load_navmesh
+
+    with cli_connection() as conn:
+        options = NavmeshOptions(
+            fmt=fmt, unit_m=unit_m, up=up, tolerance=tolerance, links=links,
+            jump_gap=jump_gap, max_drop=max_drop, max_climb=max_climb,
+        )  # fmt: skip
+        report = load_navmesh(conn, terrain, file, options, replace=replace)
     print_report(report, as_json)
 
 

@@ -6,13 +6,10 @@ import csv
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
-from pydantic import ValidationError
-from rich.progress import BarColumn, DownloadColumn, Progress, TimeRemainingColumn
 
-from loaders.observation_files import Job, load_jobs, read_manifest, terrain
-from loaders.observations import LoadResult, RunMeta
 from service.cli.common import (
     cli_connection,
     cli_errors,
@@ -21,21 +18,15 @@ from service.cli.common import (
     json_model,
     print_json,
 )
-from service.db import translate_errors
-from service.metrics import (
-    CCD_JITTER_DEG,
-    HRL_JITTER_DEG,
-    V_MIN,
-    MetricParams,
-    metrics_of_run,
-    metrics_of_terrain,
-    refresh_metrics,
-    refresh_metrics_parallel,
-)
-from service.settings import Settings
+from service.units import CCD_JITTER_DEG, HRL_JITTER_DEG, V_MIN
+
+if TYPE_CHECKING:
+    from loaders.observations import LoadResult
 
 #: Files larger than this get a progress bar.
 PROGRESS_BYTES = 8 << 20
+#: Loaded runs listed one by one (id, category, observations) in the text report up to this.
+LIST_RUNS = 20
 
 
 def observations_cmd(
@@ -57,6 +48,11 @@ def observations_cmd(
     """Load observation logs, each run whole or not at all; a run already stored is skipped."""
     if source not in ("human", "imported"):
         fail("--source must be human or imported")
+    from rich.progress import BarColumn, DownloadColumn, Progress, TimeRemainingColumn
+
+    from loaders.observation_files import Job, load_jobs, read_manifest, terrain
+    from loaders.observations import RunMeta
+
     defaults = RunMeta(category or "", subject, config, source)
     jobs: list[Job] = [Job(Path(f), defaults) for f in files or []]
     if manifest is not None:
@@ -72,7 +68,7 @@ def observations_cmd(
                 BarColumn(),
                 DownloadColumn(),
                 TimeRemainingColumn(),
-                console=err_console,
+                console=err_console(),
             ) as bar:
                 task = bar.add_task("loading", total=total)
                 result = load_jobs(
@@ -98,11 +94,22 @@ def _report(result: LoadResult, as_json: bool) -> None:
         f"{result.count('loaded')} run(s) loaded ({result.observations} observations), "
         f"{result.count('duplicate')} already stored, {result.count('rejected')} rejected"
     )
+    loaded = [r for r in result.runs if r.status == "loaded"]
     for r in result.runs:
-        if r.status == "duplicate":
+        if r.status == "loaded":
+            if len(loaded) <= LIST_RUNS:
+                typer.echo(f"loaded: {r.file} {r.key or ''} = run {r.run_id} ({r.category}, "
+                           f"{r.observations} observations)")  # fmt: skip
+        elif r.status == "duplicate":
             typer.echo(f"already stored: {r.file} {r.key or ''} = run {r.run_id}")
         elif r.status == "rejected":
-            err_console.print(f"[red]rejected:[/] {r.error}", highlight=False, soft_wrap=True)
+            err_console().print(f"[red]rejected:[/] {r.error}", highlight=False, soft_wrap=True)
+        for warning in r.warnings or []:
+            err_console().print(f"[yellow]warning:[/] run {r.run_id} ({r.file} {r.key or ''}):"
+                              f" {warning}", highlight=False, soft_wrap=True)  # fmt: skip
+    if len(loaded) > LIST_RUNS:
+        ids = [r.run_id or 0 for r in loaded]
+        typer.echo(f"loaded runs {min(ids)}…{max(ids)} (--json lists them one by one)")
 
 
 def export_cmd(
@@ -110,13 +117,16 @@ def export_cmd(
     fmt: str = typer.Option("csv", "--format", help="csv or ndjson."),
     out: Path = typer.Option(None, "--out", help="File to write; default standard output."),
 ) -> None:
-    """Write a run's observations (timestamp_ms, x, y, z, vx, vy, vz, yaw) as CSV or NDJSON."""
-    from service.export import check_run, observation_chunks
+    """Write a run's observations (timestamp_ms, x, y, z, vx, vy, vz, yaw) as CSV or NDJSON.
+    A run without observations writes nothing and exits 1, saying how to get some."""
+    from service.export import check_run, no_observations_hint, observation_chunks
 
     if fmt not in ("csv", "ndjson"):
         fail(f"--format must be csv or ndjson, not {fmt!r}")
     with cli_connection() as conn:
         n = check_run(conn, run)
+        if n == 0:
+            fail(no_observations_hint(conn, run), 1)
         stream = out.open("w", encoding="utf-8", newline="") if out else sys.stdout
         try:
             for chunk in observation_chunks(conn, run, fmt):  # type: ignore[arg-type]
@@ -129,7 +139,7 @@ def export_cmd(
             if out:
                 stream.close()
     if out:
-        err_console.print(f"{n} observations of run {run} written to {out}", highlight=False)
+        err_console().print(f"{n} observations of run {run} written to {out}", highlight=False)
 
 
 def follow_cmd(
@@ -154,6 +164,8 @@ def follow_cmd(
     ),
 ) -> None:
     """Turn a planned route into observations of its run (replacing earlier ones)."""
+    from pydantic import ValidationError
+
     from service.follow import FollowRequest, follow_request
     from service.locomotion import LocomotionParams
     from service.sensor import SensorParams
@@ -198,6 +210,14 @@ def metrics_cmd(
     ),
 ) -> None:
     """Realism metrics (CD, CCD, MCDD, NRD, HRL, FCD, times, lengths) of runs."""
+    from service.metrics import (
+        MetricParams,
+        metrics_of_run,
+        metrics_of_terrain,
+        refresh_metrics,
+        refresh_metrics_parallel,
+    )
+
     if refresh:
         if run is not None:
             fail("--refresh takes --terrain or nothing (all runs)")
@@ -205,6 +225,9 @@ def metrics_cmd(
             with cli_connection() as conn:
                 print_json({"refreshed_runs": refresh_metrics(conn, terrain_name)})
             return
+        from service.db import translate_errors
+        from service.settings import Settings
+
         with cli_errors(), translate_errors():
             url = Settings().resolved_database_url()
             print_json({"refreshed_runs": refresh_metrics_parallel(url, terrain_name, jobs=jobs)})
