@@ -39,10 +39,27 @@ def test_up_loads_the_demo_terrains_once_and_the_example_request_works() -> None
                     " JOIN iia.navpoint n ON n.terrain_id = t.id GROUP BY t.name"
                 ).fetchall()
             )
-            configs = conn.execute("SELECT count(*) FROM iia.route_config").fetchone()
+            configs = conn.execute(
+                "SELECT count(*) FROM iia.route_config rc JOIN iia.terrain t"
+                " ON t.id = rc.terrain_id WHERE t.name IN ('altona', 'helsinki')"
+            ).fetchone()
+            profile = conn.execute(
+                "SELECT terrain_id, fit->>'shipped' FROM iia.param_profile"
+                " WHERE name = 'realistic-walker'"
+            ).fetchone()
+            legs = dict(
+                conn.execute(
+                    "SELECT t.name, count(*) FROM iia.run r JOIN iia.terrain t"
+                    " ON t.id = r.terrain_id WHERE r.category = 'LEGS' GROUP BY t.name"
+                ).fetchall()
+            )
             obstacles = conn.execute("SELECT count(*) FROM iia.obstacle").fetchone()
         assert counts["altona"] == 1719 and counts["helsinki"] > 1000
         assert configs == (8,) and obstacles is not None and obstacles[0] > 400
+        # the shipped realistic profile (global) and the shipped walks, cut into legs
+        assert profile == (None, "true")
+        assert set(legs) == {"walk-hamburg", "walk-luebeck", "walk-stockholm"}
+        assert legs["walk-stockholm"] > 20
         # the request `iia up` prints, sent to the app
         words = shlex.split(example_request("127.0.0.1", 8000))
         body = json.loads(words[words.index("-d") + 1])
