@@ -120,8 +120,14 @@ class Measured:
 
     measurer: Measurer
     walkers: dict[str, Walker]
-    rows: dict[str, list[dict[str, float]]] = field(default_factory=dict)
+    found: dict[str, dict[tuple[str, int], dict[str, float]]] = field(default_factory=dict)
     lock: threading.Lock = field(default_factory=threading.Lock)
+
+    @property
+    def rows(self) -> dict[str, list[dict[str, float]]]:
+        """The metrics by category, in the order of (configuration, seed): the same order
+        whichever worker finished first, so the comparison is deterministic."""
+        return {c: [found[k] for k in sorted(found)] for c, found in self.found.items()}
 
     def add(self, conn: psycopg.Connection, run_id: int, task: Task) -> None:
         """Walk the run's stored route again in memory and measure it. The realistic runs
@@ -145,8 +151,9 @@ class Measured:
         trace = self.walkers[task.category](np.asarray(row[2], float), units, task.follow_seed)
         ends = ((row[3], row[4], row[5]), (row[6], row[7], row[8]))
         values = comparable(self.measurer(trace, ends, units.unit_m), units.unit_m)
+        key = (task.request.config or "", task.request.seed or 0)
         with self.lock:
-            self.rows.setdefault(task.category, []).append(values)
+            self.found.setdefault(task.category, {})[key] = values
 
 
 def plan_and_follow(

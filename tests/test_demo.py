@@ -41,7 +41,7 @@ def test_demo_runs_reports_and_is_deterministic(tmp_path: Path) -> None:
             # the dissertation's runs at the bot's 250 ms
             follow = dict(
                 conn.execute(
-                    "SELECT DISTINCT r.category, r.params->'follow'->>'model' FROM iia.run r"
+                    "SELECT DISTINCT r.category, r.params->'follow'->'locomotion'->>'model' FROM iia.run r"
                     " JOIN iia.terrain t ON t.id = r.terrain_id WHERE t.name = %s",
                     (opts.terrain,),
                 ).fetchall()
