@@ -64,8 +64,10 @@ def create_trace_terrain(
     *,
     walk_speed_m_s: float = WALK_SPEED_M_S,
     description: str | None = None,
+    replace: bool = False,
 ) -> dict[str, Any]:
-    """Create an empty terrain in the projected CRS `srid` (the caller commits)."""
+    """Create an empty terrain in the projected CRS `srid` (the caller commits); one of the
+    same name is a Conflict, or with `replace` deleted first (with all its data)."""
     from loaders.terrain import TerrainMeta, create_terrain
 
     unit_m = projected_unit_m(srid)
@@ -78,5 +80,5 @@ def create_trace_terrain(
         description=description,
         source="trace-only",
     )
-    tid, _ = create_terrain(conn, name, meta, replace=False)
+    tid, _ = create_terrain(conn, name, meta, replace=replace)
     return {"id": tid, "name": name, "srid": srid, "unit_m": unit_m, "source": "trace-only"}

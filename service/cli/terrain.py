@@ -52,6 +52,9 @@ def create(
         None, "--utm-from", help="A GPX file: use the UTM zone of its first track point."
     ),
     walk_speed: float = typer.Option(1.4, "--walk-speed", help="Walking speed, m/s."),
+    replace: bool = typer.Option(
+        False, "--replace", help="Replace a terrain of that name (with all its runs)."
+    ),
     description: str | None = typer.Option(None, "--description"),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
@@ -64,7 +67,7 @@ def create(
     with cli_connection() as conn:
         code = srid if srid is not None else utm_of_gpx(utm_from)  # type: ignore[arg-type]
         out = create_trace_terrain(
-            conn, name, code, walk_speed_m_s=walk_speed, description=description
+            conn, name, code, walk_speed_m_s=walk_speed, description=description, replace=replace
         )
         conn.commit()
     if as_json:
