@@ -28,10 +28,10 @@ import psycopg
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.benchlib import ROOT, machine, throwaway_database, write_section
-from service.calibrate import CalibrationOptions, calibrate
+from service.calibrate import Calibration, CalibrationOptions, calibrate, calibration_start
 from service.calibration.db_evaluation import db_evaluate
 from service.calibration.factory import Generator, run_factory
-from service.calibration.inmemory import Measurer, constant_walker
+from service.calibration.inmemory import constant_walker, measurer
 from service.calibration.pairs import pairs_for
 from service.calibration.walks import load_walks
 from service.planner.params import IIAParams
@@ -68,30 +68,43 @@ def load(conn: psycopg.Connection) -> list[str]:
     return names
 
 
+def walk_values(result: Calibration) -> dict[str, float]:
+    """The walk stage's fitted values of a calibration."""
+    walker = result.fit["walker"]
+    out = {}
+    for key in result.fit["bounds"]:
+        part, name = key.split(".", 1) if "." in key else ("", key)
+        if part in ("locomotion", "sensor") and walker.get(part):
+            out[key] = float(walker[part][name])
+    return out
+
+
 def main(budget: int) -> None:
     with throwaway_database() as url, psycopg.connect(url) as conn:
         t0 = time.perf_counter()
         walk_terrains = load(conn)
         t_load = time.perf_counter() - t0
-        measurer, walker = Measurer(), constant_walker()
-        walks = [w for t in walk_terrains for w in load_walks(conn, t, CATEGORY, measurer)]
+        gps = measurer(conn, "gps")
+        bot = constant_walker()
+        walks = [w for t in walk_terrains for w in load_walks(conn, t, CATEGORY, gps)]
 
         # 1. one evaluation in memory and through the database, on the same pairs
         with run_factory(conn, TERRAIN) as factory:
             pairs, _ = pairs_for(conn, factory.db, walks, 1, 0)
             params = factory.resolve(PROBE)
             t0 = time.perf_counter()
-            memory = factory.measure(Generator("probe", params, walker), pairs, 0, measurer)
+            memory = factory.measure(Generator("probe", params, bot), pairs, 0, gps)
             t_memory = time.perf_counter() - t0
             mem_sec = dict(factory.seconds)
         with run_factory(conn, TERRAIN) as factory:
             db_sec: dict[str, float] = {}
             t0 = time.perf_counter()
-            stored = db_evaluate(factory, pairs, params, 0, walker, db_sec)
+            stored = db_evaluate(factory, pairs, params, 0, bot, db_sec, gps)
             t_db = time.perf_counter() - t0
         worst = max(abs(a[m] - b[m]) for a, b in zip(memory, stored, strict=True) for m in a)
 
         # 2. calibration, budget `budget`
+        start, walker = calibration_start(conn, TERRAIN, walk_terrains)
         opts = CalibrationOptions(
             CATEGORY,
             human_terrains=tuple(walk_terrains),
@@ -99,13 +112,16 @@ def main(budget: int) -> None:
             seed=1,
             runs_per_walk=2,
             max_segments=MAX_SEGMENTS,
-            start=IIAParams(goal_weight=0.5),
+            start=start,
+            walker=walker,
+            measurer=gps,
             workers=2,
         )
         t0 = time.perf_counter()
         result = calibrate(conn, TERRAIN, opts, connect=lambda: psycopg.connect(url))
         wall = time.perf_counter() - t0
         fit, sec = result.fit, result.seconds
+        real = fit["heldout_realism"]
         left = conn.execute(
             "SELECT count(*) FROM iia.run WHERE category <> %s AND category <> 'WALK'", (CATEGORY,)
         ).fetchone()
@@ -116,11 +132,11 @@ def main(budget: int) -> None:
         f"Machine: {machine()}. Altona OSM terrain; humans: the three shipped GPS walks"
         f" (Hamburg, Lübeck, Stockholm), each on a trace-only terrain, cut into legs of 400 m:"
         f" {len(walks)} legs ({t_load:.0f} s to load). Generated runs on Altona pairs whose"
-        " straight line matches each leg's; walker: the constant-speed follower; measurement:"
-        f" {measurer.name}.",
+        " straight line matches each leg's; every trace measured with `gps` (stops removed,"
+        " smoothed, resampled every 5 m).",
         "",
         f"**One evaluation, same run** ({len(pairs)} runs of fov 75°, goal_weight 0.6, cap"
-        f" {MAX_SEGMENTS}, the same pairs and seeds): in memory **{t_memory:.1f} s** (planning"
+        f" {MAX_SEGMENTS}, walked by the constant-speed bot, the same pairs and seeds): in memory **{t_memory:.1f} s** (planning"
         f" {mem_sec['planning']:.1f}, walking {mem_sec['following']:.2f}, measuring"
         f" {mem_sec['measuring']:.2f}); through the database as before **{t_db:.1f} s**"
         f" (planning + storing {db_sec.get('planning', 0):.1f}, following and SQL metrics at"
@@ -138,7 +154,16 @@ def main(budget: int) -> None:
         f" {fit['objective_train']:.2f} (start {fit['objective_start_train']:.2f}), held-out"
         f" {fit['objective_heldout']:.2f} (start {fit['objective_start_heldout']:.2f}); runs"
         f" left behind: {left[0] if left else '?'}.",
-        "Calibrated: " + ", ".join(f"{k} {v:.3g}" for k, v in result.params.items()) + ".",
+        "Calibrated: "
+        + ", ".join(f"{k} {v:.3g}" for k, v in result.params.items())
+        + "; walker "
+        + ", ".join(f"{k} {v:.3g}" for k, v in walk_values(result).items())
+        + ".",
+        f"Held-out legs ({real['walks']}): classifier AUC calibrated"
+        f" {real['calibrated']['auc']['auc']:.2f} [{real['calibrated']['auc']['lower']:.2f}–"
+        f"{real['calibrated']['auc']['upper']:.2f}], start {real['start']['auc']['auc']:.2f};"
+        f" share inside all tolerance bands {real['calibrated']['in_all_tolerance_bands']:.2f}"
+        f" (the legs' own ceiling {real['ceiling']:.2f}).",
     ]
     write_section("calibrate", lines)
     print("\n".join(lines))

@@ -17,7 +17,7 @@ import psycopg
 from psycopg.rows import dict_row
 
 from service.calibration.factory import RunFactory
-from service.calibration.inmemory import RouteWalker
+from service.calibration.inmemory import Measurer, RouteWalker
 from service.calibration.objective import comparable
 from service.calibration.pairs import Pair, run_seed
 from service.planner.params import ResolvedParams
@@ -25,6 +25,14 @@ from service.runs import store_run
 
 #: Category of the temporary runs of a database evaluation (deleted when it ends).
 TEMP_CATEGORY = "CALIBRATION"
+_RAW = (
+    "SELECT run_id, straight_line_distance, cd, ccd, nrd_r, hrl FROM iia.run_metrics"
+    " WHERE run_id = ANY(%s)"
+)
+_MEASURED = (
+    "SELECT run_id, straight_line_distance, cd, ccd, nrd_r, hrl FROM iia.measured_run"
+    " WHERE run_id = ANY(%s) AND measurement = %s"
+)
 
 
 def db_evaluate(
@@ -34,9 +42,11 @@ def db_evaluate(
     seed: int,
     walker: RouteWalker,
     seconds: dict[str, float] | None = None,
+    measurement: Measurer | None = None,
 ) -> list[dict[str, float]]:
     """The comparable metrics of one run per pair, planned, stored, followed into the
-    database, measured there and deleted; `seconds` collects where the time went."""
+    database, measured there (the SQL metrics of `raw`; another measurement profile as
+    `iia measure` stores it) and deleted; `seconds` collects where the time went."""
     from service.follow import follow_run
 
     conn: psycopg.Connection = factory.conn
@@ -75,10 +85,16 @@ def db_evaluate(
             sec["planning"] = sec.get("planning", 0.0) + t1 - t0
             sec["following"] = sec.get("following", 0.0) + t2 - t1
         t0 = time.perf_counter()
+        name = "raw" if measurement is None else measurement.name
+        if name != "raw":
+            from service.measure.store import measure_runs
+
+            measure_runs(conn, name, ids, measurement.spec if measurement else None)
         with conn.cursor(row_factory=dict_row) as cur:
-            rows = cur.execute(
-                "SELECT * FROM iia.run_metrics WHERE run_id = ANY(%s)", (ids,)
-            ).fetchall()
+            if name == "raw":
+                rows = cur.execute(_RAW, (ids,)).fetchall()
+            else:
+                rows = cur.execute(_MEASURED, (ids, name)).fetchall()
         conn.commit()
         sec["metrics"] = sec.get("metrics", 0.0) + time.perf_counter() - t0
     finally:
