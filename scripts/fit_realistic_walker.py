@@ -48,6 +48,7 @@ from service.demo_data import (
 )
 from service.planner.params import IIAParams
 from service.profiles import ProfileBody, save_profile
+from service.realism import realism_markdown
 
 ROOT = Path(__file__).resolve().parent.parent
 TERRAIN = "altona"
@@ -100,28 +101,14 @@ def realism(
 
 
 def table(found: dict[str, Any]) -> list[str]:
-    """The held-out comparison as Markdown."""
-    names = {"cd": "CD", "ccd_per_sl": "CCD/SL", "nrd_r": "NRD R", "hrl": "HRL"}
-    lines = [
-        "| generator | AUC [95 % interval] | given away by | "
-        + " | ".join(f"KS {n}" for n in names.values())
-        + " | inside all tolerance bands |",
-        "|---" * (4 + len(names)) + "|",
-    ]
-    for g in found["generators"]:
-        a = g["auc"]
-        ks = " | ".join(f"{g['metrics'][m]['ks']:.2f}" for m in names)
-        share = g["in_all_tolerance_bands"]
-        lines.append(
-            f"| {g['generator']} | {a['auc']:.2f} [{a['lower']:.2f}–{a['upper']:.2f}] |"
-            f" {names.get(g['giveaway'] or '', '–')} | {ks} | {100 * share:.0f} % |"
-        )
+    """The held-out comparison as Markdown, with the legs' own ceiling."""
     ceiling = found["tolerance"]["leave_one_out_all"]
-    lines.append("")
-    lines.append(
-        f"The held-out legs' own share inside all tolerance bands (leave-one-out): {100 * ceiling:.0f} %."
-    )
-    return lines
+    return [
+        *realism_markdown(found),
+        "",
+        "The held-out legs' own share inside all tolerance bands (leave-one-out):"
+        f" {100 * ceiling:.0f} %.",
+    ]
 
 
 def main() -> None:

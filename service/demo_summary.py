@@ -13,7 +13,7 @@ from service.calibration.inmemory import Measurer
 from service.calibration.walks import Walk, load_walks
 from service.demo_data import ATTRIBUTION, LEG_CATEGORY, LEG_M
 from service.measure.profiles import BUILTIN
-from service.realism import compare_generators
+from service.realism import FEATURE_NAMES, compare_generators, realism_markdown
 from service.stats.assess import classification_table
 from service.stats.bands import VALIDATED_METRICS, published_profile
 from service.stats.descriptive import Group, category_statistics
@@ -23,7 +23,6 @@ if TYPE_CHECKING:
     from service.demo import DemoOptions, Measured
 
 METRIC_NAMES = {"cd": "CD", "ccd": "CCD", "nrd_r": "NRD R", "hrl": "HRL", "mcdd": "MCDD"}
-FEATURE_NAMES = {"cd": "CD", "ccd_per_sl": "CCD/SL", "nrd_r": "NRD R", "hrl": "HRL"}
 #: (category, label) of the demo's generators, in the order of the tables.
 GENERATORS = (("BOT", "A*"), ("IIA", "IIA* (dissertation)"), ("REALISTIC", "realistic profile"))
 
@@ -98,20 +97,11 @@ def realism_lines(humans: Sequence[Walk], found: dict[str, Any], measurer: Measu
         + ("–" if ceiling is None else f"{100 * ceiling:.0f} %")
         + ".",
         "",
-        "| generator | runs | AUC [95 % interval] | given away by | "
-        + " | ".join(f"KS {n}" for n in FEATURE_NAMES.values())
-        + " | inside |",
-        "|---" * (5 + len(FEATURE_NAMES)) + "|",
+        *realism_markdown(found),
+        "",
+        "![human and generated distributions](realism_walks.png)",
+        "",
     ]
-    for g in found["generators"]:
-        auc = g["auc"]
-        a = "–" if auc is None else f"{auc['auc']:.2f} [{auc['lower']:.2f}–{auc['upper']:.2f}]"
-        ks = " | ".join(_fmt(g["metrics"][m]["ks"], 2) for m in FEATURE_NAMES)
-        inside = g["in_all_tolerance_bands"]
-        share = "–" if inside is None else f"{100 * inside:.0f} %"
-        giveaway = FEATURE_NAMES.get(g["giveaway"] or "", "–")
-        lines.append(f"| {g['generator']} | {g['runs']} | {a} | {giveaway} | {ks} | {share} |")
-    lines += ["", "![human and generated distributions](realism_walks.png)", ""]
     return lines
 
 

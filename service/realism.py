@@ -19,7 +19,6 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import psycopg
 from psycopg.rows import dict_row
 
@@ -278,10 +277,34 @@ def realism_section(conn: psycopg.Connection, tid: int, out_dir: Path) -> tuple[
     return table, [figure]
 
 
-def walk_summary(walks: Sequence[Walk]) -> dict[str, Any]:
-    """Counts and the straight-line range of a set of walks."""
-    sl = np.array([w.sl_m for w in walks]) if walks else np.zeros(0)
-    return {
-        "walks": len(walks),
-        "sl_m": None if not len(sl) else [float(sl.min()), float(np.median(sl)), float(sl.max())],
-    }
+#: Short names of the compared metrics (tables).
+FEATURE_NAMES = {"cd": "CD", "ccd_per_sl": "CCD/SL", "nrd_r": "NRD R", "hrl": "HRL"}
+
+
+def realism_markdown(found: Mapping[str, Any]) -> list[str]:
+    """`compare_generators`' result as a Markdown table: per generator its runs, the AUC with
+    its interval, the giveaway metric, the KS distance per metric and the share inside all
+    tolerance bands."""
+
+    def pct(v: float | None) -> str:
+        return "–" if v is None else f"{100 * v:.0f} %"
+
+    lines = [
+        "| generator | runs | AUC [95 % interval] | given away by | "
+        + " | ".join(f"KS {n}" for n in FEATURE_NAMES.values())
+        + " | inside all tolerance bands |",
+        "|---" * (5 + len(FEATURE_NAMES)) + "|",
+    ]
+    for g in found["generators"]:
+        auc = g["auc"]
+        a = "–" if auc is None else f"{auc['auc']:.2f} [{auc['lower']:.2f}–{auc['upper']:.2f}]"
+        ks = " | ".join(
+            "–" if g["metrics"][m]["ks"] is None else f"{g['metrics'][m]['ks']:.2f}"
+            for m in FEATURE_NAMES
+        )
+        giveaway = FEATURE_NAMES.get(g["giveaway"] or "", "–")
+        lines.append(
+            f"| {g['generator']} | {g['runs']} | {a} | {giveaway} | {ks}"
+            f" | {pct(g['in_all_tolerance_bands'])} |"
+        )
+    return lines
