@@ -111,6 +111,7 @@ def _search(
         rng=np.random.default_rng(seed),
         polish=False,
         tol=0.0,
+        atol=-1.0,  # never "converged": KS is quantised, a population often ties on a plateau
         updating="immediate",
     )
     return np.asarray(result.x, dtype=float)
