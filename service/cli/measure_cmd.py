@@ -7,7 +7,6 @@ import json
 from pathlib import Path
 
 import typer
-from pydantic import ValidationError
 
 from service.cli.common import batch_connection, cli_connection, cli_errors, print_json
 from service.errors import InvalidInput
@@ -74,7 +73,7 @@ def measurement_save(
         try:
             text = spec if spec is not None else file.read_text()
             parsed = MeasurementSpec.model_validate(json.loads(text))
-        except (OSError, ValueError, ValidationError) as exc:
+        except (OSError, ValueError) as exc:  # pydantic's ValidationError is a ValueError
             raise InvalidInput(f"{where}: {_reason(exc)}", field="spec") from exc
     with cli_connection() as conn:
         out = save_measurement(conn, name, parsed)
@@ -83,6 +82,8 @@ def measurement_save(
 
 
 def _reason(exc: Exception) -> str:
+    from pydantic import ValidationError
+
     if isinstance(exc, ValidationError):
         e = exc.errors()[0]
         return f"{'.'.join(str(p) for p in e['loc']) or 'spec'}: {e['msg']}"
