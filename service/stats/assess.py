@@ -69,17 +69,18 @@ def run_metric_row(
     conn: psycopg.Connection, run_id: int, measurement: str = "raw"
 ) -> dict[str, Any]:
     """A run's metrics as measurement profile `measurement` measures them."""
+    tid = conn.execute("SELECT terrain_id FROM iia.run WHERE id = %s", (run_id,)).fetchone()
+    if tid is None:
+        raise NotFound(f"no run with id {run_id}", field="run_id")
     with conn.cursor(row_factory=dict_row) as cur:
+        # a constant terrain array, not a sub-select, so the function is inlined and the
+        # run_id condition reaches its tables
         cur.execute(
-            "SELECT * FROM iia.terrain_run_metrics("
-            " ARRAY(SELECT terrain_id FROM iia.run WHERE id = %s), %s) WHERE run_id = %s",
-            (run_id, measurement, run_id),
+            "SELECT * FROM iia.terrain_run_metrics(ARRAY[%s]::int[], %s) WHERE run_id = %s",
+            (tid[0], measurement, run_id),
         )
         row = cur.fetchone()
     if row is None:
-        exists = conn.execute("SELECT 1 FROM iia.run WHERE id = %s", (run_id,)).fetchone()
-        if exists is None:
-            raise NotFound(f"no run with id {run_id}", field="run_id")
         raise InvalidInput(f"run {run_id} has no metrics (no observations?)", field="run_id")
     return dict(row)
 
