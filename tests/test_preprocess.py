@@ -18,14 +18,15 @@ import math
 import numpy as np
 import pytest
 
+from service.measure.kalman import rts_smooth, rts_smooth_batch
 from service.measure.metrics import trace_metrics
 from service.measure.preprocess import (
     MAX_SAMPLES,
     apply_profile,
+    apply_profile_batch,
     find_stops,
     remove_stops,
     resample,
-    rts_smooth,
     velocities,
 )
 from service.measure.profiles import BUILTIN
@@ -205,3 +206,23 @@ def test_identity_and_savgol() -> None:
     out = apply_profile(sg, tr, 1.0)
     assert len(out) == len(tr) and np.array_equal(out.t_ms, tr.t_ms)
     assert trace_metrics(out, v_min=V_MIN)["ccd"] < 0.5 * trace_metrics(tr, v_min=V_MIN)["ccd"]
+
+
+def test_batch_smoothing_equals_one_by_one() -> None:
+    """The vectorised smoother (traces of different lengths, steps and noise padded
+    together) equals the scalar one trace by trace; apply_profile_batch equals
+    apply_profile."""
+    rng = np.random.default_rng(2)
+    ts, ps = [], []
+    for k in range(12):
+        n = int(rng.integers(3, 80))
+        ts.append(np.r_[0, np.cumsum(rng.integers(200, 1500, n - 1))].astype(np.int64))
+        ps.append(rng.normal(size=(n, 3)) * 4 + np.arange(n)[:, None] * (k + 1))
+    r, q = rng.uniform(1, 5, 12), rng.uniform(0.05, 1, 12)
+    for got, t, p, rk, qk in zip(rts_smooth_batch(ts, ps, r, q), ts, ps, r, q, strict=True):
+        assert np.allclose(got, rts_smooth(t, p, float(rk), float(qk)), rtol=0, atol=1e-9)
+    traces = [noisy(polyline(), 3.0, 0.9, s) for s in range(10)]
+    units = [1.0] * 10
+    for a, b in zip(apply_profile_batch(GPS, traces, units), traces, strict=True):
+        one = apply_profile(GPS, b, 1.0)
+        assert np.array_equal(a.t_ms, one.t_ms) and np.allclose(a.xyz, one.xyz, atol=1e-9)

@@ -10,10 +10,12 @@ the yaw, so the headings are the velocity's. docs/measurement.md explains each s
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from scipy.signal import savgol_filter
 
+from service.measure.kalman import rts_smooth, rts_smooth_batch
 from service.measure.spec import MeasurementSpec, ResampleSpec, SmoothSpec, StopsSpec
 from service.measure.trace import Trace
 
@@ -21,17 +23,33 @@ from service.measure.trace import Trace
 MAX_SAMPLES = 2_000_000
 
 
+#: Traces smoothed together by the batch RTS smoother (fewer: one by one).
+BATCH_MIN, BATCH_MAX = 8, 256
+
+
 def apply_profile(spec: MeasurementSpec, trace: Trace, unit_m: float) -> Trace:
     """The trace as profile `spec` measures it (`unit_m`: metres per terrain unit)."""
-    if spec.identity or len(trace) == 0:
-        return trace
-    out = trace
+    return apply_profile_batch(spec, [trace], [unit_m])[0]
+
+
+def apply_profile_batch(
+    spec: MeasurementSpec, traces: Sequence[Trace], unit_m: Sequence[float]
+) -> list[Trace]:
+    """`apply_profile` of many traces (each with its terrain's unit); the RTS smoothing runs
+    vectorised across them, the other steps trace by trace."""
+    out = list(traces)
+    if spec.identity:
+        return out
     if spec.stops is not None:
-        out = remove_stops(out, find_stops(out, spec.stops, unit_m), spec.stops.keep_time)
+        st = spec.stops
+        out = [
+            remove_stops(tr, find_stops(tr, st, u), st.keep_time) if len(tr) else tr
+            for tr, u in zip(out, unit_m, strict=True)
+        ]
     if spec.smooth is not None:
-        out = smooth(out, spec.smooth, unit_m)
+        out = smooth_batch(out, spec.smooth, unit_m)
     if spec.resample is not None:
-        out = resample(out, spec.resample, unit_m)
+        out = [resample(tr, spec.resample, u) for tr, u in zip(out, unit_m, strict=True)]
     return out
 
 
@@ -41,8 +59,8 @@ def velocities(t_ms: np.ndarray, xyz: np.ndarray) -> np.ndarray:
     v = np.zeros((n, 3))
     if n < 2:
         return v
-    lo = np.r_[0, np.arange(n - 2), n - 2]
-    hi = np.r_[1, np.arange(2, n), n - 1]
+    lo = np.concatenate([[0], np.arange(n - 2), [n - 2]])
+    hi = np.concatenate([[1], np.arange(2, n), [n - 1]])
     dt = (t_ms[hi] - t_ms[lo]).astype(float) / 1000.0
     v[:] = (xyz[hi] - xyz[lo]) / dt[:, None]
     return v
@@ -70,6 +88,8 @@ def find_stops(trace: Trace, spec: StopsSpec, unit_m: float) -> list[tuple[int, 
     d = spec.dist_threshold_m / unit_m
     tmin = spec.time_threshold_s * 1000.0
     xy, t = trace.xyz[:, :2], trace.t_ms
+    if n < 2 or not _may_stop(xy, t, d, tmin):
+        return []
     stops: list[tuple[int, int]] = []
     start = 0
     while start < n - 1:
@@ -97,6 +117,17 @@ def _merge_adjacent(
                 continue
         out.append((s, e))
     return out
+
+
+def _may_stop(xy: np.ndarray, t: np.ndarray, d: float, tmin: float) -> bool:
+    """A quick necessary condition: a staypoint anchored at i keeps every sample before the
+    closing one (which comes tmin or more after i) within d of i, so also the last sample
+    before t_i + tmin; and i is at least tmin before the last sample. A walk with no such
+    i has no stop (most generated runs)."""
+    i = np.flatnonzero(t + tmin <= t[-1])
+    k = np.searchsorted(t, t[i] + tmin, side="left") - 1
+    dd = xy[k] - xy[i]
+    return bool(np.any(dd[:, 0] * dd[:, 0] + dd[:, 1] * dd[:, 1] < d * d))
 
 
 def _first_far(xy: np.ndarray, i: int, d: float) -> int:
@@ -134,72 +165,31 @@ def remove_stops(trace: Trace, stops: list[tuple[int, int]], keep_time: bool) ->
 # --- smoothing ------------------------------------------------------------------------------
 
 
-def smooth(trace: Trace, spec: SmoothSpec, unit_m: float) -> Trace:
-    """Positions smoothed by the profile's method (velocities from the smoothed positions)."""
-    if len(trace) < 3:
-        return trace
-    if spec.method == "rts":
-        xyz = rts_smooth(
-            trace.t_ms, trace.xyz, spec.position_noise_m / unit_m, spec.accel_noise_mps2 / unit_m
+def smooth_batch(traces: list[Trace], spec: SmoothSpec, unit_m: Sequence[float]) -> list[Trace]:
+    """Positions smoothed by the profile's method (velocities from the smoothed positions);
+    traces of fewer than 3 samples stay as they are."""
+    out = list(traces)
+    todo = [k for k, tr in enumerate(traces) if len(tr) >= 3]
+    if spec.method == "savgol":
+        for k in todo:
+            tr = traces[k]
+            out[k] = _moved(tr.t_ms, savgol_smooth(tr.t_ms, tr.xyz, spec.window_s, spec.polyorder))
+        return out
+    r = np.array([spec.position_noise_m / u for u in unit_m])
+    q = np.array([spec.accel_noise_mps2 / u for u in unit_m])
+    if len(todo) < BATCH_MIN:
+        for k in todo:
+            tr = traces[k]
+            out[k] = _moved(tr.t_ms, rts_smooth(tr.t_ms, tr.xyz, float(r[k]), float(q[k])))
+        return out
+    todo.sort(key=lambda k: len(traces[k]))  # similar lengths together: little padding
+    for i in range(0, len(todo), BATCH_MAX):
+        part = todo[i : i + BATCH_MAX]
+        xyz = rts_smooth_batch(
+            [traces[k].t_ms for k in part], [traces[k].xyz for k in part], r[part], q[part]
         )
-    else:
-        xyz = savgol_smooth(trace.t_ms, trace.xyz, spec.window_s, spec.polyorder)
-    return _moved(trace.t_ms, xyz)
-
-
-def rts_smooth(t_ms: np.ndarray, xyz: np.ndarray, r_std: float, q_std: float) -> np.ndarray:
-    """Rauch-Tung-Striebel smoothed positions of a constant-velocity Kalman filter, each axis
-    on its own (position measured with std `r_std`; white acceleration noise `q_std`, so the
-    process noise of a step dt is q² [[dt³/3, dt²/2], [dt²/2, dt]]). The covariances are the
-    same for every axis (same model, same noise), so they are computed once per step."""
-    n = len(t_ms)
-    dts = (np.diff(t_ms).astype(float) / 1000.0).tolist()
-    r, q = r_std * r_std, q_std * q_std
-    z = [xyz[:, k].tolist() for k in range(3)]
-    # filtered state per axis (p, v), covariance (a, b, c) = [[a, b], [b, c]]; predictions
-    fp = [[0.0] * n for _ in range(3)]
-    fv = [[0.0] * n for _ in range(3)]
-    fa, fb, fc = [0.0] * n, [0.0] * n, [0.0] * n
-    pa, pb, pc = [0.0] * n, [0.0] * n, [0.0] * n
-    a, b, c = r, 0.0, (100.0 * max(r_std, q_std)) ** 2  # diffuse velocity prior
-    p = [z[k][0] for k in range(3)]
-    v = [0.0, 0.0, 0.0]
-    fa[0], fb[0], fc[0] = a, b, c
-    for k in range(3):
-        fp[k][0], fv[k][0] = p[k], v[k]
-    for i in range(1, n):
-        dt = dts[i - 1]
-        a2 = a + 2 * dt * b + dt * dt * c + q * dt**3 / 3
-        b2 = b + dt * c + q * dt * dt / 2
-        c2 = c + q * dt
-        pa[i], pb[i], pc[i] = a2, b2, c2
-        s = a2 + r
-        k0, k1 = a2 / s, b2 / s
-        for k in range(3):
-            pp = fp[k][i - 1] + dt * fv[k][i - 1]
-            innov = z[k][i] - pp
-            fp[k][i] = pp + k0 * innov
-            fv[k][i] = fv[k][i - 1] + k1 * innov
-        a, b, c = a2 - k0 * a2, b2 - k0 * b2, c2 - k1 * b2
-        fa[i], fb[i], fc[i] = a, b, c
-    out = np.empty((n, 3))
-    for k in range(3):
-        sp, sv = fp[k][n - 1], fv[k][n - 1]
-        out[n - 1, k] = sp
-        col_p, col_v = fp[k], fv[k]
-        for i in range(n - 2, -1, -1):
-            dt = dts[i]
-            # gain G = P_i F^T (P^-_{i+1})^-1
-            ab, bc = fa[i] + dt * fb[i], fb[i] + dt * fc[i]
-            A, B, C = pa[i + 1], pb[i + 1], pc[i + 1]
-            det = A * C - B * B
-            g00, g01 = (ab * C - fb[i] * B) / det, (fb[i] * A - ab * B) / det
-            g10, g11 = (bc * C - fc[i] * B) / det, (fc[i] * A - bc * B) / det
-            dp = sp - (col_p[i] + dt * col_v[i])
-            dv = sv - col_v[i]
-            sp = col_p[i] + g00 * dp + g01 * dv
-            sv = col_v[i] + g10 * dp + g11 * dv
-            out[i, k] = sp
+        for k, p in zip(part, xyz, strict=True):
+            out[k] = _moved(traces[k].t_ms, p)
     return out
 
 

@@ -20,7 +20,7 @@ from psycopg import sql
 
 from service.errors import Conflict, InvalidInput
 from service.measure.metrics import INT_KEYS, METRIC_KEYS, SlPoints, batch_metrics
-from service.measure.preprocess import apply_profile
+from service.measure.preprocess import apply_profile_batch
 from service.measure.profiles import RAW, get_measurement
 from service.measure.spec import MeasurementSpec
 from service.measure.trace import Trace, load_traces
@@ -83,7 +83,7 @@ def measure_traces(
 ) -> tuple[list[Trace], dict[str, np.ndarray]]:
     """Preprocess the traces with `spec` and compute their metrics (with the profile's
     thresholds in each trace's terrain units): the preprocessed traces and metric columns."""
-    pre = [apply_profile(spec, tr, c.unit_m) for tr, c in zip(traces, contexts, strict=True)]
+    pre = apply_profile_batch(spec, traces, [c.unit_m for c in contexts])
     m = spec.metrics
     cols = batch_metrics(
         pre,
