@@ -16,6 +16,10 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from service.metrics import CCD_JITTER_DEG, HRL_JITTER_DEG, V_MIN
 
+#: Part of every profile's digest: bump it when a preprocessing step or the in-memory
+#: metrics change what they compute, so stored measurements of the old code count as missing.
+CODE_VERSION = 1
+
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -80,7 +84,8 @@ class MeasurementSpec(_Strict):
         return self.stops is None and self.smooth is None and self.resample is None
 
     def digest(self) -> str:
-        """A fingerprint of what the profile computes (not its description): stored
-        measurements carry it, so a changed profile's old ones are never read."""
-        data = self.model_dump(exclude={"description"})
+        """A fingerprint of what the profile computes (its steps, thresholds and the code
+        version, not its description): stored measurements carry it, so those of a changed
+        profile or of older code are never read."""
+        data = {"code": CODE_VERSION, **self.model_dump(exclude={"description"})}
         return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
