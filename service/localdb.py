@@ -115,10 +115,12 @@ class LocalCluster:
             raise ClusterError("running as root but there is no `postgres` OS user") from exc
         return "postgres"
 
-    def _run(self, args: list[str], check: bool = True) -> subprocess.CompletedProcess[str]:
+    def _run(
+        self, args: list[str], check: bool = True, env: dict[str, str] | None = None
+    ) -> subprocess.CompletedProcess[str]:
         owner = self._owner()
         cmd = ["runuser", "-u", owner, "--", *args] if owner else args
-        done = subprocess.run(cmd, capture_output=True, text=True, cwd="/")
+        done = subprocess.run(cmd, capture_output=True, text=True, cwd="/", env=env)
         if check and done.returncode != 0:
             raise ClusterError(
                 f"`{' '.join(args)}` failed:\n{(done.stderr or done.stdout)[-2000:]}"

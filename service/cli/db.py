@@ -17,18 +17,40 @@ def _cluster() -> LocalCluster:
 
 
 @app.command()
-def start() -> None:
+def start(
+    replica: bool = typer.Option(
+        False,
+        "--replica",
+        help="Also start a streaming hot standby of it (made once with pg_basebackup -R, on"
+        " its own port) and print the IIA_READ_DATABASE_URLS line that sends reads to it.",
+    ),
+) -> None:
     """Install what is missing, initialise the cluster once, start it, create the database."""
     with cli_errors():
-        url = _cluster().start()
+        cluster = _cluster()
+        url = cluster.start()
     err_console.print(f"local database running: {_redact(url)}")
+    if replica:
+        from service.localreplica import LocalReplica
+
+        with cli_errors():
+            standby = LocalReplica(cluster)
+            replica_url = standby.start()
+        err_console.print(f"read replica running: {_redact(replica_url)} ({standby.pgdata})")
+        typer.echo(f"IIA_READ_DATABASE_URLS={replica_url}")
 
 
 @app.command()
 def stop() -> None:
-    """Stop the local cluster (its data is kept)."""
+    """Stop the local cluster and its read replica, if any (their data is kept)."""
+    from service.localreplica import LocalReplica
+
     with cli_errors():
-        was = _cluster().stop()
+        cluster = _cluster()
+        standby = LocalReplica(cluster)
+        if standby.exists() and standby.stop():
+            err_console.print("replica stopped")
+        was = cluster.stop()
     err_console.print("stopped" if was else "not running")
 
 
@@ -41,9 +63,20 @@ def url() -> None:
 
 @app.command()
 def status() -> None:
-    """Say whether the local cluster runs."""
+    """Say whether the local cluster runs, and its read replica if there is one."""
+    from service.localreplica import LocalReplica
+
     with cli_errors():
-        typer.echo("running" if _cluster().running() else "stopped")
+        cluster = _cluster()
+        typer.echo("running" if cluster.running() else "stopped")
+        standby = LocalReplica(cluster)
+        if standby.exists():
+            if not standby.running():
+                typer.echo(f"replica: stopped (port {standby.port()})")
+            else:
+                lag = standby.lag_bytes()
+                behind = "unknown" if lag is None else f"{lag} bytes"
+                typer.echo(f"replica: running on port {standby.port()}, replay behind: {behind}")
 
 
 def _redact(url: str) -> str:
