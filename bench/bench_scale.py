@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import statistics
 import sys
 import threading
@@ -83,6 +84,13 @@ def tree_cpu_s(root: int) -> float:
     return ticks / TICK
 
 
+def own_cpu_s() -> float:
+    """CPU seconds of this process alone (the load client's threads), not of its children."""
+    f = _stat(os.getpid())
+    assert f is not None
+    return (int(f[11]) + int(f[12])) / TICK
+
+
 def machine_busy_s() -> float:
     """CPU seconds all cores spent outside idle and iowait since boot (/proc/stat)."""
     cpu = [int(x) for x in Path("/proc/stat").read_text().splitlines()[0].split()[1:]]
@@ -135,11 +143,23 @@ def load(base: str, bodies: list[dict[str, Any]]) -> tuple[int, int, float, Coun
     lock = threading.Lock()
     t0 = time.perf_counter()
 
-    def one(body: dict[str, Any], client: httpx.Client) -> None:
+    local = threading.local()
+    clients: list[httpx.Client] = []
+
+    def one(body: dict[str, Any]) -> None:
         nonlocal errors, routes
         if time.perf_counter() - t0 > MAX_S:
             return
-        res = client.post("/terrains/altona/routes", json=body)
+        if not hasattr(local, "client"):  # one client per thread: its connection never idles
+            local.client = httpx.Client(base_url=base, timeout=120)
+            with lock:
+                clients.append(local.client)
+        try:
+            res = local.client.post("/terrains/altona/routes", json=body)
+        except httpx.TransportError:
+            with lock:
+                errors += 1  # counted, not retried: a POST stores a run
+            return
         with lock:
             servers[res.headers.get("X-Read-Server", "?")] += 1
             if res.status_code == 201:
@@ -147,10 +167,9 @@ def load(base: str, bodies: list[dict[str, Any]]) -> tuple[int, int, float, Coun
             else:
                 errors += 1
 
-    clients = [httpx.Client(base_url=base, timeout=120) for _ in range(CLIENTS)]
     try:
         with ThreadPoolExecutor(CLIENTS) as pool:
-            list(pool.map(one, bodies, [clients[i % CLIENTS] for i in range(len(bodies))]))
+            list(pool.map(one, bodies))
     finally:
         for c in clients:
             c.close()
@@ -170,11 +189,15 @@ def measure(
             "service": proc.pid,
             "primary": postmaster(pair.primary),
             "replica": postmaster(pair.replica),
-            "client": os.getpid(),
         }
-        before = {k: tree_cpu_s(p) for k, p in roots.items()} | {"machine": machine_busy_s()}
+
+        def reading() -> dict[str, float]:
+            cpu = {k: tree_cpu_s(p) for k, p in roots.items()}
+            return cpu | {"client": own_cpu_s(), "machine": machine_busy_s()}
+
+        before = reading()
         routes, errors, wall, servers = load(base, bodies)
-        after = {k: tree_cpu_s(p) for k, p in roots.items()} | {"machine": machine_busy_s()}
+        after = reading()
     finally:
         stop_service(proc)
     cpu = {k: after[k] - before[k] for k in before}
@@ -182,6 +205,8 @@ def measure(
 
 
 def main() -> None:
+    # A terminated benchmark still stops its service and servers (the `finally` blocks).
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))
     results: list[Result] = []
     with replica_pair() as pair:
         with psycopg.connect(pair.primary.url(), autocommit=True) as conn:

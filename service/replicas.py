@@ -138,6 +138,35 @@ class ReadRouter:
         old.close(timeout=0)
         log.warning("replica %s back in rotation", r.name)
 
+    def status(self, primary_lsn: str) -> list[dict[str, object]]:
+        """Each replica's state for `/ready`: `in rotation`, `lagging` (sitting out after it
+        did not catch up in time) or `down` (the prober puts it back), and how many bytes of
+        the primary's WAL (`primary_lsn`) it has yet to replay. A replica in rotation is asked
+        (one bounded query); one that does not answer leaves the rotation here."""
+        out: list[dict[str, object]] = []
+        for r in self.replicas:
+            lag: int | None = None
+            if not r.down:
+                try:
+                    with r.pool.connection(timeout=GETCONN_TIMEOUT_S) as conn:
+                        row = conn.execute(
+                            "SELECT pg_wal_lsn_diff(%s::pg_lsn, pg_last_wal_replay_lsn())::bigint",
+                            (primary_lsn,),
+                        ).fetchone()
+                    lag = max(0, int(row[0])) if row and row[0] is not None else None
+                except (PoolTimeout, psycopg.Error) as exc:
+                    self.mark_down(r, exc)
+            state = (
+                "down"
+                if r.down
+                else "lagging"
+                if r.skip_until > time.monotonic()
+                else "in rotation"
+            )
+            out.append({"name": r.name, "state": state, "in_rotation": state == "in rotation",
+                        "replay_behind_bytes": lag})  # fmt: skip
+        return out
+
     # -- one read --------------------------------------------------------------------------------
     def _caught_up(self, conn: psycopg.Connection, lsn: str) -> bool:
         deadline = time.monotonic() + self.wait_s

@@ -114,3 +114,30 @@ def test_replica_stopped_under_load(pair: ReplicaPair, base: str) -> None:
             time.sleep(0.1)
         else:
             pytest.fail("the replica did not come back into rotation")
+
+
+def test_ready_reports_replicas_and_stays_ready_without_them(pair: ReplicaPair, base: str) -> None:
+    with httpx.Client(base_url=base, timeout=60) as client:
+
+        def replica_state() -> tuple[int, dict[str, object]]:
+            res = client.get("/ready")
+            [state] = res.json()["replicas"]
+            return res.status_code, state
+
+        code, state = replica_state()
+        assert code == 200 and state["name"] == "replica0" and state["state"] == "in rotation"
+        assert state["in_rotation"] is True and isinstance(state["replay_behind_bytes"], int)
+        pair.replica.stop()
+        try:
+            code, state = replica_state()
+            assert code == 200  # the primary makes the service ready
+            assert state == {"name": "replica0", "state": "down", "in_rotation": False,
+                             "replay_behind_bytes": None}  # fmt: skip
+        finally:
+            pair.replica.start()
+        for _ in range(100):  # the prober puts it back
+            if replica_state()[1]["in_rotation"]:
+                break
+            time.sleep(0.1)
+        else:
+            pytest.fail("/ready never showed the replica back in rotation")
