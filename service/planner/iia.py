@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 from service.errors import NotConnected
 from service.planner.astar import shortest_path
+from service.planner.draw import drawn_order
 from service.planner.geometry import distance, reference_heading
 from service.planner.params import ResolvedParams, astar_margin
 from service.planner.queries import XYZ, Box, Candidate, PathRows, PlannerDb, square
@@ -141,13 +142,9 @@ def _choose(
         outer = p.rl + window_reach
         box = square(cur_xyz, outer)
         pool = db.candidates(cur, cur_xyz, box, (p.rl, outer), heading, (tmin, tmax))
-        if db.frame.has_obstacles:
-            seen = db.visible(cur_xyz, [(c.id, c.xyz) for c in pool])
-            pool = [c for c in pool if c.id in seen]
-        count = len(pool)
+        count = len(pool)  # before the sight-line test, which only drawn candidates get
         stage_rejected = 0
-        while pool and stage_rejected < MAX_REJECTED_PER_STAGE:
-            target = pool.pop(rng.randrange(len(pool)))
+        for target in drawn_order(db, rng, pool, cur_xyz):
             rows = db.astar(cur, target.id, box)
             if rows is not None:
                 more = ("no_path_in_box",) if rejected + stage_rejected else ()
@@ -162,6 +159,8 @@ def _choose(
                     labels + more,
                 )
             stage_rejected += 1
+            if stage_rejected >= MAX_REJECTED_PER_STAGE:
+                break
         rejected += stage_rejected
     return None
 

@@ -92,20 +92,26 @@ ORDER BY a.path_seq
 # Candidate box: the primary filter is the GiST index alone (`&&`, the SDO_FILTER step); the
 # distance window and the turn limit are the secondary filter. The turn is the bearing minus
 # the heading wrapped by atan2(sin, cos) to (-180, 180], absolute. Ordered by id: no dependence
-# on row order.
+# on row order. The `OFFSET 0` fences keep PostgreSQL from inlining the subqueries, which
+# would evaluate ST_X/ST_Y/ST_Z and the distance and turn once per use in the filter (seven
+# geometry reads a row instead of one: 1.5x slower on a 6,500-navpoint box; bench:navmesh_iia).
 _CANDIDATES = """
 SELECT id, x, y, z, dist, turn FROM (
-    SELECT id, x, y, z,
-           sqrt(power(x - %(cx)s, 2) + power(y - %(cy)s, 2) + power(z - %(cz)s, 2)) AS dist,
-           abs(degrees(atan2(sin(atan2(y - %(cy)s, x - %(cx)s) - radians(%(heading)s)),
-                             cos(atan2(y - %(cy)s, x - %(cx)s) - radians(%(heading)s))))) AS turn
+    SELECT id, x, y, z, sqrt(dx * dx + dy * dy + dz * dz) AS dist,
+           abs(degrees(atan2(sin(atan2(dy, dx) - radians(%(heading)s)),
+                             cos(atan2(dy, dx) - radians(%(heading)s))))) AS turn
     FROM (
-        SELECT n.id, ST_X(n.geom) AS x, ST_Y(n.geom) AS y, ST_Z(n.geom) AS z
-        FROM iia.navpoint n
-        WHERE n.terrain_id + 0 = %(tid)s
-          AND n.geom && ST_MakeEnvelope(%(x0)s, %(y0)s, %(x1)s, %(y1)s, %(srid)s)
-          AND n.id <> %(cur)s
-    ) box
+        SELECT id, x, y, z, x - %(cx)s AS dx, y - %(cy)s AS dy, z - %(cz)s AS dz
+        FROM (
+            SELECT n.id, ST_X(n.geom) AS x, ST_Y(n.geom) AS y, ST_Z(n.geom) AS z
+            FROM iia.navpoint n
+            WHERE n.terrain_id + 0 = %(tid)s
+              AND n.geom && ST_MakeEnvelope(%(x0)s, %(y0)s, %(x1)s, %(y1)s, %(srid)s)
+              AND n.id <> %(cur)s
+            OFFSET 0
+        ) box
+    ) d
+    OFFSET 0
 ) q
 WHERE dist > %(inner)s AND dist < %(outer)s AND turn >= %(tmin)s AND turn <= %(tmax)s
 ORDER BY id
