@@ -7,7 +7,7 @@ from pathlib import Path as FsPath
 from typing import Any
 
 from fastapi import APIRouter, FastAPI, Path, Query, Response
-from fastapi.responses import RedirectResponse
+from fastapi.responses import FileResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 
 from service.api.deps import ReadConn
@@ -83,11 +83,15 @@ def get_segments(conn: ReadConn, run_id: int = RunId) -> dict[str, Any]:
 
 
 def install(app: FastAPI) -> None:
-    """Add the viewer's endpoints and the Turing sheets, and serve the page at /viewer/."""
+    """Add the viewer's endpoints and the Turing sheets, and serve the page at `/` and /viewer/."""
     from service.api import turing_sheets
 
     app.include_router(router)
     app.include_router(turing_sheets.router)
+
+    @app.get("/", include_in_schema=False)
+    def index() -> FileResponse:
+        return FileResponse(STATIC_DIR / "index.html")
 
     @app.get("/viewer", include_in_schema=False)
     def viewer_slash() -> RedirectResponse:
