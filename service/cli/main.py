@@ -19,6 +19,7 @@ from service.cli import (
     load,
     measure_cmd,
     observations,
+    reproduce,
     route,
     runs,
     serve,
@@ -37,7 +38,7 @@ app.command("migrate")(db.migrate_command)
 # `load` before `observations`: the latter adds `iia load observations` to the load group.
 for module in (
     terrain, load, build, route, runs, serve, observations, stats_cmd, up, demo, calibrate,
-    measure_cmd,
+    measure_cmd, reproduce,
 ):  # fmt: skip
     module.register(app)
 

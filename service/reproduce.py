@@ -1,0 +1,370 @@
+"""The dissertation's chapter 6 experiment on a loaded UT2004 map, without human runs
+(docs/algorithm.md, "Reproducing chapter 6").
+
+Route pairs (start, destination) are drawn from the largest component, a distance window
+apart; IIA* with the tuned parameters of §6.2.2 plans `seeds` routes per pair and A* one;
+the routes are stored as runs (categories IIA and BOT), followed by the UT2004 bot (constant
+440 uu/s, a sample every 250 ms, the yaw turning at the pawn's rotation rate) and every run
+is assessed against the published bands. The result sets the reproduced band shares next to
+the published ones (service/stats/published.py).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import psycopg
+
+from service.calibrate import FollowOptions, Generator
+from service.errors import Conflict, InvalidInput, NotConnected
+from service.locomotion import YAW_UNITS_PER_DEG, LocomotionParams
+from service.planner.params import IIAParams
+from service.stats.assess import assess_values
+from service.stats.bands import BAND_METRICS, VALIDATED_METRICS, published_profile
+from service.stats.published import PUBLISHED_SHARES
+from service.terrains import UT2004_UNIT_M, terrain_id
+
+#: The UT2004 bot's walking speed (uu/s) and the pawn's default yaw rotation rate
+#: (RotationRate.Yaw, rotation units per second; 65536 units per turn).
+BOT_SPEED_UU_S = 440.0
+BOT_YAW_RATE_DEG_S = 20000.0 / YAW_UNITS_PER_DEG
+#: The default window of start–destination distances (uu). The dissertation prints no
+#: distances; its route plots span about ±9,500 uu (McKenna) and ±8,000 uu (Urban Village).
+DEFAULT_WINDOW_UU = (5000.0, 15000.0)
+#: The tuned parameters of §6.2.2 (uu and degrees).
+TUNED = {"td": 4500.0, "fov_deg": 105.0, "rl": 1500.0, "inc": 400.0}
+MAX_PAIRS = 50
+MAX_SEEDS = 100
+#: The most IIA* runs (pairs × seeds) one experiment plans.
+MAX_RUNS = 1000
+#: Starts tried per requested pair before the window counts as empty.
+DRAWS_PER_PAIR = 20
+#: The all-four verdict's key (CD, CCD, NRD R and HRL all inside their bands).
+ALL_FOUR = "all_four"
+
+
+@dataclass(frozen=True)
+class ReproduceOptions:
+    """The experiment's size and set-up; distances in uu."""
+
+    pairs: int = 8
+    seeds: int = 20
+    seed: int = 0
+    #: None: the default (5,000 uu), lowered to half the map's span on smaller maps
+    min_distance: float | None = None
+    max_distance: float = DEFAULT_WINDOW_UU[1]
+    category_prefix: str = ""
+    no_candidate: str = "widen"
+    yaw_rate_deg_s: float | None = BOT_YAW_RATE_DEG_S
+    keep: bool = True
+
+    def check(self) -> None:
+        """Refuse sizes beyond the bounds and an empty or reversed window."""
+        if not 1 <= self.pairs <= MAX_PAIRS:
+            raise InvalidInput(f"pairs must be 1 to {MAX_PAIRS}", field="pairs")
+        if not 1 <= self.seeds <= MAX_SEEDS:
+            raise InvalidInput(f"seeds must be 1 to {MAX_SEEDS}", field="seeds")
+        if self.pairs * self.seeds > MAX_RUNS:
+            raise InvalidInput(
+                f"pairs × seeds = {self.pairs * self.seeds} IIA* runs; at most {MAX_RUNS}",
+                field="seeds",
+            )
+        lo = DEFAULT_WINDOW_UU[0] if self.min_distance is None else self.min_distance
+        hi = self.max_distance
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi):
+            raise InvalidInput(
+                "the distance window needs 0 <= min_distance < max_distance", field="min_distance"
+            )
+        if self.no_candidate not in ("widen", "final"):
+            raise InvalidInput("no_candidate is widen or final", field="no_candidate")
+        if len(self.category_prefix) > 50:
+            raise InvalidInput("the category prefix has at most 50 characters", field="prefix")
+
+    def category(self, base: str) -> str:
+        return f"{self.category_prefix}{base}"
+
+
+@dataclass(frozen=True)
+class Pair:
+    name: str
+    start: int
+    dest: int
+    start_ext: str
+    dest_ext: str
+    distance: float
+
+
+def ut2004_terrain(conn: psycopg.Connection, terrain: str) -> tuple[int, float]:
+    """The terrain's id and unit_m; an error unless it is in UT2004 units."""
+    tid = terrain_id(conn, terrain)
+    row = conn.execute("SELECT unit_m FROM iia.terrain WHERE id = %s", (tid,)).fetchone()
+    unit_m = float(row[0]) if row else math.nan
+    if not math.isclose(unit_m, UT2004_UNIT_M, rel_tol=1e-9):
+        raise InvalidInput(
+            f"terrain {terrain!r} is not a UT2004 map: its unit is {unit_m:g} m, a UT2004 unit"
+            f" is {UT2004_UNIT_M} m",
+            field="terrain",
+        )
+    return tid, unit_m
+
+
+def largest_component(conn: psycopg.Connection, tid: int) -> tuple[np.ndarray, np.ndarray]:
+    """Ids and x, y of the navpoints of the terrain's largest component (ties: lowest id)."""
+    rows = conn.execute(
+        "WITH c AS (SELECT * FROM iia.terrain_components(%s)),"
+        " big AS (SELECT component FROM c GROUP BY component"
+        "         ORDER BY count(*) DESC, component LIMIT 1)"
+        " SELECT n.id, ST_X(n.geom), ST_Y(n.geom) FROM c JOIN big USING (component)"
+        " JOIN iia.navpoint n ON n.id = c.navpoint_id ORDER BY n.id",
+        (tid,),
+    ).fetchall()
+    ids = np.array([int(r[0]) for r in rows], dtype=np.int64)
+    xy = np.array([(float(r[1]), float(r[2])) for r in rows], dtype=float).reshape(-1, 2)
+    return ids, xy
+
+
+def clip_window(xy: np.ndarray, lo: float | None, hi: float) -> tuple[float, float]:
+    """The window clipped to the map: its upper end to the diagonal of the component's
+    bounding box; the default lower end (lo None) to at most half the clipped upper end."""
+    diag = float(np.linalg.norm(np.ptp(xy, axis=0))) if len(xy) else 0.0
+    hi_eff = min(hi, diag)
+    if lo is None:
+        return min(DEFAULT_WINDOW_UU[0], hi_eff / 2.0), hi_eff
+    return lo, hi_eff
+
+
+def draw_pairs(
+    ids: np.ndarray, xy: np.ndarray, n: int, seed: int, lo: float, hi: float
+) -> list[tuple[int, int, float]]:
+    """Up to `n` distinct (start, destination, distance) pairs whose horizontal distance
+    lies in [lo, hi]: a uniform start, then a uniform destination in the window."""
+    rng = np.random.default_rng(seed)
+    out: list[tuple[int, int, float]] = []
+    seen: set[tuple[int, int]] = set()
+    for _ in range(DRAWS_PER_PAIR * n):
+        if len(out) == n or len(ids) < 2:
+            break
+        s = int(rng.integers(len(ids)))
+        d = np.linalg.norm(xy - xy[s], axis=1)
+        cand = np.flatnonzero((d >= lo) & (d <= hi))
+        cand = np.array([c for c in cand if (s, int(c)) not in seen], dtype=np.int64)
+        if len(cand) == 0:
+            continue
+        c = int(rng.choice(cand))
+        seen.add((s, c))
+        out.append((int(ids[s]), int(ids[c]), float(d[c])))
+    return out
+
+
+def store_configs(
+    conn: psycopg.Connection,
+    tid: int,
+    drawn: Sequence[tuple[int, int, float]],
+    opts: ReproduceOptions,
+) -> tuple[list[Pair], list[int]]:
+    """The pairs as route configurations `<prefix>ut2004-<seed>-<i>` (reused when they exist
+    with the same ends); also the ids of those created now."""
+    pairs: list[Pair] = []
+    created: list[int] = []
+    for i, (s, d, dist) in enumerate(drawn, start=1):
+        name = f"{opts.category_prefix}ut2004-{opts.seed}-{i:02d}"
+        row = conn.execute(
+            "INSERT INTO iia.route_config (terrain_id, name, start_id, dest_id)"
+            " VALUES (%s, %s, %s, %s) ON CONFLICT (terrain_id, name) DO NOTHING RETURNING id",
+            (tid, name, s, d),
+        ).fetchone()
+        if row is not None:
+            created.append(int(row[0]))
+        same = conn.execute(
+            "SELECT c.start_id = %s AND c.dest_id = %s, a.ext_id, b.ext_id FROM iia.route_config c"
+            " JOIN iia.navpoint a ON a.id = c.start_id JOIN iia.navpoint b ON b.id = c.dest_id"
+            " WHERE c.terrain_id = %s AND c.name = %s",
+            (s, d, tid, name),
+        ).fetchone()
+        assert same is not None
+        if not same[0]:
+            conn.rollback()
+            raise Conflict(
+                f"route configuration {name!r} exists with other ends; use another"
+                " --seed or --category-prefix",
+                field="seed",
+            )
+        pairs.append(Pair(name, s, d, str(same[1]), str(same[2]), dist))
+    conn.commit()
+    return pairs, created
+
+
+def clean(v: Any) -> float | None:
+    """A metric value, None for SQL NULL or NaN."""
+    if v is None:
+        return None
+    f = float(v)
+    return None if math.isnan(f) else f
+
+
+def band_counts(rows: Sequence[Mapping[str, Any]], category: str) -> dict[str, Any]:
+    """Per band metric and for all four: runs inside, outside and unassessed, the share
+    inside (of the assessed runs), and the published count of `category`."""
+    profile = published_profile()
+    keys = (*BAND_METRICS, ALL_FOUR)
+    counts = {k: {"inside": 0, "outside": 0, "unassessed": 0} for k in keys}
+    for row in rows:
+        res = assess_values({m: clean(row.get(m)) for m in BAND_METRICS}, profile)
+        for m in res["metrics"]:
+            key = {True: "inside", False: "outside", None: "unassessed"}[m["inside"]]
+            counts[m["metric"]][key] += 1
+        verdict = {"human": "inside", "not human": "outside", "unknown": "unassessed"}
+        counts[ALL_FOUR][verdict[res["verdict"]]] += 1
+    published = PUBLISHED_SHARES.get(category, {})
+    out: dict[str, Any] = {}
+    for k, c in counts.items():
+        assessed = c["inside"] + c["outside"]
+        pub = published.get(k)
+        out[k] = {
+            **c,
+            "runs": len(rows),
+            "share": c["inside"] / assessed if assessed else None,
+            "published": None
+            if pub is None
+            else {"inside": pub.inside, "total": pub.total, "share": pub.share, "table": pub.table},
+        }
+    return out
+
+
+def reproduce_ut2004(
+    conn: psycopg.Connection, terrain: str, opts: ReproduceOptions | None = None
+) -> dict[str, Any]:
+    """Run the experiment on `terrain`; the pairs, parameters and band shares as JSON-ready values."""
+    opts = opts or ReproduceOptions()
+    opts.check()
+    tid, unit_m = ut2004_terrain(conn, terrain)
+    ids, xy = largest_component(conn, tid)
+    conn.commit()
+    lo, hi = clip_window(xy, opts.min_distance, opts.max_distance)
+    drawn = draw_pairs(ids, xy, opts.pairs, opts.seed, lo, hi) if lo <= hi else []
+    if lo > hi:
+        raise NotConnected(
+            f"terrain {terrain!r} has no connected pair {lo:,.0f} uu or more apart: its largest"
+            f" component ({len(ids)} navpoints) spans {hi:,.0f} uu",
+            field="min_distance",
+        )
+    if not drawn:
+        raise NotConnected(
+            f"terrain {terrain!r} has no connected pair {lo:,.0f}-{hi:,.0f} uu apart in its"
+            f" largest component ({len(ids)} navpoints)",
+            field="min_distance",
+        )
+    pairs, created = store_configs(conn, tid, drawn, opts)
+    loco = LocomotionParams(
+        model="constant", speed_m_s=BOT_SPEED_UU_S * unit_m, yaw_rate_deg_s=opts.yaw_rate_deg_s
+    )
+    follow = FollowOptions(dt_ms=250, locomotion=loco)
+    gen = Generator(conn, terrain, follow)
+    refs = gen.configs([p.name for p in pairs])
+    params = gen.resolve(IIAParams.model_validate({**TUNED, "no_candidate": opts.no_candidate}))
+    extra = {"experiment": "reproduce ut2004", "experiment_seed": opts.seed}
+    try:
+        iia = gen.generate(
+            params, refs, opts.seeds, opts.seed, category=opts.category("IIA"), keep=opts.keep,
+            extra=extra,
+        )  # fmt: skip
+        bot = gen.generate(
+            None, refs, 1, opts.seed, category=opts.category("BOT"), keep=opts.keep, extra=extra
+        )
+    finally:
+        if not opts.keep and created:
+            conn.rollback()
+            conn.execute("DELETE FROM iia.route_config WHERE id = ANY(%s)", (created,))
+            conn.commit()
+    results: dict[str, Any] = {}
+    for base, rows_by in (("IIA", iia), ("BOT", bot)):
+        rows = [r for c in refs for r in rows_by[c.id]]
+        results[base] = {
+            "category": opts.category(base),
+            "runs": len(rows),
+            "run_ids": [int(r["run_id"]) for r in rows] if opts.keep else [],
+            "bands": band_counts(rows, base),
+        }
+    profile = published_profile()
+    return {
+        "terrain": terrain,
+        "unit_m": unit_m,
+        "component_navpoints": len(ids),
+        "window_uu": {
+            "requested": [opts.min_distance, opts.max_distance],  # min None: the default
+            "used": [lo, hi],
+        },
+        "pairs": [
+            {
+                "config": p.name,
+                "start": p.start_ext,
+                "destination": p.dest_ext,
+                "distance_uu": p.distance,
+            }
+            for p in pairs
+        ],  # fmt: skip
+        "seeds_per_pair": opts.seeds,
+        "seed": opts.seed,
+        "kept": opts.keep,
+        "params": params.as_dict(),
+        "follow": follow.as_dict(),
+        "bands": [
+            {"metric": b.metric, "lower": b.lower, "upper": b.upper, "source": b.source}
+            for b in profile.bands.values()
+        ],
+        "validated_metrics": list(VALIDATED_METRICS),
+        "categories": results,
+        "seconds": {k: round(v, 3) for k, v in gen.seconds.items()},
+    }
+
+
+LABELS = {"cd": "CD", "ccd": "CCD", "mcdd": "MCDD", "nrd_r": "NRD R", "hrl": "HRL"}
+
+
+def _cell(inside: int | None, total: int | None) -> str:
+    if inside is None or not total:
+        return "—"
+    return f"{inside}/{total} ({100.0 * inside / total:.0f} %)"
+
+
+def report_lines(result: Mapping[str, Any]) -> list[str]:
+    """The experiment as plain text: the set-up, then per metric the published and the
+    reproduced shares inside the band for IIA* and BOT."""
+    lo, hi = result["window_uu"]["used"]
+    iia, bot = result["categories"]["IIA"], result["categories"]["BOT"]
+    lines = [
+        f"Terrain {result['terrain']}: {len(result['pairs'])} pairs {lo:,.0f}-{hi:,.0f} uu apart"
+        f" (largest component: {result['component_navpoints']:,} navpoints),"
+        f" {result['seeds_per_pair']} IIA* seeds per pair, A* once per pair; seed {result['seed']}.",
+        f"Runs: {iia['runs']} {iia['category']}, {bot['runs']} {bot['category']}"
+        + ("" if result["kept"] else " (discarded)")
+        + "; bands: published (Hanold 2013, §5.4).",
+        "",
+    ]
+    header = ("metric", "band", "IIA published", "IIA reproduced", "BOT published",
+              "BOT reproduced")  # fmt: skip
+    table: list[tuple[str, ...]] = [header]
+    bands = {b["metric"]: b for b in result["bands"]}
+    for key in (*BAND_METRICS, ALL_FOUR):
+        row = [LABELS.get(key, "all four"), ""]
+        if key in bands:
+            row[1] = f"{bands[key]['lower']:g}-{bands[key]['upper']:g}"
+        for cat in (iia, bot):
+            c = cat["bands"][key]
+            pub = c["published"]
+            row.append(_cell(pub["inside"], pub["total"]) if pub else "—")
+            row.append(_cell(c["inside"], c["inside"] + c["outside"]))
+        table.append(tuple(row))
+    widths = [max(len(r[i]) for r in table) for i in range(len(header))]
+    lines += ["  ".join(v.ljust(w) for v, w in zip(r, widths, strict=True)).rstrip() for r in table]
+    lines += [
+        "",
+        "Published: IIA* Tables 6.2-6.8 (37 runs), BOT Tables 5.25-5.33 (6 runs); the"
+        " dissertation prints no IIA* MCDD and no all-four count. Shares are of the assessed"
+        " runs.",
+    ]
+    return lines

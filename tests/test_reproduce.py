@@ -1,0 +1,155 @@
+"""`iia reproduce ut2004` end to end on a generated UT2004-sized navmesh (15 × 15 cells,
+1,283 navpoints): every band reported, counts consistent and recounted from the stored
+metrics, the published shares printed and equal to the transcribed tables."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import psycopg
+import pytest
+from typer.testing import CliRunner
+
+from loaders.navmesh import NavmeshOptions, load_navmesh
+from service.cli.main import app
+from service.errors import InvalidInput, NotConnected
+from service.reproduce import ALL_FOUR, ReproduceOptions, reproduce_ut2004
+from service.stats.bands import BAND_METRICS
+from service.stats.published import PUBLISHED_SHARES
+from tests.conftest import DISSERTATION
+from tests.navmesh_maps import grid_mesh, write_pogamut
+
+TERRAIN = "repro-grid15"
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def grid(database_url: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    """The generated map, loaded (committed) for the module and dropped after it."""
+    tmp = tmp_path_factory.mktemp("repro")
+    with psycopg.connect(database_url, autocommit=True) as c:
+        load_navmesh(c, TERRAIN, write_pogamut(tmp / "g.navmesh", grid_mesh(15)), replace=True)
+        load_navmesh(
+            c, "repro-metres", write_pogamut(tmp / "m.navmesh", grid_mesh(3)),
+            NavmeshOptions(unit_m=1.0), replace=True,
+        )  # fmt: skip
+    yield TERRAIN
+    with psycopg.connect(database_url, autocommit=True) as c:
+        c.execute("DELETE FROM iia.terrain WHERE name IN (%s, 'repro-metres')", (TERRAIN,))
+
+
+def published_bands() -> dict[str, tuple[float, float]]:
+    text = (Path(__file__).parents[1] / "service/stats/published_bands.csv").read_text()
+    return {
+        r["metric"]: (float(r["lower"]), float(r["upper"]))
+        for r in csv.DictReader(text.splitlines())
+    }
+
+
+def test_published_shares_match_the_tables() -> None:
+    with (DISSERTATION / "classification.csv").open() as f:
+        rows = [r for r in csv.DictReader(f) if r["category"] in ("IIA", "BOT")]
+    expected = {
+        (r["category"], r["metric"].lower()): (
+            int(r["assessed_human"]),
+            int(r["assessed_human"]) + int(r["assessed_non_human"]),
+            r["source"],
+        )
+        for r in rows
+    }
+    got = {
+        (cat, m): (s.inside, s.total, s.table)
+        for cat, shares in PUBLISHED_SHARES.items()
+        for m, s in shares.items()
+    }
+    assert got == expected
+
+
+def check_result(conn: psycopg.Connection, out: dict[str, Any], pairs: int, seeds: int) -> None:
+    assert len(out["pairs"]) == pairs
+    lo, hi = out["window_uu"]["used"]
+    assert (lo, hi) == (5000.0, 15000.0)
+    for p in out["pairs"]:
+        d = conn.execute(
+            "SELECT ST_Distance(ST_Force2D(a.geom), ST_Force2D(b.geom)) FROM iia.navpoint a,"
+            " iia.navpoint b JOIN iia.terrain t ON t.id = b.terrain_id WHERE t.name = %s"
+            " AND a.terrain_id = t.id AND a.ext_id = %s AND b.ext_id = %s",
+            (TERRAIN, p["start"], p["destination"]),
+        ).fetchone()
+        assert d is not None and math.isclose(d[0], p["distance_uu"]) and lo <= d[0] <= hi
+    assert out["params"]["td"] == 4500 and out["params"]["fov_deg"] == 105
+    assert out["params"]["rl"] == 1500 and out["params"]["inc"] == 400
+    loco = out["follow"]["locomotion"]
+    assert loco["model"] == "constant" and math.isclose(loco["speed_m_s"], 440 * 0.01905)
+    assert out["follow"]["dt_ms"] == 250
+    bands = published_bands()
+    for cat, n in (("IIA", pairs * seeds), ("BOT", pairs)):
+        res = out["categories"][cat]
+        assert res["runs"] == n and len(res["run_ids"]) == n
+        assert set(res["bands"]) == {*BAND_METRICS, ALL_FOUR}
+        for key, c in res["bands"].items():
+            assert c["inside"] + c["outside"] + c["unassessed"] == n, (cat, key)
+        stored = conn.execute(
+            "SELECT category, cd, ccd, mcdd, nrd_r, hrl FROM iia.run_metrics WHERE run_id = ANY(%s)",
+            (res["run_ids"],),
+        ).fetchall()
+        assert len(stored) == n and {r[0] for r in stored} == {res["category"]}
+        all_four = 0
+        for i, m in enumerate(BAND_METRICS, start=1):
+            inside = [r[i] is not None and bands[m][0] <= r[i] <= bands[m][1] for r in stored]
+            assert res["bands"][m]["inside"] == sum(inside), (cat, m)
+        for r in stored:
+            vals = dict(zip(BAND_METRICS, r[1:], strict=True))
+            all_four += all(
+                vals[m] is not None and bands[m][0] <= vals[m] <= bands[m][1]
+                for m in ("cd", "ccd", "nrd_r", "hrl")
+            )
+        assert res["bands"][ALL_FOUR]["inside"] == all_four
+        for m, s in PUBLISHED_SHARES[cat].items():
+            assert res["bands"][m]["published"]["inside"] == s.inside
+
+
+def test_reproduce_end_to_end(grid: str, conn: psycopg.Connection) -> None:
+    out = reproduce_ut2004(conn, grid, ReproduceOptions(pairs=2, seeds=3, seed=5))
+    check_result(conn, out, 2, 3)
+    again = reproduce_ut2004(conn, grid, ReproduceOptions(pairs=2, seeds=3, seed=5, keep=False))
+    assert again["pairs"] == out["pairs"]  # same seed, same pairs (configurations reused)
+    for cat in ("IIA", "BOT"):
+        assert again["categories"][cat]["bands"] == out["categories"][cat]["bands"]
+        assert again["categories"][cat]["run_ids"] == []
+
+
+def test_cli_text_and_json(grid: str, conn: psycopg.Connection) -> None:
+    args = ["reproduce", "ut2004", "--terrain", grid, "--pairs", "2", "--seeds", "3",
+            "--seed", "7", "--category-prefix", "R7-", "--discard"]  # fmt: skip
+    text = runner.invoke(app, args)
+    assert text.exit_code == 0, text.output
+    for label in ("CD", "CCD", "MCDD", "NRD R", "HRL", "all four"):
+        assert any(line.startswith(label + " ") for line in text.output.splitlines()), label
+    for published in ("31/37 (84 %)", "30/37 (81 %)", "26/37 (70 %)", "1/6 (17 %)", "0/6 (0 %)"):
+        assert published in text.output
+    res = runner.invoke(app, [*args, "--json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.output)
+    assert set(out["categories"]) == {"IIA", "BOT"}
+    assert out["categories"]["IIA"]["category"] == "R7-IIA"
+    assert out["categories"]["IIA"]["runs"] == 6 and out["categories"]["BOT"]["runs"] == 2
+    assert out["kept"] is False
+    left = conn.execute("SELECT count(*) FROM iia.run WHERE category LIKE 'R7-%%'").fetchone()
+    assert left == (0,)
+
+
+def test_errors(grid: str, conn: psycopg.Connection) -> None:
+    with pytest.raises(InvalidInput, match="not a UT2004 map"):
+        reproduce_ut2004(conn, "repro-metres", ReproduceOptions(pairs=1, seeds=1))
+    with pytest.raises(NotConnected, match="no connected pair 20,000 uu or more apart"):
+        reproduce_ut2004(conn, grid, ReproduceOptions(min_distance=20000, max_distance=30000))
+    with pytest.raises(InvalidInput, match="at most 1000"):
+        reproduce_ut2004(conn, grid, ReproduceOptions(pairs=50, seeds=100))
+    res = runner.invoke(app, ["reproduce", "ut2004", "--terrain", grid, "--seeds", "500"])
+    assert res.exit_code != 0
