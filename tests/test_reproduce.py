@@ -142,6 +142,8 @@ def test_cli_text_and_json(grid: str, conn: psycopg.Connection) -> None:
     assert out["kept"] is False
     left = conn.execute("SELECT count(*) FROM iia.run WHERE category LIKE 'R7-%%'").fetchone()
     assert left == (0,)
+    configs = conn.execute("SELECT count(*) FROM iia.route_config WHERE name LIKE 'R7-%%'")
+    assert configs.fetchone() == (0,)  # the pair configurations it created went with them
 
 
 def test_errors(grid: str, conn: psycopg.Connection) -> None:
