@@ -38,7 +38,7 @@ fi
 # Headless Chromium for the viewer's browser tests (tests/test_viewer_browser.py), from
 # Debian's packages like PostgreSQL; skipped without root or apt (the tests then skip).
 if [ ! -x /usr/bin/chromium ] && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
-  DEBIAN_FRONTEND=noninteractive apt-get -o DPkg::Lock::Timeout=600 update -qq || true
-  DEBIAN_FRONTEND=noninteractive apt-get -o DPkg::Lock::Timeout=600 install -y -qq chromium \
+  DEBIAN_FRONTEND=noninteractive apt-get "${APT_WAIT[@]}" update -qq || true
+  DEBIAN_FRONTEND=noninteractive apt-get "${APT_WAIT[@]}" install -y -qq chromium \
     || echo "setup.sh: could not install chromium; the browser tests will skip" >&2
 fi

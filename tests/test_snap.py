@@ -109,14 +109,16 @@ def test_nearest_walks_the_gist_index_of_its_terrain(
     """A KNN walk of navpoint_geom_gix (`<#>`) filtered to the terrain that stops after 16
     candidates, also far outside the terrain and with an overlapping terrain of another SRID
     in every box; the box query (the fallback for a ring of 16 equidistant candidates) does
-    not run. No scan of the table. (For a terrain this small among many navpoints of others
+    not run. No scan of the navpoints. (For a terrain this small among many navpoints of others
     the planner may rightly take the terrain's rows by the btree of (terrain_id, ext_id) and
     sort them, which is exact too; with sorting priced out the walk must be there. A large
     terrain gets it unforced: bench/bench_nearest.py checks its plan.)"""
     conn.execute("SET LOCAL enable_sort = off")
     conn.execute("SET LOCAL jit = off")
     nodes = _plan(conn, overlap.id, x, y)
-    assert not [n for n in nodes if "Seq Scan" in n["Node Type"]], nodes
+    # no scan of the navpoints (the terrain's own row may be read either way: a few rows)
+    seq = [n for n in nodes if "Seq Scan" in n["Node Type"]]
+    assert [n.get("Relation Name") for n in seq if n.get("Relation Name") != "terrain"] == []
     knn, box = _scans(nodes)
     assert f"terrain_id = {overlap.id}" in knn["Filter"], knn
     assert knn["Actual Rows"] == 16 and knn["Actual Loops"] == 1
