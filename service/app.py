@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -13,7 +14,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service import __version__
 from service.db import make_pool
-from service.errors import DomainError
+from service.errors import DomainError, InvalidJson
 from service.settings import Settings
 
 
@@ -29,20 +30,38 @@ async def _domain_error(_: Request, exc: Exception) -> JSONResponse:
     return _error_response(exc)
 
 
+#: Problems listed in a 422 body; the rest are counted (`problem_count`).
+MAX_PROBLEMS = 20
+
+
+def _problem(e: Any) -> dict[str, Any]:
+    loc = [str(p) for p in e.get("loc", ()) if p not in ("body", "query", "path")]
+    if e.get("type") == "missing" and tuple(e.get("loc", ())) == ("body",):
+        message = "the request body is missing: this endpoint takes a JSON object"
+        return {"field": "body", "message": message}
+    return {"field": ".".join(loc) or None, "message": str(e.get("msg", "invalid"))}
+
+
 async def _validation_error(_: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, RequestValidationError)
-    problems = []
-    for e in exc.errors():
-        loc = [str(p) for p in e.get("loc", ()) if p not in ("body", "query", "path")]
-        problems.append({"field": ".".join(loc) or None, "message": str(e.get("msg", "invalid"))})
+    errors = exc.errors()
+    invalid_json = [e for e in errors if e.get("type") == "json_invalid"]
+    if invalid_json:  # only without the JSON body guard (service/api/jsonbody.py)
+        reason = (invalid_json[0].get("ctx") or {}).get("error", "not JSON")
+        err = InvalidJson(f"the body is not valid JSON: {reason}")
+        return JSONResponse(err.body(), status_code=err.status)
+    problems = [_problem(e) for e in errors[:MAX_PROBLEMS]]
     first = problems[0] if problems else {"field": None, "message": "invalid request"}
-    message = f"{first['field']}: {first['message']}" if first["field"] else first["message"]
+    message = f"{first['field']}: {first['message']}" if first["field"] else str(first["message"])
+    if len(errors) > 1:
+        message += f" (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})"
     body = {
         "error": {
             "code": "invalid_input",
             "message": message,
             "field": first["field"],
             "problems": problems,
+            "problem_count": len(errors),
         }
     }
     return JSONResponse(body, status_code=422)
@@ -101,9 +120,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             allow_headers=["*"],
         )
 
-    from service.api import limits, routers
+    from service.api import failsafe, jsonbody, limits, routers
 
+    jsonbody.install(app, routers(), settings.max_json_bytes)
     limits.install(app, settings.max_body_bytes)
+    app.add_middleware(failsafe.LastResort)
+    app.add_middleware(failsafe.Utf8Url)
 
     for router in routers():
         app.include_router(router)

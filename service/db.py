@@ -56,15 +56,41 @@ def connect(
         conn.close()
 
 
+def pool_exhausted(pool: ConnectionPool) -> str | None:
+    """Why the pool cannot lend a connection because all are lent out, or None."""
+    stats = pool.get_stats()
+    in_use = stats.get("pool_size", 0) - stats.get("pool_available", 0)
+    if in_use < pool.max_size:
+        return None
+    return (
+        f"all {pool.max_size} database connections are in use"
+        f" ({stats.get('requests_waiting', 0)} requests waiting)"
+    )
+
+
+def _pool_timeout(pool: ConnectionPool | None) -> Unavailable:
+    """A PoolTimeout is either a full pool or a pool that cannot connect: say which."""
+    if pool is not None and pool_exhausted(pool) is None:
+        return Unavailable(
+            "the database is unavailable: the service cannot open a connection; retry shortly",
+            retry_after=5,
+        )
+    return Unavailable("the service is at capacity; retry shortly", retry_after=2)
+
+
 @contextmanager
-def translate_errors() -> Iterator[None]:
-    """Turn database errors into domain errors whose messages hold no database internals."""
+def translate_errors(pool: ConnectionPool | None = None) -> Iterator[None]:
+    """Turn database errors into domain errors whose messages hold no database internals.
+
+    With `pool`, a timeout waiting for a connection says whether the pool is full (at
+    capacity) or cannot connect (the database is unavailable).
+    """
     try:
         yield
     except DomainError:
         raise
     except PoolTimeout as exc:
-        raise Unavailable("the service is at capacity; retry shortly", retry_after=2) from exc
+        raise _pool_timeout(pool) from exc
     except pgerr.QueryCanceled as exc:
         raise Unavailable("the query took too long and was cancelled", retry_after=5) from exc
     except (psycopg.OperationalError, pgerr.AdminShutdown, pgerr.CannotConnectNow) as exc:

@@ -60,9 +60,21 @@ class Forbidden(DomainError):
     code = "forbidden"
 
 
+class InvalidJson(DomainError):
+    """A body that is not JSON (syntax, encoding, unrepresentable numbers): line and column."""
+
+    status = 400
+    code = "invalid_json"
+
+
 class PayloadTooLarge(DomainError):
     status = 413
     code = "payload_too_large"
+
+
+class UnsupportedMediaType(DomainError):
+    status = 415
+    code = "unsupported_media_type"
 
 
 class Unavailable(DomainError):
@@ -70,6 +82,12 @@ class Unavailable(DomainError):
 
     status = 503
     code = "unavailable"
+
+
+class DeadlineExceeded(Unavailable):
+    """A request ran past its deadline (`IIA_ROUTE_DEADLINE_S`, …); says what was exceeded."""
+
+    code = "deadline_exceeded"
 
 
 class LoadError(InvalidInput):

@@ -13,13 +13,17 @@ from typing import Any
 import psycopg
 from psycopg.rows import dict_row
 from psycopg.types.json import Jsonb
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from service.errors import InvalidInput, NotFound
+from service.jsonsafe import JsonProblem, bounded
 from service.planner.params import IIAParams
 from service.terrains import terrain_id
 
 NAME_PATTERN = r"^[^/]{1,200}$"
+#: Bounds of a profile's free-form `fit` (docs/reliability.md): nesting and size as JSON.
+FIT_MAX_DEPTH = 16
+FIT_MAX_BYTES = 64 * 1024
 
 
 class ProfileBody(BaseModel):
@@ -36,8 +40,20 @@ class ProfileBody(BaseModel):
     )
     description: str | None = Field(default=None, max_length=2000)
     fit: dict[str, Any] | None = Field(
-        default=None, description="Fit statistics (written by `iia calibrate`)."
+        default=None,
+        description=f"Fit statistics (written by `iia calibrate`); free-form JSON of at most"
+        f" {FIT_MAX_DEPTH} levels and {FIT_MAX_BYTES} bytes.",
     )
+
+    @field_validator("fit")
+    @classmethod
+    def _bounded_fit(cls, value: dict[str, Any] | None) -> dict[str, Any] | None:
+        if value is None:
+            return None
+        try:
+            return bounded(value, max_depth=FIT_MAX_DEPTH, max_bytes=FIT_MAX_BYTES)  # type: ignore[no-any-return]
+        except JsonProblem as exc:
+            raise ValueError(str(exc)) from None
 
 
 _SELECT = """
@@ -47,9 +63,20 @@ FROM iia.param_profile p LEFT JOIN iia.terrain t ON t.id = p.terrain_id
 
 
 def _out(row: dict[str, Any]) -> dict[str, Any]:
+    """A stored profile as served. A stored `params` or `fit` that could not be served (one
+    written before the bounds, or by hand) is replaced by null and `unreadable` says why, so
+    one bad profile never breaks the listing of the others."""
     row = dict(row)
     for k in ("created_at", "updated_at"):
         row[k] = row[k].isoformat()
+    for k in ("params", "fit"):
+        if row[k] is None:
+            continue
+        try:
+            bounded(row[k], max_depth=FIT_MAX_DEPTH, max_bytes=FIT_MAX_BYTES, root=k)
+        except JsonProblem as exc:
+            row[k] = None
+            row.setdefault("unreadable", {})[k] = f"{exc}; save the profile again"
     return row
 
 

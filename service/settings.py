@@ -43,6 +43,27 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(
         default=512 * 1024 * 1024, ge=1024, description="Largest accepted request body."
     )
+    max_json_bytes: int = Field(
+        default=1024 * 1024,
+        ge=1024,
+        description="Largest accepted JSON request body (routes, profiles, runs, follow).",
+    )
+    route_deadline_s: float = Field(
+        default=10.0,
+        gt=0,
+        le=3600,
+        description="Wall time one route request may plan for before a 503 deadline_exceeded.",
+    )
+    follow_max_samples: int = Field(
+        default=200_000,
+        ge=100,
+        description="Most observations one POST /runs/{id}/follow may record.",
+    )
+    export_write_timeout_s: float = Field(
+        default=30.0,
+        gt=0,
+        description="How long an export stream waits for a client to take a chunk.",
+    )
 
     @field_validator("database_url", "api_key", mode="before")
     @classmethod

@@ -22,7 +22,7 @@ def get_settings(request: Request) -> Settings:
 def get_conn(request: Request) -> Iterator[psycopg.Connection]:
     """A connection from the pool for one request; database errors become 503/4xx."""
     pool = request.app.state.pool
-    with translate_errors(), pool.connection() as conn:
+    with translate_errors(pool), pool.connection() as conn:
         yield conn
 
 
@@ -30,11 +30,17 @@ def require_api_key(
     settings: Annotated[Settings, Depends(get_settings)],
     x_api_key: Annotated[str | None, Header()] = None,
 ) -> None:
-    """Write endpoints need X-API-Key when IIA_API_KEY is set."""
+    """Write endpoints need X-API-Key when IIA_API_KEY is set.
+
+    The key is compared as bytes (the header's raw bytes, which Starlette decodes as
+    latin-1, against the configured key in UTF-8), in constant time: any header, ASCII or
+    not, is either the key or a 401.
+    """
     if settings.api_key is None:
         return
-    expected = settings.api_key.get_secret_value()
-    if x_api_key is None or not secrets.compare_digest(x_api_key, expected):
+    expected = settings.api_key.get_secret_value().encode("utf-8")
+    given = x_api_key.encode("latin-1", "replace") if x_api_key is not None else None
+    if given is None or not secrets.compare_digest(given, expected):
         raise Unauthorized("a valid X-API-Key header is required for this endpoint")
 
 

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, Request
+from psycopg_pool import PoolTimeout
 
-from service.db import translate_errors
+from service.db import pool_exhausted, translate_errors
 from service.errors import Unavailable
 
 router = APIRouter(tags=["health"])
@@ -18,11 +19,19 @@ def health() -> dict[str, str]:
 
 @router.get("/ready")
 def ready(request: Request) -> dict[str, object]:
-    """The database answers and the schema is migrated; 503 otherwise."""
-    with translate_errors(), request.app.state.pool.connection() as conn:
-        row = conn.execute(
-            "SELECT coalesce(max(version), 0) FROM iia_meta.schema_migration"
-        ).fetchone()
+    """The database answers, the schema is migrated and the pool has a connection to lend;
+    503 otherwise (saying which)."""
+    pool = request.app.state.pool
+    timeout = min(2.0, request.app.state.settings.pool_timeout_s)
+    try:
+        with translate_errors(pool), pool.connection(timeout=timeout) as conn:
+            row = conn.execute(
+                "SELECT coalesce(max(version), 0) FROM iia_meta.schema_migration"
+            ).fetchone()
+    except Unavailable as exc:
+        if isinstance(exc.__cause__, PoolTimeout) and (why := pool_exhausted(pool)):
+            raise Unavailable(f"the connection pool is exhausted: {why}", retry_after=2) from exc
+        raise
     if not row or row[0] == 0:
         raise Unavailable("the database is not migrated; run `iia migrate`")
     return {"status": "ready", "schema_version": int(row[0])}
