@@ -7,10 +7,12 @@ import time
 from typing import Any, Literal
 
 import psycopg
+from psycopg import errors as pgerr
 from psycopg.pq import TransactionStatus
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
-from service.errors import InvalidInput, NotConnected, NotFound
+from service import idempotency
+from service.errors import DeadlineExceeded, InvalidInput, NotConnected, NotFound
 from service.planner.iia import plan_astar, plan_iia
 from service.planner.params import IIAParams, resolve
 from service.planner.queries import PlannerDb
@@ -139,12 +141,82 @@ def _ends(
     return start, dest, (int(row[0]) if row else None), snaps
 
 
+# The statement timeout of the run's transaction: the time left, or the session's if shorter.
+_DEADLINE_TIMEOUT = """
+SELECT set_config('statement_timeout',
+                  (CASE WHEN s.ms = 0 THEN %(left)s ELSE least(s.ms, %(left)s) END)::int || 'ms',
+                  true)
+FROM (SELECT extract(epoch FROM current_setting('statement_timeout')::interval) * 1000 AS ms) s
+"""
+
+
 def plan_and_store(
-    conn: psycopg.Connection, terrain_name: str, req: RouteRequest
+    conn: psycopg.Connection,
+    terrain_name: str,
+    req: RouteRequest,
+    *,
+    deadline_s: float | None = None,
+    idempotency_key: str | None = None,
 ) -> dict[str, Any]:
     """Plan the requested route, store it as a run (one transaction) and return it as stored,
-    with the snap distances and timings (ms: total, planning queries)."""
+    with the snap distances and timings (ms: total, planning queries).
+
+    `deadline_s`: planning stops with DeadlineExceeded (503) once that many seconds have
+    passed (checked before every segment; the statements of the run's transaction get the
+    time that is left as their timeout). `idempotency_key`: a request that repeats an earlier
+    one with the same key answers the earlier run (`idempotent_replay`), see
+    service/idempotency.py.
+    """
     t0 = time.perf_counter()
+    deadline = None if deadline_s is None else time.monotonic() + deadline_s
+    sha = idempotency.request_sha(terrain_name, req) if idempotency_key else None
+    if idempotency_key is not None and sha is not None:
+        done = idempotency.stored_run(conn, idempotency_key, sha)
+        if done is not None:
+            return _replayed(conn, done, t0)
+    try:
+        return _plan_and_store(conn, terrain_name, req, t0, deadline, idempotency_key, sha)
+    except DeadlineExceeded as exc:
+        segments = exc.details.get("segments")
+        after = f" after {segments} segments" if segments is not None else ""
+        raise DeadlineExceeded(
+            f"planning stopped at the route deadline of {deadline_s:g} s{after}"
+            " (IIA_ROUTE_DEADLINE_S); small td, rl and inc and a large max_segments make many"
+            " short segments: raise them or lower max_segments",
+            deadline_s=deadline_s,
+            **({"segments": segments} if segments is not None else {}),
+            retry_after=5,
+        ) from exc
+    except pgerr.UniqueViolation:
+        if idempotency_key is None or sha is None:
+            raise
+        conn.rollback()  # another request with this key stored its run first
+        done = idempotency.stored_run(conn, idempotency_key, sha)
+        if done is None:
+            raise
+        return _replayed(conn, done, t0)
+
+
+def _replayed(conn: psycopg.Connection, run_id: int, t0: float) -> dict[str, Any]:
+    out = get_run(conn, run_id)
+    out["algorithm"] = out["source"]
+    out["timings"] = {
+        "total_ms": round((time.perf_counter() - t0) * 1000.0, 3),
+        "planning_ms": 0.0,
+        "planning_queries": 0,
+    }
+    return idempotency.replay(out)
+
+
+def _plan_and_store(
+    conn: psycopg.Connection,
+    terrain_name: str,
+    req: RouteRequest,
+    t0: float,
+    deadline: float | None,
+    key: str | None,
+    sha: str | None,
+) -> dict[str, Any]:
     was_idle = conn.info.transaction_status == TransactionStatus.IDLE
     tid = terrain_id(conn, terrain_name)
     db = PlannerDb(conn, tid)
@@ -160,32 +232,42 @@ def plan_and_store(
         conn.commit()  # read-only so far (and the component cache): release its lock
     params: dict[str, Any] = {"algorithm": req.algorithm}
     seed: int | None = None
-    with conn.transaction():
-        if req.algorithm == "iia":
-            chosen = req.params
-            if req.profile is not None:
-                chosen = profile_params(conn, req.profile, tid, req.params)
-                params["profile"] = req.profile
-            resolved = resolve(chosen, db.frame.unit_m)
-            seed = req.seed if req.seed is not None else secrets.randbelow(2**31)
-            plan = plan_iia(db, start, dest, a, b, resolved, seed)
-            params.update(resolved.as_dict())
-        else:
-            plan = plan_astar(db, start, dest, a, b)
-        if snaps:
-            params["snap"] = snaps
-        planning_ms = db.query_ms
-        run_id = store_run(
-            conn,
-            terrain_id=tid,
-            srid=db.frame.srid,
-            category="IIA" if req.algorithm == "iia" else "BOT",
-            source=req.algorithm,
-            route_config_id=config_id,
-            params=params,
-            seed=seed,
-            plan=plan,
-        )
+    try:
+        with conn.transaction():
+            if deadline is not None:
+                left_ms = max(1, int((deadline - time.monotonic()) * 1000))
+                conn.execute(_DEADLINE_TIMEOUT, {"left": left_ms})
+            if req.algorithm == "iia":
+                chosen = req.params
+                if req.profile is not None:
+                    chosen = profile_params(conn, req.profile, tid, req.params)
+                    params["profile"] = req.profile
+                resolved = resolve(chosen, db.frame.unit_m)
+                seed = req.seed if req.seed is not None else secrets.randbelow(2**31)
+                plan = plan_iia(db, start, dest, a, b, resolved, seed, deadline=deadline)
+                params.update(resolved.as_dict())
+            else:
+                plan = plan_astar(db, start, dest, a, b)
+            if snaps:
+                params["snap"] = snaps
+            planning_ms = db.query_ms
+            run_id = store_run(
+                conn,
+                terrain_id=tid,
+                srid=db.frame.srid,
+                category="IIA" if req.algorithm == "iia" else "BOT",
+                source=req.algorithm,
+                route_config_id=config_id,
+                params=params,
+                seed=seed,
+                plan=plan,
+            )
+            if key is not None and sha is not None:
+                idempotency.remember(conn, key, sha, run_id)
+    except pgerr.QueryCanceled as exc:
+        if deadline is None or time.monotonic() < deadline:
+            raise
+        raise DeadlineExceeded("the planning deadline passed") from exc
     out = get_run(conn, run_id)
     out["algorithm"] = req.algorithm
     out["timings"] = {

@@ -19,6 +19,7 @@ from service.db import translate_errors
 from service.errors import InvalidInput, NotFound, PayloadTooLarge
 from service.export import MEDIA_TYPES, Format, check_run, observation_chunks
 from service.follow import follow_run
+from service.follow_limits import check_follow_cost
 
 router = APIRouter(tags=["observations"])
 RunId = Path(ge=1, le=2**63 - 1, description="The run's id.")
@@ -198,10 +199,14 @@ def get_observations(
 
 @router.post("/runs/{run_id}/follow", dependencies=[WriteAccess])
 def post_follow(
-    conn: Conn, params: FollowParams | None = None, run_id: int = RunId
+    request: Request, conn: Conn, params: FollowParams | None = None, run_id: int = RunId
 ) -> dict[str, Any]:
-    """Walk the run's planned route and store the samples as its observations (replacing)."""
+    """Walk the run's planned route and store the samples as its observations (replacing).
+    422 when it would record more than IIA_FOLLOW_MAX_SAMPLES observations (the message
+    names the smallest dt_ms that fits)."""
     p = params or FollowParams()
+    limit = request.app.state.settings.follow_max_samples
+    check_follow_cost(conn, run_id, p.speed, p.dt_ms, limit)
     return follow_run(
         conn,
         run_id,

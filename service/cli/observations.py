@@ -131,8 +131,10 @@ def follow_cmd(
 ) -> None:
     """Turn a planned route into observations of its run (replacing earlier ones)."""
     from service.follow import follow_run
+    from service.follow_limits import check_follow_cost
 
     with cli_connection() as conn:
+        check_follow_cost(conn, run, speed, dt_ms, Settings().follow_max_samples)
         stats = follow_run(
             conn,
             run,

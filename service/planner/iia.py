@@ -17,9 +17,10 @@ the destination stops there.
 from __future__ import annotations
 
 import random
+import time
 from dataclasses import dataclass, field
 
-from service.errors import NotConnected
+from service.errors import DeadlineExceeded, NotConnected
 from service.planner.astar import shortest_path
 from service.planner.geometry import distance, reference_heading
 from service.planner.params import ResolvedParams, astar_margin
@@ -181,8 +182,13 @@ def plan_iia(
     dest_xyz: XYZ,
     p: ResolvedParams,
     seed: int,
+    *,
+    deadline: float | None = None,
 ) -> Plan:
-    """The IIA* route from start to dest (SPEC §4 steps 1-7); deterministic given the seed."""
+    """The IIA* route from start to dest (SPEC §4 steps 1-7); deterministic given the seed.
+
+    `deadline` (a `time.monotonic()` instant): DeadlineExceeded when a segment would start
+    after it."""
     rng = random.Random(seed)
     plan = Plan([start], [start_xyz])
     prev_xyz = start_xyz  # no last move yet: the reference heading is the bearing to dest
@@ -191,6 +197,8 @@ def plan_iia(
     while plan.navpoints[-1] != dest:
         cur, cur_xyz = plan.navpoints[-1], plan.positions[-1]
         k = len(plan.segments)
+        if deadline is not None and time.monotonic() > deadline:
+            raise DeadlineExceeded("the planning deadline passed", segments=k)
         if distance(cur_xyz, dest_xyz) <= p.td and db.visible(cur_xyz, [(dest, dest_xyz)]):
             _final(db, plan, dest, dest_xyz, k, None)
             break

@@ -12,6 +12,8 @@ from service.terrains import UT2004_UNIT_M
 # The tuned defaults of §6.2.2, in UT2004 units (converted by the terrain's unit_m).
 UT2004_DEFAULTS = {"td": 4500.0, "rl": 1500.0, "inc": 400.0}
 MAX_DISTANCE = 1e9
+#: Cap of `max_segments`: about 5 s of planning on the 2-core machine (docs/reliability.md).
+MAX_SEGMENTS = 1000
 
 
 class IIAParams(BaseModel):
@@ -52,7 +54,9 @@ class IIAParams(BaseModel):
         le=1,
         description="Pull of the reference heading towards the destination (0: last move).",
     )
-    max_segments: int = Field(default=500, ge=1, le=5000, description="Cap on exploring segments.")
+    max_segments: int = Field(
+        default=500, ge=1, le=MAX_SEGMENTS, description="Cap on exploring segments."
+    )
 
     @model_validator(mode="after")
     def _turn_window(self) -> IIAParams:
