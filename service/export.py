@@ -5,23 +5,34 @@ order, numbers in Python's shortest round-trip form, so loading an export into t
 terrain finds the run already stored (the content hash is over the parsed values), and into
 another one gives the same metrics. That is how a followed IIA* or A* route reaches a game
 engine or a simulation as a trajectory of a synthetic character.
+
+Two readers: `observation_chunks` (the CLI) streams from a server-side cursor on one
+connection; `observation_pages` (the HTTP export) reads page by page by `seq`, taking a
+pooled connection for each page only, so a client that reads slowly, or not at all, holds
+no database connection and no transaction while it dawdles. Each page carries the run
+row's version (`xmin`): if the run's observations are replaced during an export (a new
+follow), the export stops with `RunChanged` instead of mixing two walks.
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager
 from typing import Literal
 
 import psycopg
 
-from service.errors import NotFound
+from service.errors import Conflict, NotFound
 
 Format = Literal["csv", "ndjson"]
 MEDIA_TYPES: dict[str, str] = {"csv": "text/csv", "ndjson": "application/x-ndjson"}
 COLUMNS = ("timestamp_ms", "x", "y", "z", "vx", "vy", "vz", "yaw")
 #: Rows fetched from the server-side cursor at a time, and lines per written chunk.
 BATCH = 5000
+#: Rows per page of the HTTP export (a chunk of about 100 KB): the memory a slow client
+#: can hold up in the service, besides the socket's buffers.
+PAGE = 2000
 
 _ROWS = """
 SELECT t_ms, ST_X(geom), ST_Y(geom), ST_Z(geom), vx, vy, vz, yaw
@@ -29,20 +40,75 @@ FROM iia.observation WHERE run_id = %s ORDER BY seq
 """
 
 
+_PAGE = """
+SELECT r.xmin::text, o.t_ms, o.x, o.y, o.z, o.vx, o.vy, o.vz, o.yaw, o.seq
+FROM iia.run r
+LEFT JOIN LATERAL (
+    SELECT seq, t_ms, ST_X(geom) AS x, ST_Y(geom) AS y, ST_Z(geom) AS z, vx, vy, vz, yaw
+    FROM iia.observation WHERE run_id = r.id AND seq > %(after)s ORDER BY seq LIMIT %(n)s
+) o ON true
+WHERE r.id = %(run)s
+"""
+
+
+class RunChanged(Conflict):
+    """The run's observations were replaced (or the run deleted) while it was exported."""
+
+
 def check_run(conn: psycopg.Connection, run_id: int) -> int:
     """The run's number of observations; NotFound for an unknown run."""
+    return export_state(conn, run_id)[0]
+
+
+def export_state(conn: psycopg.Connection, run_id: int) -> tuple[int, str]:
+    """The run's number of observations and its row version; NotFound for an unknown run."""
     row = conn.execute(
-        "SELECT (SELECT count(*) FROM iia.observation o WHERE o.run_id = r.id)"
+        "SELECT (SELECT count(*) FROM iia.observation o WHERE o.run_id = r.id), r.xmin::text"
         " FROM iia.run r WHERE r.id = %s",
         (run_id,),
     ).fetchone()
     if row is None:
         raise NotFound(f"no run with id {run_id}", field="run_id")
-    return int(row[0])
+    return int(row[0]), str(row[1])
 
 
 def _num(v: float | int | None) -> str:
     return "" if v is None else repr(v)
+
+
+def _text(rows: list[tuple[object, ...]], fmt: Format) -> str:
+    if fmt == "csv":
+        return "".join(",".join(map(_num, r)) + "\n" for r in rows)  # type: ignore[arg-type]
+    return "".join(
+        json.dumps(dict(zip(COLUMNS, r, strict=True)), separators=(",", ":")) + "\n" for r in rows
+    )
+
+
+def observation_pages(
+    connection: Callable[[], AbstractContextManager[psycopg.Connection]],
+    run_id: int,
+    fmt: Format,
+    version: str,
+    *,
+    page: int = PAGE,
+) -> Iterator[str]:
+    """The run's observations as text chunks, one page per `connection()` (taken and given
+    back for each page); RunChanged when the run's version is no longer `version`."""
+    if fmt == "csv":
+        yield ",".join(COLUMNS) + "\n"
+    after = -1
+    while True:
+        with connection() as conn:
+            rows = conn.execute(_PAGE, {"run": run_id, "after": after, "n": page}).fetchall()
+            conn.rollback()
+        if not rows or rows[0][0] != version:
+            raise RunChanged(f"run {run_id} changed while it was exported", run_id=run_id)
+        if rows[0][9] is None:
+            return
+        yield _text([r[1:9] for r in rows], fmt)
+        if len(rows) < page:
+            return
+        after = int(rows[-1][9])
 
 
 def observation_chunks(conn: psycopg.Connection, run_id: int, fmt: Format) -> Iterator[str]:
@@ -58,12 +124,6 @@ def observation_chunks(conn: psycopg.Connection, run_id: int, fmt: Format) -> It
             cur.itersize = BATCH
             cur.execute(_ROWS, (run_id,))
             while rows := cur.fetchmany(BATCH):
-                if fmt == "csv":
-                    yield "".join(",".join(map(_num, r)) + "\n" for r in rows)
-                else:
-                    yield "".join(
-                        json.dumps(dict(zip(COLUMNS, r, strict=True)), separators=(",", ":")) + "\n"
-                        for r in rows
-                    )
+                yield _text(rows, fmt)
     finally:
         conn.rollback()

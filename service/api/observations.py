@@ -4,9 +4,10 @@ follow a route."""
 from __future__ import annotations
 
 import tempfile
-from collections.abc import Iterator
+from contextlib import AbstractContextManager
 from typing import Any, Literal
 
+import psycopg
 from fastapi import APIRouter, Path, Query, Request, status
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
@@ -15,9 +16,10 @@ from pydantic import BaseModel, Field
 from loaders.observation_formats import csv_rows, ndjson_rows
 from loaders.observations import load_into_run
 from service.api.deps import Conn, WriteAccess
+from service.api.streaming import DeadlineStreamingResponse
 from service.db import translate_errors
 from service.errors import InvalidInput, NotFound, PayloadTooLarge
-from service.export import MEDIA_TYPES, Format, check_run, observation_chunks
+from service.export import MEDIA_TYPES, Format, export_state, observation_pages
 from service.follow import follow_run
 from service.follow_limits import check_follow_cost
 
@@ -168,32 +170,30 @@ def get_observations(
 ) -> StreamingResponse:
     """The run's stored samples (`timestamp_ms, x, y, z, vx, vy, vz, yaw`), streamed: a
     followed route as the trajectory of a synthetic character. Loading the export again
-    into the run's terrain finds it already stored."""
+    into the run's terrain finds it already stored.
+
+    Read page by page, each page on a pooled connection that is given back at once, so a
+    slow client holds no connection; a client that takes no data for
+    IIA_EXPORT_WRITE_TIMEOUT_S seconds, or a run whose observations are replaced meanwhile,
+    ends the transfer early (truncated, never complete-looking)."""
     pool = request.app.state.pool
-    with translate_errors():
-        conn = pool.getconn()
-    try:
-        with translate_errors():
-            n = check_run(conn, run_id)
-    except BaseException:
-        pool.putconn(conn)
-        raise
+    settings = request.app.state.settings
+    with translate_errors(pool), pool.connection() as conn:
+        n, version = export_state(conn, run_id)
 
-    def body() -> Iterator[str]:
-        # the connection is the stream's until its last chunk (or the client goes away)
-        try:
-            with translate_errors():
-                yield from observation_chunks(conn, run_id, fmt)
-        finally:
-            pool.putconn(conn)
+    def connection() -> AbstractContextManager[psycopg.Connection]:
+        cm: AbstractContextManager[psycopg.Connection] = pool.connection()
+        return cm
 
-    return StreamingResponse(
-        body(),
+    return DeadlineStreamingResponse(
+        observation_pages(connection, run_id, fmt, version),
         media_type=MEDIA_TYPES[fmt],
         headers={
             "X-Observations": str(n),
             "Content-Disposition": f'attachment; filename="run-{run_id}.{fmt}"',
         },
+        write_timeout_s=settings.export_write_timeout_s,
+        what=f"export of run {run_id}",
     )
 
 
