@@ -14,6 +14,7 @@ import csv
 import io
 import math
 from pathlib import Path
+from typing import Any
 
 import psycopg
 
@@ -24,6 +25,8 @@ from service.terrains import terrain_id
 BY_ID = ("name", "start", "destination")
 BY_XY = ("name", "start_x", "start_y", "dest_x", "dest_y")
 STAGE = "stage_route_config"
+#: Coordinates beyond this are refused (as a navgraph's are).
+MAX_COORD = 1e10
 #: Snap distances listed one by one in the report up to this many configurations.
 LIST_SNAPS = 20
 
@@ -54,7 +57,14 @@ def _rows(path: Path) -> tuple[bool, list[tuple[object, ...]]]:
     except UnicodeDecodeError as exc:
         raise LoadError(file, "not UTF-8 text") from exc
     reader = csv.reader(io.StringIO(text))
-    header = [h.strip() for h in next(reader, [])]
+    try:
+        header = [h.strip() for h in next(reader, [])]
+        return _read_rows(file, reader, header)
+    except csv.Error as exc:  # e.g. a field longer than the csv module's limit
+        raise LoadError(file, f"not CSV: {exc}", line=reader.line_num) from None
+
+
+def _read_rows(file: str, reader: Any, header: list[str]) -> tuple[bool, list[tuple[object, ...]]]:
     if not header or header == [""]:
         raise LoadError(file, "the file is empty (no header line)", line=1)
     if tuple(header) not in (BY_ID, BY_XY):
@@ -71,6 +81,8 @@ def _rows(path: Path) -> tuple[bool, list[tuple[object, ...]]]:
         for col, value in zip(header, values, strict=True):
             if not value:
                 raise LoadError(file, "a value is required", line=line, field=col)
+            if "\x00" in value:
+                raise LoadError(file, "a NUL character", line=line, field=col)
         if len(values[0]) > 200:
             raise LoadError(file, "a name has at most 200 characters", line=line, field="name")
         if by_xy:
@@ -81,7 +93,10 @@ def _rows(path: Path) -> tuple[bool, list[tuple[object, ...]]]:
                 except ValueError:
                     number = math.nan
                 if not math.isfinite(number):
-                    raise LoadError(file, f"not a number: {value!r}", line=line, field=col)
+                    raise LoadError(file, f"not a number: {value[:40]!r}", line=line, field=col)
+                if abs(number) > MAX_COORD:
+                    raise LoadError(file, f"a coordinate beyond ±{MAX_COORD:g}: {value[:40]}",
+                                    line=line, field=col)  # fmt: skip
                 coords.append(number)
             rows.append((line, values[0], None, None, *coords))
         else:

@@ -24,7 +24,7 @@ import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import IO, Any
+from typing import Any, Protocol
 
 import psycopg
 from psycopg import errors as pgerr
@@ -110,11 +110,15 @@ def copy_rows(
     return n
 
 
+class Readable(Protocol):
+    def read(self, n: int, /) -> bytes: ...
+
+
 def copy_csv(
     conn: psycopg.Connection,
     name: str,
     columns: Sequence[str],
-    stream: IO[bytes],
+    stream: Readable,
     *,
     file: str,
     first_line: int = 2,

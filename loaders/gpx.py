@@ -1,7 +1,11 @@
 """GPX walks → `Row`s in the terrain's CRS, one run per `<trk>`.
 
 The XML is parsed with defusedxml (no DTDs, no entity expansion, no external entities) and
-incrementally (`iterparse`, elements cleared as they are read). Positions are projected from
+incrementally (`iterparse`): every element is cleared and detached from its parent once it
+has been read (a track point with its children), so memory stays flat whatever the file
+holds (200 MB of `<wpt>` before the track included). A run's key is its track's `<name>`
+(else `trkN`); a name that an earlier track of the file has already taken gets ` #2`,
+` #3`, …, so two tracks are never merged into one run. Positions are projected from
 WGS 84 into the terrain's CRS (`terrain.srid`, pyproj); z is the elevation in terrain units.
 Velocities are derived from positions and times: central differences inside a track,
 one-sided at its ends. The number a row carries is the track point's ordinal in the file.
@@ -11,7 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from datetime import datetime
-from typing import IO
+from typing import IO, Any
 
 from defusedxml import DefusedXmlException
 from defusedxml.ElementTree import iterparse
@@ -38,6 +42,10 @@ def _points(
     n = 0
     trk = 0
     key = "trk1"
+    named = False
+    names: dict[str, int] = {}
+    open_elements: list[Any] = []
+    in_trkpt = False
     try:
         for event, el in iterparse(
             stream,
@@ -49,18 +57,29 @@ def _points(
             tag = _local(el.tag)
             if event == "start":
                 if tag == "trk":
-                    trk += 1
+                    trk, named = trk + 1, False
                     key = f"trk{trk}"
+                elif tag == "trkpt":
+                    in_trkpt = True
+                open_elements.append(el)
                 continue
-            if tag == "name" and trk and el.text and key == f"trk{trk}":
-                key = el.text.strip() or key
-            if tag != "trkpt":
-                if tag in ("trkseg", "trk"):
-                    el.clear()
-                continue
-            n += 1
-            yield key, _point(el, n, file, to_terrain, unit_m)
+            open_elements.pop()
+            parent = open_elements[-1] if open_elements else None
+            if tag == "name" and not named and parent is not None and _local(parent.tag) == "trk":
+                named = True
+                if el.text and el.text.strip():
+                    name = el.text.strip()
+                    names[name] = names.get(name, 0) + 1
+                    key = name if names[name] == 1 else f"{name} #{names[name]}"
+            if tag == "trkpt":
+                in_trkpt = False
+                n += 1
+                yield key, _point(el, n, file, to_terrain, unit_m)
+            elif in_trkpt:
+                continue  # a track point's children are read at its end
             el.clear()
+            if parent is not None:
+                parent.remove(el)
     except DefusedXmlException as exc:
         raise LoadError(
             file, f"refused: {type(exc).__name__} (DTDs and entities are not allowed in GPX)"

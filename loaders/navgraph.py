@@ -1,8 +1,10 @@
 """Navigation-graph dumps (docs/navgraph-format.md): one JSON file, or two CSV files.
 
-JSON is parsed and type-checked in Python, then streamed through COPY; CSV bytes go to COPY
-unparsed (the server parses them, and names the line of a malformed value). Both then
-share `loaders.graph.merge_graph`. `load_navgraph` also dispatches OSM files to
+JSON is read record by record (`loaders.jsonstream`, bounded memory whatever the file's
+size), type-checked in Python and streamed through COPY; CSV bytes go to COPY unparsed
+(the server parses them, and names the line of a malformed value; a line `\\.`, which COPY
+would take for the end of the data, is quoted first). Both then share
+`loaders.graph.merge_graph`. `load_navgraph` also dispatches OSM files to
 `loaders.osm.load_osm`, so one entry point takes every graph format.
 """
 
@@ -10,8 +12,10 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import math
-from collections.abc import Iterator
+import re
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +31,7 @@ from loaders.graph import (
     merge_graph,
 )
 from loaders.jsonfile import read_json
+from loaders.jsonstream import Item, stream_object
 from loaders.terrain import TerrainMeta, create_terrain
 from service.errors import InvalidInput, LoadError
 
@@ -108,9 +113,9 @@ def _flags(value: Any) -> str:
     if value is None:
         return ""
     if not isinstance(value, list) or not all(
-        isinstance(f, str) and f and FLAG_SEPARATOR not in f for f in value
+        isinstance(f, str) and f and FLAG_SEPARATOR not in f and "\x00" not in f for f in value
     ):
-        raise ValueError(f"a list of non-empty strings without {FLAG_SEPARATOR!r}")
+        raise ValueError(f"a list of non-empty strings without {FLAG_SEPARATOR!r} or NUL")
     return FLAG_SEPARATOR.join(value)
 
 
@@ -121,16 +126,19 @@ def _text(value: Any, optional: bool = False) -> str | None:
         return str(value)
     if not isinstance(value, str):
         raise ValueError("not a string")
+    if "\x00" in value:
+        raise ValueError("holds a NUL character (PostgreSQL text cannot)")
     return value
 
 
-def _records(
-    file: str, items: list[Any], name: str, spec: dict[str, Any]
-) -> Iterator[tuple[Any, ...]]:
+def _records(file: str, items: Iterable[Item], name: str, spec: dict[str, Any]
+             ) -> Iterator[tuple[Any, ...]]:  # fmt: skip
     """Type-check each record of `items` by `spec` (key → converter) and yield its row."""
-    for i, rec in enumerate(items):
+    for item in items:
+        rec, i = item.value, item.index
         if not isinstance(rec, dict):
-            raise LoadError(file, "a record must be an object", record=f"{name}[{i}]")
+            raise LoadError(file, "a record must be an object", line=item.line,
+                            record=f"{name}[{i}]")  # fmt: skip
         row = []
         for key, convert in spec.items():
             try:
@@ -140,7 +148,8 @@ def _records(
                 record = f"{name}[{i}]" + (f" id {label!r}" if label else "")
                 if name == "reachspecs":
                     record += f" {rec.get('from')!r} -> {rec.get('to')!r}"
-                raise LoadError(file, str(exc), record=record, field=key) from exc
+                raise LoadError(file, str(exc), line=item.line, record=record,
+                                field=key) from exc  # fmt: skip
         yield tuple(row)
 
 
@@ -178,36 +187,49 @@ def terrain_meta(file: str, doc: Any, source: str) -> TerrainMeta:
         raise LoadError(file, exc.message, record="terrain") from exc
 
 
-def _read_json(path: Path) -> dict[str, Any]:
+_ARRAYS = {
+    "navpoints": (NAVPOINT_STAGE, ["ext_id", "kind", "x", "y", "z", "flags"], _NAVPOINT_SPEC),
+    "reachspecs": (
+        REACHSPEC_STAGE,
+        ["from_id", "to_id", "length", "cost_factor", "collision_radius", "flags", "one_way"],
+        _REACHSPEC_SPEC,
+    ),
+}
+
+
+def _stage_json(conn: psycopg.Connection, path: Path, report: LoadReport) -> Any:
+    """COPY the dump's records into the staging tables as they are read; its `terrain`."""
     file = str(path)
-    doc = read_json(path)
-    if not isinstance(doc, dict) or not isinstance(doc.get("navpoints"), list):
+    meta_doc: Any = None
+    staged: dict[str, int] = {}
+    for key, group in itertools.groupby(stream_object(path, set(_ARRAYS)), lambda it: it.key):
+        items = list(itertools.islice(group, 1))
+        first = items[0]
+        if key == "terrain":
+            meta_doc = first.value
+        if key not in _ARRAYS:
+            continue
+        if first.index is None and not isinstance(first.value, list):
+            raise LoadError(file, f'"{key}" must be a list', line=first.line, record=key)
+        stage, columns, spec = _ARRAYS[key]
+        records = (it for it in itertools.chain(items, group) if it.index is not None)
+        with report.timed(f"copy_{key}"):
+            staged[key] = copy_rows(conn, stage, columns, _records(file, records, key, spec))
+    if "navpoints" not in staged:
         raise LoadError(file, 'not a navgraph dump: no "navpoints" list')
-    if not isinstance(doc.get("reachspecs", []), list):
-        raise LoadError(file, '"reachspecs" must be a list', record="reachspecs")
-    if not doc["navpoints"]:
+    if not staged["navpoints"]:
         raise LoadError(file, "no navpoints", record="navpoints")
-    return doc
+    return meta_doc
 
 
 def _load_json(conn: psycopg.Connection, terrain: str, path: Path, replace: bool) -> LoadReport:
     file = str(path)
-    doc = _read_json(path)
-    meta = terrain_meta(file, doc.get("terrain"), f"navgraph:{path.name}")
     report = LoadReport(terrain)
     with bulk_transaction(conn):
-        tid, report.messages = create_terrain(conn, terrain, meta, replace=replace)
         create_graph_staging(conn)
-        with report.timed("copy_navpoints"):
-            copy_rows(conn, NAVPOINT_STAGE, ["ext_id", "kind", "x", "y", "z", "flags"],
-                      _records(file, doc["navpoints"], "navpoints", _NAVPOINT_SPEC))  # fmt: skip
-        with report.timed("copy_reachspecs"):
-            copy_rows(
-                conn, REACHSPEC_STAGE,
-                ["from_id", "to_id", "length", "cost_factor", "collision_radius", "flags",
-                 "one_way"],
-                _records(file, doc.get("reachspecs", []), "reachspecs", _REACHSPEC_SPEC),
-            )  # fmt: skip
+        meta_doc = _stage_json(conn, path, report)
+        meta = terrain_meta(file, meta_doc, f"navgraph:{path.name}")
+        tid, report.messages = create_terrain(conn, terrain, meta, replace=replace, file=file)
         merge_graph(conn, tid, meta.srid, Origin(file, file), report)
     return report
 
@@ -260,7 +282,26 @@ def _copy_file(conn: psycopg.Connection, path: Path, stage: str, allowed: dict[s
         raise LoadError(file, "no such file")
     with open(path, "rb") as stream:
         columns, labels = _header(stream, file, allowed, required)
-        return copy_csv(conn, stage, columns, stream, file=file, labels=labels)
+        return copy_csv(conn, stage, columns, _EscapedEnd(stream), file=file, labels=labels)
+
+
+_END_MARKER = re.compile(rb"^\\\.(\r?)$", re.M)
+
+
+class _EscapedEnd:
+    """A CSV byte stream read in whole lines, with every line `\\.` quoted (`"\\."`): COPY
+    takes an unquoted one for the end of the data and would silently drop what follows."""
+
+    def __init__(self, stream: io.BufferedReader) -> None:
+        self.stream = stream
+
+    def read(self, n: int) -> bytes:
+        chunk = self.stream.read(n)
+        if chunk and not chunk.endswith(b"\n"):
+            chunk += self.stream.readline()  # end on a line boundary
+        if b"\\." in chunk:
+            chunk = _END_MARKER.sub(rb'"\\."\1', chunk)
+        return chunk
 
 
 def _load_csv(conn: psycopg.Connection, terrain: str, path: Path, replace: bool) -> LoadReport:
@@ -271,7 +312,9 @@ def _load_csv(conn: psycopg.Connection, terrain: str, path: Path, replace: bool)
     meta = terrain_meta(str(meta_path), meta_doc, f"navgraph:{nav.name}")
     report = LoadReport(terrain)
     with bulk_transaction(conn):
-        tid, report.messages = create_terrain(conn, terrain, meta, replace=replace)
+        tid, report.messages = create_terrain(
+            conn, terrain, meta, replace=replace, file=str(meta_path)
+        )
         create_graph_staging(conn)
         with report.timed("copy_navpoints"):
             n = _copy_file(conn, nav, NAVPOINT_STAGE, NAVPOINT_CSV, NAVPOINT_REQUIRED)

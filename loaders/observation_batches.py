@@ -11,8 +11,13 @@ is written with one duplicate look-up, one COPY and one INSERT; a long run strea
 in chunks inside its own savepoint. If the batch's combined write fails in the server (a
 concurrent load of the same samples, say), it is redone one run per savepoint, so only the
 offending run fails. The stored metrics of the batch are computed in one pass at its
-COMMIT. A crash loses at most the open batch; loading the same log again stores just what is
-missing.
+COMMIT; if the COMMIT fails (a value the metrics cannot take), the batch's short runs are
+redone one run per transaction, so again only the offending run fails. A crash loses at
+most the open batch; loading the same log again stores just what is missing.
+
+What a load reports is what was committed: when the connection is lost, the open batch's
+runs are reported `rejected` (not stored), or `unknown` when the connection went during
+their COMMIT (`loaders.observation_files` then looks them up on a new connection).
 """
 
 from __future__ import annotations
@@ -90,20 +95,51 @@ class _Batch:
         if len(self.pending) + len(self.written) >= BATCH_RUNS or self.rows >= BATCH_ROWS:
             self.commit()
 
+    def outcomes(self) -> list[RunOutcome]:
+        return self.written + [p.outcome for p in self.pending]
+
     def commit(self) -> None:
         """Write the pending runs, then COMMIT (the batch's metrics are computed there); if
-        the COMMIT fails, no run of the batch is stored and each says why."""
+        the COMMIT fails, the short runs are redone one per transaction and the long ones
+        (streamed, no longer in memory) say why they were not stored."""
         try:
             self._write_pending()
+        except psycopg.OperationalError:
+            raise  # the connection is gone: the load is interrupted
+        try:
             self.conn.commit()
+        except psycopg.OperationalError:
+            for o in self.outcomes():
+                if o.status in ("loaded", "pending"):
+                    o.status = "unknown"  # lost during COMMIT: stored or not, unknown here
+            raise
         except psycopg.Error as exc:
             self.conn.rollback()
-            reason = f"{type(exc).__name__} at commit: {str(exc).splitlines()[0]}"
-            for o in self.written + [p.outcome for p in self.pending]:
+            reason = _reason(exc)
+            for o in self.written:
                 if o.status in ("loaded", "pending"):
                     o.status, o.run_id, o.observations = "rejected", None, 0
                     o.error = f"{o.file}: not stored ({reason}); load the file again"
+            for p in self.pending:
+                if p.outcome.status in ("loaded", "pending"):
+                    self._redo(p)
         self.pending, self.written, self.rows = [], [], 0
+
+    def _redo(self, p: _Pending) -> None:
+        """One short run in its own transaction, after its batch's COMMIT failed."""
+        o = p.outcome
+        o.status = "pending"
+        try:
+            self._write_one(p)
+            self.conn.commit()
+        except psycopg.OperationalError:
+            o.status = "unknown"
+            raise
+        except psycopg.Error as exc:
+            self.conn.rollback()
+            o.status, o.run_id, o.observations = "rejected", None, 0
+            line = f":{o.first_line}" if o.first_line else ""
+            o.error = f"{o.file}{line}: the database refused the run at commit ({_reason(exc)})"
 
     def _write_pending(self) -> None:
         if not self.pending:
@@ -155,7 +191,21 @@ class _Batch:
             o.run_id = stored_run_with_hash(self.conn, self.writer.terrain_id, p.sha)
         except psycopg.Error as exc:
             o.status, o.run_id, o.observations = "rejected", None, 0
-            o.error = f"{o.file}: the database refused the run ({type(exc).__name__})"
+            line = f":{o.first_line}" if o.first_line else ""
+            o.error = f"{o.file}{line}: the database refused the run ({_reason(exc)})"
+
+
+def _reason(exc: psycopg.Error) -> str:
+    text = str(exc).splitlines()[0] if str(exc) else ""
+    return f"{type(exc).__name__}: {text}"
+
+
+def interrupted(outcomes: list[RunOutcome]) -> None:
+    """Mark the runs of a batch that was never committed as not stored."""
+    for o in outcomes:
+        if o.status in ("loaded", "pending"):
+            o.status, o.run_id, o.observations = "rejected", None, 0
+            o.error = f"{o.file}: not stored: the load was interrupted before its commit"
 
 
 def load_rows(
@@ -180,9 +230,10 @@ def load_rows(
     try:
         return _load_all(conn, writer, file, rows, meta, ext_key, on_rows, result)
     finally:
-        conn.rollback()
-        conn.execute("RESET synchronous_commit")
-        conn.commit()
+        if not (conn.closed or conn.broken):
+            conn.rollback()
+            conn.execute("RESET synchronous_commit")
+            conn.commit()
 
 
 def _load_all(
@@ -227,7 +278,9 @@ def _load_all(
             row = group.next_row
         batch.commit()
     except BaseException:
-        conn.rollback()
+        interrupted(batch.outcomes())
+        if not (conn.closed or conn.broken):
+            conn.rollback()
         raise
     return result
 

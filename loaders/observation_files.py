@@ -1,4 +1,11 @@
-"""Files and manifests of observation logs → `load_rows`, with the format chosen by extension."""
+"""Files and manifests of observation logs → `load_rows`, with the format chosen by extension.
+
+One rule for empty inputs: a file that holds no samples (an empty file, a CSV with only its
+header, NDJSON without objects, a GPX without track points) is rejected, like an empty
+HTTP upload. When the database goes away during a load, the report says exactly which runs
+were committed: the runs of batches never committed are `rejected`, and those whose COMMIT
+was cut off are looked up on a new connection (`unknown` if that fails too).
+"""
 
 from __future__ import annotations
 
@@ -6,15 +13,16 @@ import csv
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 import psycopg
+from psycopg.conninfo import make_conninfo
 
 from loaders.gpx import gpx_rows
 from loaders.observation_batches import load_rows
 from loaders.observation_formats import csv_rows, ndjson_rows
 from loaders.observations import LoadResult, Row, RunMeta
-from service.errors import LoadError, NotFound
+from service.errors import DomainError, LoadError, NotFound
 
 FORMATS = {".csv": "csv", ".txt": "csv", ".ndjson": "ndjson", ".jsonl": "ndjson", ".gpx": "gpx"}
 
@@ -120,6 +128,7 @@ def load_jobs(
     result = LoadResult()
     for job in jobs:
         name = str(job.path)
+        before = len(result.runs)
         try:
             fmt = file_format(job.path)
             if workers > 1 and fmt == "csv" and _parallel(job.path, run_column):
@@ -147,6 +156,18 @@ def load_jobs(
             result.runs.append(
                 RunOutcome(file=name, key=job.key, status="rejected", error=exc.message)
             )
+        except (psycopg.OperationalError, DomainError) as exc:
+            if isinstance(exc, DomainError) and exc.status != 503:
+                raise
+            _confirm(conn, result.runs[before:])
+            stored = sum(1 for r in result.runs[before:] if r.status == "loaded")
+            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            result.runs.append(RunOutcome(
+                file=name, key=job.key, status="rejected",
+                error=f"{name}: the load was interrupted ({reason}); {stored} run(s) of the file"
+                " are stored, load it again to store the rest",
+            ))  # fmt: skip
+            return result  # the database is gone: the remaining files are not tried
         except OSError as exc:
             result.runs.append(
                 RunOutcome(
@@ -156,7 +177,42 @@ def load_jobs(
                     error=f"{name}: cannot read: {exc.strerror}",
                 )
             )
+        if len(result.runs) == before:
+            result.runs.append(RunOutcome(
+                file=name, key=job.key, status="rejected",
+                error=f"{name}: no observations: the file holds no samples",
+            ))  # fmt: skip
     return result
+
+
+def _confirm(conn: psycopg.Connection, runs: list[Any]) -> None:
+    """Look up, on a new connection, the runs whose COMMIT was cut off (status unknown)."""
+    unsure = [r for r in runs if r.status == "unknown" and r.run_id is not None]
+    if not unsure:
+        return
+    try:
+        url = make_conninfo(conn.info.dsn, password=conn.info.password or None)
+        with psycopg.connect(url, connect_timeout=5) as probe:
+            found = {
+                int(r[0])
+                for r in probe.execute(
+                    "SELECT id FROM iia.run WHERE id = ANY(%s)", ([r.run_id for r in unsure],)
+                )
+            }
+    except psycopg.Error:
+        for r in unsure:
+            r.error = (
+                f"{r.file}: the connection was lost while run {r.run_id} was committed; whether"
+                " it is stored is unknown: load the file again (a stored run is then reported"
+                " as already stored)"
+            )
+        return
+    for r in unsure:
+        if r.run_id in found:
+            r.status = "loaded"
+        else:
+            r.status, r.run_id, r.observations = "rejected", None, 0
+            r.error = f"{r.file}: not stored: the load was interrupted at its commit"
 
 
 def _parallel(path: Path, run_column: str) -> bool:

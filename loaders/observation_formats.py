@@ -9,19 +9,24 @@ A bad line becomes a `Row` holding a `LoadError` (file:line, field, reason).
 from __future__ import annotations
 
 import csv
-import json
 import math
 from collections.abc import Callable, Iterator
 from typing import IO, Any
 
 from loaders.observations import Record, Row, not_contiguous
 from service.errors import LoadError
+from service.jsonsafe import JsonLimits, JsonProblem, loads
 
 REQUIRED = ("timestamp_ms", "x", "y", "z", "vx", "vy")
 OPTIONAL = ("vz", "yaw")
 META = ("category", "subject", "config")
 #: Largest magnitude of a value (beyond it sums and squares in the metrics overflow).
 MAX_ABS = 1e12
+#: Largest magnitude of a time stamp in ms (about 31,700 years): differences and sums of
+#: time stamps stay exact in a double and far inside a bigint.
+MAX_T_MS = 10**15
+#: An NDJSON line is a flat object.
+LINE_LIMITS = JsonLimits(max_depth=4, max_keys=1000, max_values=10_000)
 ALIASES = {"t_ms": "timestamp_ms", "timestamp": "timestamp_ms", "time_ms": "timestamp_ms"}
 
 
@@ -43,7 +48,7 @@ def _number(text: str, file: str, line: int, name: str) -> float:
 
 def _timestamp(text: str, file: str, line: int) -> int:
     try:
-        return int(text)
+        t = int(text)
     except ValueError:
         v = _number(text, file, line, "timestamp_ms")
         if v != int(v):
@@ -53,7 +58,28 @@ def _timestamp(text: str, file: str, line: int) -> int:
                 line=line,
                 field="timestamp_ms",
             ) from None
-        return int(v)
+        t = int(v)
+    return _in_range(t, file, line)
+
+
+def _in_range(t: int, file: str, line: int) -> int:
+    if -MAX_T_MS <= t <= MAX_T_MS:
+        return t
+    raise LoadError(file, f"a time stamp beyond ±{MAX_T_MS:.0e} ms: {str(t)[:40]}", line=line,
+                    field="timestamp_ms")  # fmt: skip
+
+
+def _line_text(raw: bytes) -> tuple[str, str | None]:
+    """A line's text and why it is unusable (invalid UTF-8, a NUL character), or None."""
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        column = len(raw[: exc.start].decode("utf-8", "replace")) + 1
+        why = f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at column {column})"
+        return raw.decode("utf-8", "replace"), why
+    if "\x00" in text:
+        return text, f"a NUL character at column {text.index(chr(0)) + 1}"
+    return text, None
 
 
 def _header(names: list[str], file: str, run_column: str) -> dict[str, int]:
@@ -112,7 +138,8 @@ def csv_rows(
         if on_bytes is not None and lineno % 8192 == 0:
             on_bytes(done)
             done = 0
-        text = raw.decode("utf-8", "replace").rstrip("\r\n")
+        text, unusable = _line_text(raw)
+        text = text.rstrip("\r\n")
         if not text.strip():
             continue
         try:
@@ -139,6 +166,9 @@ def csv_rows(
             meta = tuple(
                 p[i].strip() or None if i is not None and i < len(p) else None for i in imeta
             )
+        if unusable is not None:
+            yield Row(lineno, key, meta, LoadError(file, unusable, line=lineno))  # type: ignore[arg-type]
+            continue
         if len(p) != width:
             err = LoadError(file, f"expected {width} fields, found {len(p)}", line=lineno)
             yield Row(lineno, key, meta, err)  # type: ignore[arg-type]
@@ -156,6 +186,8 @@ def csv_rows(
                 )
             try:
                 t = int(p[it])
+                if not -MAX_T_MS <= t <= MAX_T_MS:
+                    t = _in_range(t, file, lineno)
             except ValueError:
                 t = _timestamp(p[it], file, lineno)
             vz = _number(p[ivz], file, lineno, "vz") if ivz is not None and p[ivz].strip() else None
@@ -203,7 +235,7 @@ def ndjson_rows(
         key: str | None = None
         meta: tuple[str | None, str | None, str | None] | None = None
         try:
-            obj = json.loads(raw)
+            obj = loads(raw, LINE_LIMITS)
             if not isinstance(obj, dict):
                 raise LoadError(file, "expected a JSON object", line=lineno)
             obj = {ALIASES.get(k.lower(), k.lower()): v for k, v in obj.items()}
@@ -213,6 +245,9 @@ def ndjson_rows(
                     None if obj.get(c) is None else str(obj[c])  # type: ignore[assignment]
                     for c in META
                 )
+            for name, value in ((run_column, key), *zip(META, meta or (), strict=False)):
+                if value is not None and "\x00" in value:
+                    raise LoadError(file, "a NUL character", line=lineno, field=name)
             t = obj.get("timestamp_ms")
             if isinstance(t, bool) or t is None:
                 raise LoadError(
@@ -234,11 +269,10 @@ def ndjson_rows(
                 _json_number(obj, "vz", file, lineno, False),
                 _json_number(obj, "yaw", file, lineno, False),
             )
-        except json.JSONDecodeError as exc:
-            yield Row(lineno, key, meta, LoadError(file, f"not JSON: {exc.msg}", line=lineno))
-            continue
-        except UnicodeDecodeError:
-            yield Row(lineno, key, meta, LoadError(file, "not UTF-8 text", line=lineno))
+        except JsonProblem as exc:
+            where = f" (column {exc.column})" if exc.column is not None else ""
+            reason = f"not JSON: {exc.reason}{where}" if exc.syntax else f"{exc}"
+            yield Row(lineno, key, meta, LoadError(file, reason, line=lineno))
             continue
         except LoadError as exc:
             yield Row(lineno, key, meta, exc)

@@ -22,7 +22,7 @@ from psycopg.conninfo import make_conninfo
 
 from loaders.observation_batches import load_rows
 from loaders.observation_formats import ALIASES, csv_rows
-from loaders.observations import LoadResult
+from loaders.observations import LoadResult, RunOutcome
 from service.errors import LoadError
 
 #: Smallest CSV file loaded by several processes (below, starting them costs more).
@@ -56,8 +56,9 @@ def load_shared(
     on_bytes: Callable[[int], None] | None = None,
 ) -> LoadResult:
     """Load the CSV log of `job` into `terrain` with `workers` processes; outcomes in file
-    order. A process that fails makes this a LoadError (the runs it stored are whole; loading
-    the file again stores the rest)."""
+    order. A process that fails adds one rejected outcome saying so; the outcomes of every
+    process, the failed ones' included, are what each committed (loading the file again
+    stores the rest)."""
     name = str(job.path)
     ctx = mp.get_context("spawn")
     results: mp.Queue[tuple[int, str, Any]] = ctx.Queue()
@@ -85,7 +86,8 @@ def load_shared(
                     i for i, p in enumerate(procs) if i not in got and p.exitcode not in (None, 0)
                 ]
                 if dead:
-                    got[dead[0]] = ("error", f"process exited with code {procs[dead[0]].exitcode}")
+                    code = procs[dead[0]].exitcode
+                    got[dead[0]] = ("error", (f"process exited with code {code}", None))
             if on_bytes is not None and progress.value > reported:
                 on_bytes(progress.value - reported)
                 reported = progress.value
@@ -94,21 +96,26 @@ def load_shared(
             p.join(timeout=10)
             if p.is_alive():
                 p.terminate()
-    failed = [v for kind, v in got.values() if kind == "error"]
-    if failed:
-        raise LoadError(
-            name,
-            f"a loading process failed ({failed[0]}); the runs it stored are whole, load the"
-            " file again to store the rest",
-        )
     bad = [v for kind, v in got.values() if kind == "load_error"]
     if bad:  # the file itself (its header): every process finds the same
         file, reason, line = bad[0]
         raise LoadError(file, reason, line=line)
     merged = LoadResult()
-    for _, value in got.values():
-        merged.runs.extend(value.runs)
+    failed: list[str] = []
+    for kind, value in got.values():
+        if kind == "error":
+            failed.append(value[0])
+            value = value[1]
+        if value is not None:
+            merged.runs.extend(value.runs)
     merged.runs.sort(key=lambda r: r.first_line or 0)
+    if failed:
+        stored = merged.count("loaded")
+        merged.runs.append(RunOutcome(
+            file=name, key=job.key, status="rejected",
+            error=f"{name}: a loading process failed ({failed[0]}); {stored} run(s) of the file"
+            " are stored, load it again to store the rest",
+        ))  # fmt: skip
     return merged
 
 
@@ -129,6 +136,8 @@ def _load_share(
         with progress.get_lock():
             progress.value += n
 
+    res = LoadResult()
+    conn: psycopg.Connection | None = None
     try:
         with psycopg.connect(url) as conn, job.path.open("rb") as f:
             conn.execute("SET statement_timeout = 0")
@@ -136,13 +145,17 @@ def _load_share(
             rows = csv_rows(
                 f, name, run_column=run_column, on_bytes=advance if k == 0 else None, share=share
             )
-            res = load_rows(
+            load_rows(
                 conn, terrain.id, terrain.srid, name, rows, job.meta,
-                ext_key=job.key or job.path.stem, result=LoadResult(),
+                ext_key=job.key or job.path.stem, result=res,
             )  # fmt: skip
         results.put((k, "ok", res))
     except LoadError as exc:
         results.put((k, "load_error", (exc.file, exc.reason, exc.line)))
-    except BaseException as exc:  # reported to the parent, which raises
+    except BaseException as exc:  # reported to the parent with what was committed
         text = str(exc).splitlines()[0] if str(exc) else ""
-        results.put((k, "error", f"{type(exc).__name__}: {text}"))
+        if conn is not None:
+            from loaders.observation_files import _confirm
+
+            _confirm(conn, res.runs)
+        results.put((k, "error", (f"{type(exc).__name__}: {text}", res)))

@@ -51,7 +51,7 @@ class RunOutcome:
 
     file: str
     key: str | None
-    status: str  # loaded | duplicate | rejected
+    status: str  # loaded | duplicate | rejected | unknown (cut off during its COMMIT)
     run_id: int | None = None
     observations: int = 0
     error: str | None = None
@@ -79,6 +79,7 @@ class LoadResult:
             "loaded": self.count("loaded"),
             "duplicates": self.count("duplicate"),
             "rejected": self.count("rejected"),
+            "unknown": self.count("unknown"),
             "observations": self.observations,
             "runs": [r.as_dict() for r in self.runs],
         }

@@ -15,7 +15,7 @@ from typing import Any
 import shapely
 from shapely.geometry.base import BaseGeometry
 
-from loaders.jsonfile import read_json
+from loaders.jsonstream import stream_object
 from service.errors import LoadError
 
 NODE_TAG_KEYS = ("highway", "entrance", "barrier", "crossing", "door")
@@ -41,9 +41,13 @@ class OsmData:
 
 
 def _coord(value: Any) -> float | None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+    if isinstance(value, bool) or not isinstance(value, int | float):
         return None
-    return float(value)
+    try:
+        v = float(value)
+    except OverflowError:  # an integer beyond a double
+        return None
+    return v if math.isfinite(v) else None
 
 
 def _node_tags(tags: dict[str, str]) -> dict[str, str] | None:
@@ -52,42 +56,54 @@ def _node_tags(tags: dict[str, str]) -> dict[str, str] | None:
 
 
 def read_overpass(path: Path) -> OsmData:
-    """Parse Overpass API JSON (`out body` or `out geom`); a bad element is a LoadError."""
+    """Parse Overpass API JSON (`out body` or `out geom`), element by element (bounded
+    memory: `loaders.jsonstream`); a bad element is a LoadError with its line."""
     file = str(path)
-    doc = read_json(path)
-    elements = doc.get("elements") if isinstance(doc, dict) else None
-    if not isinstance(elements, list):
-        raise LoadError(file, 'not Overpass JSON: no "elements" list')
     data = OsmData()
     way_nodes: dict[int, list[int]] = {}
     relations: list[dict[str, Any]] = []
     building_ways: list[tuple[int, list[int]]] = []
-    for i, el in enumerate(elements):
-        where = f"elements[{i}]"
+    has_elements = False
+    for item in stream_object(path, {"elements"}):
+        if item.key != "elements":
+            continue
+        if item.index is None:
+            if not isinstance(item.value, list):
+                raise LoadError(file, '"elements" must be a list', line=item.line)
+            has_elements = True
+            continue
+        has_elements = True
+        el, line = item.value, item.line
+        where = item.where
         if not isinstance(el, dict):
-            raise LoadError(file, "an element must be an object", record=where)
+            raise LoadError(file, "an element must be an object", line=line, record=where)
         kind, oid = el.get("type"), el.get("id")
         if kind in ("count", "area", "timeline"):
             continue
         if kind not in ("node", "way", "relation") or not isinstance(oid, int):
             raise LoadError(
-                file, "an element needs a type (node/way/relation) and an integer id", record=where
+                file,
+                "an element needs a type (node/way/relation) and an integer id",
+                line=line,
+                record=where,
             )
         where = f"{kind}/{oid}"
         tags = el.get("tags") or {}
         if not isinstance(tags, dict):
-            raise LoadError(file, "tags must be an object", record=where)
+            raise LoadError(file, "tags must be an object", line=line, record=where)
         if kind == "node":
             lon, lat = _coord(el.get("lon")), _coord(el.get("lat"))
             if lon is None or lat is None or abs(lat) > 90 or abs(lon) > 180:
-                raise LoadError(file, "lat and lon must be numbers in range", record=where)
+                raise LoadError(file, "lat and lon must be numbers in range", line=line,
+                                record=where)  # fmt: skip
             data.nodes[oid] = (lon, lat)
             if kept := _node_tags(tags):
                 data.node_tags[oid] = kept
         elif kind == "way":
             nodes = el.get("nodes")
             if not isinstance(nodes, list) or not all(isinstance(n, int) for n in nodes):
-                raise LoadError(file, "a way needs a list of integer node ids", record=where)
+                raise LoadError(file, "a way needs a list of integer node ids", line=line,
+                                record=where)  # fmt: skip
             _geometry_nodes(data, nodes, el.get("geometry"))
             way_nodes[oid] = nodes
             if tags.get("highway"):
@@ -95,7 +111,11 @@ def read_overpass(path: Path) -> OsmData:
             if tags.get("building"):
                 building_ways.append((oid, nodes))
         elif tags.get("building"):
+            if not isinstance(el.get("members", []), list):
+                raise LoadError(file, "members must be a list", line=line, record=where)
             relations.append(el)
+    if not has_elements:
+        raise LoadError(file, 'not Overpass JSON: no "elements" list')
     for oid, nodes in building_ways:
         data.building_objects += 1
         ring = _ring(data, nodes)
@@ -137,9 +157,18 @@ def _multipolygon(
             continue
         role = "inner" if m.get("role") == "inner" else "outer"
         coords: list[tuple[float, float]] = []
+        ref = m.get("ref")
         if isinstance(m.get("geometry"), list):
-            coords = [(p["lon"], p["lat"]) for p in m["geometry"] if isinstance(p, dict)]
-        elif (nodes := way_nodes.get(m.get("ref", -1))) and all(n in data.nodes for n in nodes):
+            points = [p for p in m["geometry"] if isinstance(p, dict)]
+            pairs = [(_coord(p.get("lon")), _coord(p.get("lat"))) for p in points]
+            if any(x is None or y is None for x, y in pairs):
+                return None  # a member point without usable coordinates
+            coords = [(float(x), float(y)) for x, y in pairs]  # type: ignore[arg-type]
+        elif (
+            isinstance(ref, int)
+            and (nodes := way_nodes.get(ref))
+            and all(n in data.nodes for n in nodes)
+        ):
             coords = [data.nodes[n] for n in nodes]
         if len(coords) < 2:
             return None

@@ -9,7 +9,7 @@ from typing import Any
 import psycopg
 from psycopg import sql
 
-from service.errors import Conflict, InvalidInput
+from service.errors import Conflict, InvalidInput, LoadError
 from service.terrains import UT2004_UNIT_M
 
 #: UT2004 players' walking speed in unreal units per second (SPEC §5).
@@ -39,14 +39,37 @@ class TerrainMeta:
                 raise InvalidInput(f"{name} must be a positive number", field=name)
 
 
+def check_srid(conn: psycopg.Connection, srid: int, file: str | None = None) -> None:
+    """A non-zero SRID must be one PostGIS knows (`spatial_ref_sys`): a terrain in an unknown
+    frame could store routes but never transform them."""
+    if srid == 0:
+        return
+    row = conn.execute("SELECT 1 FROM spatial_ref_sys WHERE srid = %s", (srid,)).fetchone()
+    if row is None:
+        reason = (
+            f"srid {srid} is not a coordinate reference system PostGIS knows (not in"
+            " spatial_ref_sys); use an EPSG code, or 0 for a game's own planar frame"
+        )
+        if file is not None:
+            raise LoadError(file, reason, record="terrain", field="srid")
+        raise InvalidInput(reason, field="srid")
+
+
 def create_terrain(
-    conn: psycopg.Connection, name: str, meta: TerrainMeta, *, replace: bool
+    conn: psycopg.Connection,
+    name: str,
+    meta: TerrainMeta,
+    *,
+    replace: bool,
+    file: str | None = None,
 ) -> tuple[int, list[str]]:
     """Insert terrain `name`; an existing one is deleted first (with all its data) if `replace`.
 
     Returns the new id and messages about what a replace removed. Without `replace` an
-    existing terrain is a Conflict. Call inside the load's transaction.
+    existing terrain is a Conflict. The SRID must be known to PostGIS (`check_srid`; `file`
+    names the file that gave it). Call inside the load's transaction.
     """
+    check_srid(conn, meta.srid, file)
     if not name or len(name) > 200:
         raise InvalidInput("a terrain name has 1 to 200 characters", field="terrain")
     if "/" in name or any(ord(c) < 32 or ord(c) == 127 for c in name):

@@ -115,4 +115,5 @@ class LoadError(InvalidInput):
         self.field = field
         self.file = file
         self.line = line
+        self.record = record
         self.reason = reason

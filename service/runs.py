@@ -108,7 +108,9 @@ SELECT r.id AS run_id, t.name AS terrain, t.srid AS terrain_srid, r.category, r.
        r.length, r.cost, r.created_at,
        ST_3DDistance(s.geom, d.geom) AS straight_line_distance,
        ST_AsGeoJSON(r.geom)::json AS path,
-       CASE WHEN t.srid <> 0 AND r.geom IS NOT NULL THEN ST_AsGeoJSON(ST_Transform(
+       CASE WHEN t.srid <> 0 AND r.geom IS NOT NULL
+                 AND EXISTS (SELECT 1 FROM spatial_ref_sys WHERE srid = t.srid)
+            THEN ST_AsGeoJSON(ST_Transform(
            CASE WHEN ST_SRID(r.geom) = 0 THEN ST_SetSRID(r.geom, t.srid) ELSE r.geom END,
            4326))::json END AS path_wgs84
 FROM iia.run r

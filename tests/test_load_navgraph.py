@@ -167,12 +167,12 @@ def _bad_json(tmp_path: Path, case: str) -> Path:
 
 
 @pytest.mark.parametrize(("case", "expect"), [
-    ("broken", r"g\.json:7: not valid JSON: Expecting ',' delimiter"),
+    ("broken", r"g\.json:7 \(navpoints\[0\]\): not valid JSON: Expecting ',' delimiter"),
     ("unknown", r"g\.json \(reachspecs\[2\] Map.PathNode0 -> Map.PathNode9\): unknown navpoint"
                 r" 'Map.PathNode9'"),
     ("duplicate", r"g\.json \(navpoints\[3\] id 'Map.PathNode1'\): duplicate id \(first at "
                   r"navpoints\[1\]\)"),
-    ("coordinate", r"g\.json \(navpoints\[2\] id 'Map.PathNode2'\): field 'y': not a finite"),
+    ("coordinate", r"g\.json:\d+ \(navpoints\[2\] id 'Map.PathNode2'\): field 'y': not a finite"),
     ("empty", r"e\.json: the file is empty"),
 ])  # fmt: skip
 def test_bad_json_stores_nothing(
@@ -241,7 +241,7 @@ def test_non_finite_and_terrain_errors(tmp_path: Path, conn: psycopg.Connection)
     nav[0]["x"] = math.inf
     path = tmp_path / "inf.json"
     path.write_text(json.dumps({"navpoints": nav, "reachspecs": []}))  # json writes Infinity
-    with pytest.raises(LoadError, match=r"navpoints\[0\].*not a finite number"):
+    with pytest.raises(LoadError, match=r"navpoints\[0\].*Infinity is not a JSON number"):
         load_navgraph(conn, "bad-inf", path)
 
 

@@ -75,7 +75,7 @@ def observations_cmd(
         else:
             result = load_jobs(conn, t, jobs, run_column=run_column, workers=jobs_n)
     _report(result, as_json)
-    if result.count("rejected"):
+    if result.count("rejected") or result.count("unknown"):
         raise typer.Exit(2)
 
 
@@ -83,14 +83,16 @@ def _report(result: LoadResult, as_json: bool) -> None:
     if as_json:
         print_json(result.as_dict())
         return
+    unknown = result.count("unknown")
     typer.echo(
         f"{result.count('loaded')} run(s) loaded ({result.observations} observations), "
         f"{result.count('duplicate')} already stored, {result.count('rejected')} rejected"
+        + (f", {unknown} unknown (the connection was lost at their commit)" if unknown else "")
     )
     for r in result.runs:
         if r.status == "duplicate":
             typer.echo(f"already stored: {r.file} {r.key or ''} = run {r.run_id}")
-        elif r.status == "rejected":
+        elif r.status in ("rejected", "unknown"):
             err_console.print(f"[red]rejected:[/] {r.error}", highlight=False, soft_wrap=True)
 
 
