@@ -1,20 +1,28 @@
-"""Fuzz the whole HTTP API from its OpenAPI schema (schemathesis + hypothesis).
+"""Fuzz the whole HTTP API: schemathesis from its OpenAPI schema, then the hand-written
+hostile classes of issue 19 (bench/hostile.py), then slow readers.
 
 Every operation of the schema gets `--per-operation` generated requests (positive and
-negative data: wrong types, out-of-range numbers, huge strings, odd headers). Checks per
-response: no 5xx, and every 4xx carries the service's error body
-`{"error": {"code", "message"}}` with a non-empty message. The run is against a live
-uvicorn on 127.0.0.1 with a throwaway database (a small grid terrain is seeded so routes
-and runs exist); `--write` records the numbers in docs/reliability.md's table source,
-BENCHMARKS.md section `fuzz_api`.
+negative data: wrong types, out-of-range numbers, huge strings, odd headers). Then every
+hostile case (deep JSON, huge numbers, many keys, non-ASCII and raw-byte headers, malformed
+bodies, URLs that are not UTF-8, cost parameters at their limits) `--hostile-scale` times,
+and `--slow-readers` exports that are never read while normal requests go on. Checks per
+response: no 5xx other than 503, and every 4xx carries the service's error body
+`{"error": {"code", "message"}}` with a non-empty message. At the end the same service must
+be ready and plan a route: it never needs a restart. Time per request (by class, against
+the baseline of a plain GET in the same run) and the service's peak RSS are recorded.
 
-    .venv/bin/python bench/fuzz_api.py --per-operation 120 --write
+The run is against a live `iia serve` on 127.0.0.1 (with an API key, so the write routes'
+key check is exercised) and a throwaway database with a small grid terrain; `--write`
+records the numbers in BENCHMARKS.md section `fuzz_api`.
+
+    .venv/bin/python bench/fuzz_api.py --per-operation 200 --hostile-scale 2 --write
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import sys
 import time
 from collections import Counter
@@ -27,9 +35,9 @@ import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.benchlib import live_service  # noqa: E402
-
 SECTION = "fuzz_api"
+#: The API key of the fuzzed service; generated requests carry it unless they set their own.
+API_KEY = "fuzz-key"
 
 
 @dataclass
@@ -42,30 +50,48 @@ class FuzzResult:
     per_operation: dict[str, int] = field(default_factory=dict)
     retried: int = 0
 
+    seconds: dict[str, list[float]] = field(default_factory=dict)
+
     @property
     def server_errors(self) -> int:
-        return sum(n for s, n in self.statuses.items() if s >= 500)
+        """5xx other than 503 (503 is the service saying 'not now', with Retry-After)."""
+        return sum(n for s, n in self.statuses.items() if s >= 500 and s != 503)
+
+    def record(self, kind: str, status: int, seconds: float, why: str | None) -> None:
+        self.requests += 1
+        self.statuses[status] += 1
+        self.seconds.setdefault(kind, []).append(seconds)
+        if why is not None and len(self.failures) < 40:
+            self.failures.append(f"{kind}: {why}")
 
 
-def check_response(resp: httpx.Response) -> str | None:
-    """Why a response breaks the rules (a 5xx; a 4xx without a readable error body), or None."""
-    if resp.status_code >= 500:
-        return f"{resp.status_code}: {resp.text[:300]}"
-    if 400 <= resp.status_code < 500:
+def check_status_body(status: int, body: bytes) -> str | None:
+    """Why an answer breaks the rules (a 5xx other than 503; a 4xx or 503 without a readable
+    error body), or None."""
+    if status >= 500 and status != 503:
+        return f"{status}: {body[:300]!r}"
+    if 400 <= status < 500 or status == 503:
         try:
-            err = resp.json()["error"]
+            err = json.loads(body)["error"]
             ok = isinstance(err["code"], str) and isinstance(err["message"], str)
             ok = ok and bool(err["message"].strip())
         except (ValueError, KeyError, TypeError):
             ok = False
         if not ok:
-            return f"{resp.status_code} without an error body: {resp.text[:300]}"
+            return f"{status} without an error body: {body[:300]!r}"
     return None
+
+
+def check_response(resp: httpx.Response) -> str | None:
+    """`check_status_body` of an httpx response."""
+    return check_status_body(resp.status_code, resp.content)
 
 
 def _request(client: httpx.Client, kwargs: dict[str, Any]) -> httpx.Response:
     """Send schemathesis' requests-style kwargs through httpx."""
     headers = {k: v for k, v in (kwargs.get("headers") or {}).items() if v is not None}
+    if not any(k.lower() == "x-api-key" for k in headers):
+        headers["X-API-Key"] = API_KEY
     content: Any = None
     if "json" in kwargs and kwargs["json"] is not None:
         content = json.dumps(kwargs["json"], allow_nan=True).encode()
@@ -95,7 +121,11 @@ def fuzz(
 
     schema = schemathesis.openapi.from_dict(schema_doc)
     result = FuzzResult()
+    from schemathesis.core.result import Ok
+
     for item in schema.get_all_operations():
+        if not isinstance(item, Ok):
+            raise RuntimeError(f"the schema has an operation schemathesis cannot read: {item!r}")
         op = item.ok()
         before = result.requests
         _fuzz_operation(op, client, per_operation, seed, result, on_request)
@@ -147,11 +177,12 @@ def _fuzz_operation(
                 shown = {k: v for k, v in kwargs.items() if k != "json"}
                 result.failures.append(f"{label}: no response ({exc!r}) to {str(shown)[:400]}")
             return
-        result.requests += 1
-        result.statuses[resp.status_code] += 1
+        why = check_response(resp)
+        elapsed = resp.elapsed.total_seconds() if resp.is_closed else 0.0
+        result.record("generated", resp.status_code, elapsed, None)
         if on_request is not None:
             on_request(label, resp)
-        if (why := check_response(resp)) is not None and len(result.failures) < 20:
+        if why is not None and len(result.failures) < 40:
             result.failures.append(f"{label} {kwargs.get('params')}: {why}")
 
     run()
@@ -196,44 +227,154 @@ def seed_database(url: str, name: str = "grid") -> None:
         assert resp.status_code == 201, resp.text
 
 
+def run_hostile(base: str, result: FuzzResult, *, scale: int = 1, key: str | None = API_KEY,
+                terrain: str = "grid", run_id: int = 1) -> None:  # fmt: skip
+    """Send every hand-written hostile case (bench/hostile.py) and judge the answers."""
+    from bench.hostile import hostile_cases, send
+
+    raw_key = key.encode() if key is not None else None
+    for case in hostile_cases(scale):
+        try:
+            status, body, seconds = send(base, case, terrain, run_id, raw_key)
+        except OSError as exc:
+            result.record(case.kind, 0, 0.0, f"{case.method} {case.path[:80]}: no answer ({exc})")
+            continue
+        why = check_status_body(status, body)
+        result.record(case.kind, status, seconds,
+                      None if why is None else f"{case.method} {case.path[:80]}: {why}")  # fmt: skip
+
+
+def run_slow_readers(base: str, result: FuzzResult, *, readers: int, run_id: int = 1,
+                     hold_s: float = 3.0) -> None:  # fmt: skip
+    """`readers` exports left unread while normal requests must still be answered."""
+    from bench.hostile import slow_readers
+
+    socks = slow_readers(base, f"/runs/{run_id}/observations?format=ndjson", readers, hold_s)
+    try:
+        with httpx.Client(base_url=base, timeout=30) as client:
+            for path in ("/terrains", "/ready", f"/runs/{run_id}", "/profiles") * 5:
+                resp = client.get(path)
+                why = None if resp.status_code == 200 else f"GET {path}: {resp.status_code}"
+                result.record("slow readers", resp.status_code,
+                              resp.elapsed.total_seconds(), why)  # fmt: skip
+    finally:
+        for s in socks:
+            s.close()
+
+
+def still_serving(base: str) -> str | None:
+    """None when the service is ready and plans a route; else what is wrong."""
+    with httpx.Client(base_url=base, timeout=60, headers={"X-API-Key": API_KEY}) as client:
+        ready = client.get("/ready")
+        if ready.status_code != 200:
+            return f"/ready {ready.status_code}: {ready.text[:200]}"
+        route = client.post("/terrains/grid/routes", json={"config": "c1", "seed": 11})
+        if route.status_code != 201:
+            return f"a route {route.status_code}: {route.text[:200]}"
+    return None
+
+
+def _rss_mib(pid: int) -> tuple[float, float]:
+    """(current, peak) resident memory of process `pid` in MiB."""
+    fields = dict(
+        line.split(":", 1) for line in Path(f"/proc/{pid}/status").read_text().splitlines()
+    )
+    return (int(fields["VmRSS"].split()[0]) / 1024, int(fields["VmHWM"].split()[0]) / 1024)
+
+
+def _baseline(base: str, n: int = 50) -> float:
+    """Median seconds of a plain GET /terrains, the yardstick of the per-class times."""
+    with httpx.Client(base_url=base, timeout=30) as client:
+        times = [client.get("/terrains").elapsed.total_seconds() for _ in range(n)]
+    return statistics.median(times)
+
+
 def main() -> None:
-    from bench.benchlib import machine, throwaway_database, write_section
+    from bench.benchlib import machine, spawn_service, stop_service, throwaway_database
 
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--per-operation", type=int, default=120)
+    ap.add_argument("--hostile-scale", type=int, default=1)
+    ap.add_argument("--slow-readers", type=int, default=24)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--write", action="store_true", help="record in BENCHMARKS.md")
     args = ap.parse_args()
     t0 = time.perf_counter()
     with throwaway_database() as url:
         seed_database(url)
-        with live_service(url) as base, httpx.Client(base_url=base, timeout=60) as client:
-            doc = client.get("/openapi.json").json()
-            result = fuzz(doc, client, args.per_operation, seed=args.seed)
+        proc, base = spawn_service(url, ready="/ready", IIA_API_KEY=API_KEY)
+        try:
+            with httpx.Client(base_url=base, timeout=60, headers={"X-API-Key": API_KEY}) as c:
+                c.post("/runs/1/follow", json={"dt_ms": 20})  # run 1 gets observations
+            rss = {"start": _rss_mib(proc.pid)[0]}
+            baseline = _baseline(base)
+            with httpx.Client(base_url=base, timeout=120) as client:
+                doc = client.get("/openapi.json").json()
+                result = fuzz(doc, client, args.per_operation, seed=args.seed)
+            rss["after generated"] = _rss_mib(proc.pid)[0]
+            run_hostile(base, result, scale=args.hostile_scale)
+            rss["after hostile"] = _rss_mib(proc.pid)[0]
+            run_slow_readers(base, result, readers=args.slow_readers)
+            problem = still_serving(base)
+            rss["end"], peak = _rss_mib(proc.pid)
+            restarts = 0 if proc.poll() is None else 1
+        finally:
+            stop_service(proc)
     seconds = time.perf_counter() - t0
+    _print_and_write(args, result, baseline, rss, peak, problem, restarts, seconds, machine())
+    sys.exit(1 if result.failures or problem or result.server_errors else 0)
+
+
+def _print_and_write(args: Any, result: FuzzResult, baseline: float, rss: dict[str, float],
+                     peak: float, problem: str | None, restarts: int, seconds: float,
+                     machine: str) -> None:  # fmt: skip
+    from bench.benchlib import write_section
+
     statuses = ", ".join(f"{s}: {n}" for s, n in sorted(result.statuses.items()))
-    print(f"{result.requests} requests over {len(result.per_operation)} operations "
-          f"in {seconds:.0f} s; statuses {statuses}; retried {result.retried}")  # fmt: skip
+    print(f"{result.requests} requests ({len(result.per_operation)} operations) in "
+          f"{seconds:.0f} s; statuses {statuses}; retried {result.retried}; "
+          f"still serving: {problem or 'yes'}")  # fmt: skip
     for f in result.failures:
         print("FAIL", f)
-    if args.write:
-        write_section(
-            SECTION,
-            [
-                "## API fuzzing (schemathesis, `bench/fuzz_api.py`)",
-                "",
-                f"Machine: {machine()}. Live uvicorn on 127.0.0.1, throwaway database.",
-                "",
-                f"- requests: {result.requests} over {len(result.per_operation)} operations "
-                f"({args.per_operation} generated cases per operation, positive + negative)",
-                f"- statuses: {statuses}",
-                f"- 5xx: {result.server_errors}; 4xx without an error body: "
-                f"{sum(1 for f in result.failures if 'without' in f)}",
-                f"- transport errors retried once (then answered): {result.retried}",
-                f"- wall time: {seconds:.0f} s",
-            ],
-        )
-    sys.exit(1 if result.failures else 0)
+    rows = []
+    for kind, times in result.seconds.items():
+        ms = sorted(t * 1000 for t in times)
+        rows.append(f"| {kind} | {len(ms)} | {statistics.median(ms):.1f} | "
+                    f"{ms[int(0.99 * (len(ms) - 1))]:.0f} | {ms[-1]:.0f} | "
+                    f"{ms[-1] / 1000 / baseline:,.0f}× |")  # fmt: skip
+    if not args.write:
+        print("\n".join(rows))
+        return
+    write_section(
+        SECTION,
+        [
+            "## API fuzzing (schemathesis + hostile classes, `bench/fuzz_api.py`)",
+            "",
+            f"Machine: {machine}. Live `iia serve` (API key set) on 127.0.0.1, throwaway"
+            " database, default limits (docs/reliability.md).",
+            "",
+            f"- requests: {result.requests}: {args.per_operation} generated per operation over"
+            f" {len(result.per_operation)} operations (positive + negative), the hand-written"
+            f" hostile classes × {args.hostile_scale}, {args.slow_readers} slow readers",
+            f"- statuses: {statuses}",
+            f"- 5xx other than 503: {result.server_errors}; 4xx/503 without an error body:"
+            f" {sum(1 for f in result.failures if 'without' in f)}; other failures:"
+            f" {sum(1 for f in result.failures if 'without' not in f)}",
+            f"- the service afterwards: {problem or 'ready, plans a route'}; restarts: {restarts}",
+            "- service RSS (MiB): "
+            + ", ".join(f"{k} {v:.0f}" for k, v in rss.items())
+            + f"; peak {peak:.0f}",
+            f"- transport errors retried once (then answered): {result.retried}",
+            f"- wall time: {seconds:.0f} s",
+            "",
+            f"Time per request by class (ms; baseline: median GET /terrains in the same run,"
+            f" {baseline * 1000:.1f} ms):",
+            "",
+            "| class | requests | p50 | p99 | max | max / baseline |",
+            "|---|---|---|---|---|---|",
+            *rows,
+        ],
+    )
 
 
 if __name__ == "__main__":

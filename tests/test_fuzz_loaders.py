@@ -1,11 +1,15 @@
 """Hostile files for every loader: mutated (truncated, re-encoded, garbage, NaN / Infinity /
-1e308, huge lines) navgraph JSON/CSV, Overpass JSON, PBF and observation CSV/NDJSON/GPX.
-Each load either succeeds or raises a DomainError naming the file; a failed load stores
-nothing (row counts), and nothing else escapes."""
+1e308, huge lines; numbers of 400 and 5,000 digits, time stamps beyond a bigint, deep
+nesting, lone surrogates, NUL bytes, Latin-1 bytes, COPY's end-of-data line `\\.`)
+navgraph JSON/CSV, Overpass JSON, PBF and observation CSV/NDJSON/GPX. Each load either
+succeeds or raises a DomainError naming the file; a failed load stores nothing (row
+counts), and nothing else escapes. The number of examples per test is
+IIA_FUZZ_EXAMPLES (default 25; the suite stays small, a long run is a parameter away)."""
 
 from __future__ import annotations
 
 import json
+import os
 import uuid
 from collections.abc import Callable
 from pathlib import Path
@@ -22,8 +26,9 @@ from service.errors import DomainError, LoadError
 from tests.conftest import DATA
 
 TABLES = ("terrain", "navpoint", "reachspec", "obstacle", "route_config", "run", "observation")
+EXAMPLES = int(os.environ.get("IIA_FUZZ_EXAMPLES", "25"))
 FUZZ = settings(
-    max_examples=25,
+    max_examples=EXAMPLES,
     deadline=None,
     database=None,
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
@@ -54,6 +59,12 @@ OBS_NDJSON = b"".join(
     for i in range(40)
 )
 HOSTILE_NUMBERS = [b"NaN", b"nan", b"Infinity", b"-Infinity", b"inf", b"1e308", b"-1e308", b"1e999"]
+#: Numbers the adversarial test of issue 19 used: 400 and 5,000 digits, beyond a bigint.
+HUGE_NUMBERS = [b"1" + b"0" * 400, b"9" * 5000, b"9000000000000000000", b"-9000000000000000000",
+                b"123456789012345678901234"]  # fmt: skip
+DEEP = b'{"a": ' * 300 + b"1" + b"}" * 300
+#: Bytes spliced in: a NUL, Latin-1, a lone surrogate (JSON escape), COPY's end-of-data line.
+HOSTILE_BYTES = [b"\x00", b"\xe9", b"\\ud800", b"\n\\.\n", b"\r\n\\.\r\n", b"[" * 5000]
 
 
 def counts(conn: psycopg.Connection) -> dict[str, int]:
@@ -99,6 +110,8 @@ def mutations() -> st.SearchStrategy[Callable[[bytes], bytes]]:
         st.floats(0, 1).map(truncate),
         st.builds(splice, st.floats(0, 1), st.binary(min_size=1, max_size=64)),
         st.builds(number, st.integers(0, 200), st.sampled_from(HOSTILE_NUMBERS)),
+        st.builds(number, st.integers(0, 200), st.sampled_from([*HUGE_NUMBERS, DEEP])),
+        st.builds(splice, st.floats(0, 1), st.sampled_from(HOSTILE_BYTES)),
         st.sampled_from(["utf-16", "utf-32", "cp500"]).map(encode),
         st.floats(0, 1).map(huge),
         st.just(lambda b: b.replace(b"250,", b"0,", 3)),  # repeated time stamps

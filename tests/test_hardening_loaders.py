@@ -23,21 +23,11 @@ from service.app import create_app
 from service.errors import LoadError
 from service.settings import Settings
 from tests.hardening_support import deep
-from tests.test_fuzz_loaders import NAVGRAPH, OBS_CSV, counts
+from tests.test_fuzz_loaders import NAVGRAPH, OBS_CSV, counts, obs_terrain
+
+__all__ = ["obs_terrain"]  # the fixture
 
 NAV = json.loads(NAVGRAPH)
-
-
-@pytest.fixture
-def obs_terrain(conn: psycopg.Connection) -> Terrain:
-    name = f"hl-obs-{uuid.uuid4().hex[:8]}"
-    tid = conn.execute(
-        "INSERT INTO iia.terrain (name, srid, unit_m, walk_speed) VALUES (%s, 32632, 1, 1.4)"
-        " RETURNING id",
-        (name,),
-    ).fetchone()[0]  # type: ignore[index]
-    conn.commit()
-    return Terrain(int(tid), name, 32632, 1.0)
 
 
 def _refused(conn: psycopg.Connection, path: Path, fmt: str, match: str) -> LoadError:
