@@ -18,6 +18,9 @@ import psycopg
 
 from service.errors import InvalidInput, NotFound
 
+#: The largest sampling interval a follow request may ask for (FollowParams.dt_ms).
+MAX_DT_MS = 60_000
+
 _ROUTE = """
 SELECT t.walk_speed,
        coalesce(ST_3DLength(r.geom),
@@ -28,10 +31,11 @@ FROM iia.run r JOIN iia.terrain t ON t.id = r.terrain_id WHERE r.id = %s
 """
 
 
-def expected_samples(length: float, speed: float, dt_ms: int) -> int:
-    """Samples of a walk of `length` at `speed`, one every `dt_ms` (and the last one)."""
+def expected_samples(length: float, speed: float, dt_ms: int) -> float:
+    """Samples of a walk of `length` at `speed`, one every `dt_ms` and the last one (inf
+    for a walk too long to count)."""
     duration_ms = length / speed * 1000.0
-    return math.floor(duration_ms / dt_ms) + 2
+    return duration_ms / dt_ms + 2
 
 
 def check_follow_cost(
@@ -51,12 +55,20 @@ def check_follow_cost(
     if n <= max_samples:
         return
     duration_ms = length / v * 1000.0
-    min_dt = math.ceil(duration_ms / (max_samples - 2))
+    min_dt = math.ceil(duration_ms / (max_samples - 2)) if math.isfinite(duration_ms) else None
+    walk = f"{length:,.0f} units at {v:g} units/s" + (
+        f", {duration_ms / 1000:,.0f} s" if math.isfinite(duration_ms) else ""
+    )
+    fix = (
+        f"use dt_ms >= {min_dt} or a higher speed"
+        if min_dt is not None and min_dt <= MAX_DT_MS
+        else "use a higher speed"
+    )
+    count = f"about {n:,.0f}" if math.isfinite(n) else "too many"
     raise InvalidInput(
-        f"following run {run_id} ({length:,.0f} units at {v:g} units/s, {duration_ms / 1000:,.0f} s)"
-        f" every {dt_ms} ms would record about {n:,} observations; the limit is"
-        f" {max_samples:,} (IIA_FOLLOW_MAX_SAMPLES): use dt_ms >= {min_dt} or a higher speed",
+        f"following run {run_id} ({walk}) every {dt_ms} ms would record {count} observations;"
+        f" the limit is {max_samples:,} (IIA_FOLLOW_MAX_SAMPLES): {fix}",
         field="dt_ms",
         max_samples=max_samples,
-        min_dt_ms=min_dt,
+        min_dt_ms=min_dt if min_dt is not None and min_dt <= MAX_DT_MS else None,
     )

@@ -23,7 +23,7 @@ from service.terrains import terrain_id
 NAME_PATTERN = r"^[^/]{1,200}$"
 #: Bounds of a profile's free-form `fit` (docs/reliability.md): nesting and size as JSON.
 FIT_MAX_DEPTH = 16
-FIT_MAX_BYTES = 64 * 1024
+FIT_MAX_BYTES = 256 * 1024
 
 
 class ProfileBody(BaseModel):

@@ -65,7 +65,7 @@ def test_deep_fit_is_refused_and_nothing_is_stored(client: TestClient, grid: str
 
 
 def test_large_fit_is_refused(client: TestClient) -> None:
-    resp = client.put("/profiles/big-fit", json={"params": {}, "fit": {"x": "y" * 70_000}})
+    resp = client.put("/profiles/big-fit", json={"params": {}, "fit": {"x": "y" * 300_000}})
     assert resp.status_code == 422 and "bytes as JSON" in resp.json()["error"]["message"]
     resp = client.put("/profiles/ok-fit", json={"params": {}, "fit": {"a": {"b": [1, 2.5]}}})
     assert resp.status_code == 200 and resp.json()["fit"] == {"a": {"b": [1, 2.5]}}

@@ -77,13 +77,17 @@ def test_following_every_millisecond_is_refused_with_the_cap(grid: str) -> None:
         assert "IIA_FOLLOW_MAX_SAMPLES" in err["message"] and "1,000" in err["message"]
         duration_ms = run["length"] / 1.4 * 1000  # the grid's walking speed
         assert err["min_dt_ms"] == -(-duration_ms // 998)
-        resp = client.post(f"/runs/{run['run_id']}/follow", json={"dt_ms": err["min_dt_ms"]})
-        assert resp.status_code == 200, resp.text
-        assert resp.json()["observations"] <= 1000
+        ok = client.post(f"/runs/{run['run_id']}/follow", json={"dt_ms": err["min_dt_ms"]})
+        assert ok.status_code == 200, ok.text
+        assert ok.json()["observations"] <= 1000
+        for speed in (1e-300, 5e-324):  # a walk too long to count: a higher speed is the fix
+            resp = client.post(f"/runs/{run['run_id']}/follow", json={"speed": speed})
+            assert resp.status_code == 422, resp.text
+            assert "use a higher speed" in resp.json()["error"]["message"]
     with psycopg.connect(grid) as conn:
         n = conn.execute("SELECT count(*) FROM iia.observation WHERE run_id = %s",
                          (run["run_id"],)).fetchone()  # fmt: skip
-    assert n == (resp.json()["observations"],)
+    assert n == (ok.json()["observations"],)
 
 
 # --- idempotency keys: a retry finds the stored run -----------------------------------------
