@@ -17,7 +17,7 @@ from urllib.parse import unquote_to_bytes
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from service.api.jsonbody import send_error
+from service.api.limits import send_error
 from service.errors import DomainError
 
 log = logging.getLogger("iia")

@@ -19,7 +19,6 @@ key. Bodies above 64 KiB are parsed in a worker thread, not on the event loop.
 from __future__ import annotations
 
 import email.message
-import json
 
 import anyio
 from fastapi import APIRouter, FastAPI
@@ -27,6 +26,7 @@ from fastapi.routing import APIRoute
 from starlette.routing import Match
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from service.api.limits import send_error
 from service.errors import (
     DomainError,
     InvalidInput,
@@ -39,21 +39,6 @@ from service.jsonsafe import JsonLimits, JsonProblem, loads
 #: Bodies larger than this are parsed in a worker thread.
 THREAD_BYTES = 64 * 1024
 LIMITS = JsonLimits()
-
-
-async def send_error(send: Send, exc: DomainError, *, close: bool = False) -> None:
-    """Answer `exc` as the service's error body (outside FastAPI's exception handlers)."""
-    body = json.dumps(exc.body()).encode()
-    headers = [
-        (b"content-type", b"application/json"),
-        (b"content-length", str(len(body)).encode()),
-    ]
-    if close:
-        headers.append((b"connection", b"close"))
-    if exc.status == 503:
-        headers.append((b"retry-after", str(exc.details.get("retry_after", 5)).encode()))
-    await send({"type": "http.response.start", "status": exc.status, "headers": headers})
-    await send({"type": "http.response.body", "body": body})
 
 
 def header(scope: Scope, name: bytes) -> str | None:

@@ -13,26 +13,26 @@ from typing import Any
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from service.errors import PayloadTooLarge
+from service.errors import DomainError, PayloadTooLarge
 
 
 def too_large(limit: int) -> PayloadTooLarge:
     return PayloadTooLarge(f"the request body exceeds {limit} bytes", limit=limit)
 
 
-async def _send_error(send: Send, exc: PayloadTooLarge) -> None:
+async def send_error(send: Send, exc: DomainError, *, close: bool = False) -> None:
+    """Answer `exc` as the service's error body from ASGI middleware (outside FastAPI's
+    exception handlers); `close`: ask the client to close the connection."""
     body = json.dumps(exc.body()).encode()
-    await send(
-        {
-            "type": "http.response.start",
-            "status": exc.status,
-            "headers": [
-                (b"content-type", b"application/json"),
-                (b"content-length", str(len(body)).encode()),
-                (b"connection", b"close"),
-            ],
-        }
-    )
+    headers = [
+        (b"content-type", b"application/json"),
+        (b"content-length", str(len(body)).encode()),
+    ]
+    if close:
+        headers.append((b"connection", b"close"))
+    if exc.status == 503:
+        headers.append((b"retry-after", str(exc.details.get("retry_after", 5)).encode()))
+    await send({"type": "http.response.start", "status": exc.status, "headers": headers})
     await send({"type": "http.response.body", "body": body})
 
 
@@ -49,7 +49,7 @@ class BodyLimit:
             return
         declared = _content_length(scope)
         if declared is not None and declared > self.limit:
-            await _send_error(send, too_large(self.limit))
+            await send_error(send, too_large(self.limit), close=True)
             return
         received = 0
         exceeded = False
@@ -73,7 +73,7 @@ class BodyLimit:
             if exceeded:
                 if not started:
                     started = True
-                    await _send_error(send, too_large(self.limit))
+                    await send_error(send, too_large(self.limit), close=True)
                 return
             if message["type"] == "http.response.start":
                 started = True
@@ -85,7 +85,7 @@ class BodyLimit:
             if not exceeded or started:
                 raise
             started = True
-            await _send_error(send, too_large(self.limit))
+            await send_error(send, too_large(self.limit), close=True)
 
 
 def _content_length(scope: Scope) -> int | None:
