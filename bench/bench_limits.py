@@ -102,12 +102,13 @@ def main() -> None:
                     return lambda: c.post(path, content=json.dumps(doc).encode(),
                                           headers={"Content-Type": "application/json"})  # fmt: skip
 
-                plain = c.post(route, json={"config": "c1", "seed": 1}).json()
+                plain = c.post(route, json={"config": "c1", "seed": 1}).json()  # also warms up
+                c.post(route, json={"config": "c1", "seed": 1})
                 cases: list[tuple[str, str, Any]] = [
                     ("route", "plain (defaults)", post(route, {"config": "c1", "seed": 2})),
-                    ("route", "td = rl = 1, inc = 0, max_segments 1000",
+                    ("route", "td 1, rl 10, inc 0, max_segments 1000: one step a segment",
                      post(route, {"config": "c1", "seed": 3, "params":
-                                  {"td": 1, "rl": 1, "inc": 0, "max_segments": 1000}})),
+                                  {"td": 1, "rl": 10, "inc": 0, "max_segments": 1000}})),
                     ("JSON body", "plain route body", post(route, {"config": "c1", "seed": 4})),
                     ("JSON body", "1 MiB, 1000 keys in params (the most allowed)",
                      post(route, {"config": "c1", "params": {f"k{i:04d}" + "x" * 1000: 1
@@ -122,7 +123,7 @@ def main() -> None:
                      post(f"/runs/{plain['run_id']}/follow", {"dt_ms": 250})),
                 ]  # fmt: skip
                 length = plain["length"]
-                dt_cap = int(length / 1.4 * 1000 / 199_998) + 1
+                dt_cap = int(length / 1.4 * 1000 / 99_998) + 1
                 cases.append(("follow", f"at the sample cap (dt {dt_cap} ms)",
                               post(f"/runs/{plain['run_id']}/follow", {"dt_ms": dt_cap})))  # fmt: skip
                 cases.append(("export", f"{args.samples:,} samples, CSV",

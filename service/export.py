@@ -40,15 +40,18 @@ FROM iia.observation WHERE run_id = %s ORDER BY seq
 """
 
 
+# One statement, so the page and the run's version come from one snapshot. A page is a range
+# of `seq` (written 0, 1, 2, … by the loaders; gaps only make a page short), so it costs
+# `page` rows whatever the table's statistics say; `seq > after ORDER BY seq LIMIT n`
+# sorted every remaining row of the run while the statistics did not know them yet.
 _PAGE = """
-SELECT r.xmin::text, o.t_ms, o.x, o.y, o.z, o.vx, o.vy, o.vz, o.yaw, o.seq
-FROM iia.run r
-LEFT JOIN LATERAL (
-    SELECT seq, t_ms, ST_X(geom) AS x, ST_Y(geom) AS y, ST_Z(geom) AS z, vx, vy, vz, yaw
-    FROM iia.observation WHERE run_id = r.id AND seq > %(after)s ORDER BY seq LIMIT %(n)s
-) o ON true
-WHERE r.id = %(run)s
+SELECT (SELECT r.xmin::text FROM iia.run r WHERE r.id = %(run)s), t_ms, ST_X(geom), ST_Y(geom),
+       ST_Z(geom), vx, vy, vz, yaw
+FROM iia.observation
+WHERE run_id = %(run)s AND seq > %(lo)s AND seq <= %(hi)s
+ORDER BY seq
 """
+_VERSION = "SELECT xmin::text FROM iia.run WHERE id = %s"
 
 
 class RunChanged(Conflict):
@@ -60,16 +63,18 @@ def check_run(conn: psycopg.Connection, run_id: int) -> int:
     return export_state(conn, run_id)[0]
 
 
-def export_state(conn: psycopg.Connection, run_id: int) -> tuple[int, str]:
-    """The run's number of observations and its row version; NotFound for an unknown run."""
+def export_state(conn: psycopg.Connection, run_id: int) -> tuple[int, str, int]:
+    """The run's number of observations, its row version and its last `seq` (-1: none);
+    NotFound for an unknown run."""
     row = conn.execute(
-        "SELECT (SELECT count(*) FROM iia.observation o WHERE o.run_id = r.id), r.xmin::text"
-        " FROM iia.run r WHERE r.id = %s",
+        "SELECT o.n, r.xmin::text, o.last FROM iia.run r, LATERAL (SELECT count(*) AS n,"
+        " coalesce(max(seq), -1) AS last FROM iia.observation WHERE run_id = r.id) o"
+        " WHERE r.id = %s",
         (run_id,),
     ).fetchone()
     if row is None:
         raise NotFound(f"no run with id {run_id}", field="run_id")
-    return int(row[0]), str(row[1])
+    return int(row[0]), str(row[1]), int(row[2])
 
 
 def _num(v: float | int | None) -> str:
@@ -89,26 +94,27 @@ def observation_pages(
     run_id: int,
     fmt: Format,
     version: str,
+    last_seq: int,
     *,
     page: int = PAGE,
 ) -> Iterator[str]:
-    """The run's observations as text chunks, one page per `connection()` (taken and given
-    back for each page); RunChanged when the run's version is no longer `version`."""
+    """The run's observations up to `last_seq` as text chunks, one page per `connection()`
+    (taken and given back for each page); RunChanged when the run's version is no longer
+    `version`."""
     if fmt == "csv":
         yield ",".join(COLUMNS) + "\n"
-    after = -1
-    while True:
+    lo = -1
+    while lo < last_seq:
+        hi = lo + page
         with connection() as conn:
-            rows = conn.execute(_PAGE, {"run": run_id, "after": after, "n": page}).fetchall()
+            rows = conn.execute(_PAGE, {"run": run_id, "lo": lo, "hi": hi}).fetchall()
+            now = rows[0][0] if rows else _version(conn, run_id)
             conn.rollback()
-        if not rows or rows[0][0] != version:
+        if now != version:
             raise RunChanged(f"run {run_id} changed while it was exported", run_id=run_id)
-        if rows[0][9] is None:
-            return
-        yield _text([r[1:9] for r in rows], fmt)
-        if len(rows) < page:
-            return
-        after = int(rows[-1][9])
+        if rows:
+            yield _text([r[1:] for r in rows], fmt)
+        lo = hi
 
 
 def observation_chunks(conn: psycopg.Connection, run_id: int, fmt: Format) -> Iterator[str]:
@@ -127,3 +133,8 @@ def observation_chunks(conn: psycopg.Connection, run_id: int, fmt: Format) -> It
                 yield _text(rows, fmt)
     finally:
         conn.rollback()
+
+
+def _version(conn: psycopg.Connection, run_id: int) -> str | None:
+    row = conn.execute(_VERSION, (run_id,)).fetchone()
+    return None if row is None else str(row[0])

@@ -55,7 +55,7 @@ class Settings(BaseSettings):
         description="Wall time one route request may plan for before a 503 deadline_exceeded.",
     )
     follow_max_samples: int = Field(
-        default=200_000,
+        default=100_000,
         ge=100,
         description="Most observations one POST /runs/{id}/follow may record.",
     )

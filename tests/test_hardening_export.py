@@ -138,9 +138,9 @@ def test_an_export_stops_when_the_run_is_replaced(big: tuple[str, int]) -> None:
             yield conn
 
     with psycopg.connect(url) as conn:
-        n, version = export_state(conn, run_id)
-    assert n == SAMPLES
-    pages = observation_pages(connection, run_id, "csv", version, page=1000)
+        n, version, last = export_state(conn, run_id)
+    assert (n, last) == (SAMPLES, SAMPLES - 1)
+    pages = observation_pages(connection, run_id, "csv", version, last, page=1000)
     assert next(pages).startswith("timestamp_ms,")
     assert next(pages).count("\n") == 1000
     with psycopg.connect(url) as conn:  # what a new follow does to the run row

@@ -179,14 +179,14 @@ def get_observations(
     pool = request.app.state.pool
     settings = request.app.state.settings
     with translate_errors(pool), pool.connection() as conn:
-        n, version = export_state(conn, run_id)
+        n, version, last_seq = export_state(conn, run_id)
 
     def connection() -> AbstractContextManager[psycopg.Connection]:
         cm: AbstractContextManager[psycopg.Connection] = pool.connection()
         return cm
 
     return DeadlineStreamingResponse(
-        observation_pages(connection, run_id, fmt, version),
+        observation_pages(connection, run_id, fmt, version, last_seq),
         media_type=MEDIA_TYPES[fmt],
         headers={
             "X-Observations": str(n),
