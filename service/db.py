@@ -65,12 +65,30 @@ def connect(
         conn.close()
 
 
-def _unavailable(exc: psycopg.OperationalError) -> Unavailable:
-    """The 503 of an operational error: the pool's timeout (psycopg_pool is imported only
-    where a pool is made, so a CLI command starts without it), a cancelled statement, or
-    the database gone (shutdown, cannot connect now, connection lost)."""
-    pool = sys.modules.get("psycopg_pool")
-    if pool is not None and isinstance(exc, pool.PoolTimeout):
+def pool_exhausted(pool: ConnectionPool) -> str | None:
+    """Why the pool cannot lend a connection because all are lent out, or None."""
+    stats = pool.get_stats()
+    in_use = stats.get("pool_size", 0) - stats.get("pool_available", 0)
+    if in_use < pool.max_size:
+        return None
+    return (
+        f"all {pool.max_size} database connections are in use"
+        f" ({stats.get('requests_waiting', 0)} requests waiting)"
+    )
+
+
+def _unavailable(exc: psycopg.OperationalError, pool: ConnectionPool | None) -> Unavailable:
+    """The 503 of an operational error: the pool's timeout (a full pool is "at capacity", a
+    pool that cannot connect "unavailable"; psycopg_pool is imported only where a pool is
+    made, so a CLI command starts without it), a cancelled statement, or the database gone
+    (shutdown, cannot connect now, connection lost)."""
+    pools = sys.modules.get("psycopg_pool")
+    if pools is not None and isinstance(exc, pools.PoolTimeout):
+        if pool is not None and pool_exhausted(pool) is None:
+            return Unavailable(
+                "the database is unavailable: the service cannot open a connection; retry shortly",
+                retry_after=5,
+            )
         return Unavailable("the service is at capacity; retry shortly", retry_after=2)
     if isinstance(exc, pgerr.QueryCanceled):
         return Unavailable("the query took too long and was cancelled", retry_after=5)
@@ -78,14 +96,18 @@ def _unavailable(exc: psycopg.OperationalError) -> Unavailable:
 
 
 @contextmanager
-def translate_errors() -> Iterator[None]:
-    """Turn database errors into domain errors whose messages hold no database internals."""
+def translate_errors(pool: ConnectionPool | None = None) -> Iterator[None]:
+    """Turn database errors into domain errors whose messages hold no database internals.
+
+    With `pool`, a timeout waiting for a connection says whether the pool is full (at
+    capacity) or cannot connect (the database is unavailable).
+    """
     try:
         yield
     except DomainError:
         raise
     except psycopg.OperationalError as exc:  # also the pool's timeout, cancel, shutdown
-        raise _unavailable(exc) from exc
+        raise _unavailable(exc, pool) from exc
     except (pgerr.InsufficientPrivilege, pgerr.ReadOnlySqlTransaction) as exc:
         raise Forbidden("the service's database role may not change data") from exc
     except pgerr.UniqueViolation as exc:
