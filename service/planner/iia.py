@@ -19,10 +19,12 @@ the destination stops there.
 from __future__ import annotations
 
 import random
+import time
 from dataclasses import dataclass, field
 
-from service.errors import NotConnected
+from service.errors import DeadlineExceeded, NotConnected
 from service.planner.astar import shortest_path
+from service.planner.draw import drawn_order
 from service.planner.geometry import distance, reference_heading
 from service.planner.params import ResolvedParams, astar_margin
 from service.planner.queries import XYZ, Box, Candidate, PathRows, PlannerDb, square
@@ -141,13 +143,9 @@ def _choose(
         outer = p.rl + window_reach
         box = square(cur_xyz, outer)
         pool = db.candidates(cur, cur_xyz, box, (p.rl, outer), heading, (tmin, tmax))
-        if db.frame.has_obstacles:
-            seen = db.visible(cur_xyz, [(c.id, c.xyz) for c in pool])
-            pool = [c for c in pool if c.id in seen]
-        count = len(pool)
+        count = len(pool)  # before the sight-line test, which only drawn candidates get
         stage_rejected = 0
-        while pool and stage_rejected < MAX_REJECTED_PER_STAGE:
-            target = pool.pop(rng.randrange(len(pool)))
+        for target in drawn_order(db, rng, pool, cur_xyz):
             rows = db.astar(cur, target.id, box)
             if rows is not None:
                 more = ("no_path_in_box",) if rejected + stage_rejected else ()
@@ -162,6 +160,8 @@ def _choose(
                     labels + more,
                 )
             stage_rejected += 1
+            if stage_rejected >= MAX_REJECTED_PER_STAGE:
+                break
         rejected += stage_rejected
     return None
 
@@ -184,8 +184,13 @@ def plan_iia(
     dest_xyz: XYZ,
     p: ResolvedParams,
     seed: int,
+    *,
+    deadline: float | None = None,
 ) -> Plan:
-    """The IIA* route from start to dest (§6.2, Fig. 6.4); deterministic given the seed."""
+    """The IIA* route from start to dest (§6.2, Fig. 6.4); deterministic given the seed.
+
+    `deadline` (a `time.monotonic()` instant): DeadlineExceeded when a segment would start
+    after it."""
     rng = random.Random(seed)
     plan = Plan([start], [start_xyz])
     prev_xyz = start_xyz  # no last move yet: the reference heading is the bearing to dest
@@ -194,6 +199,8 @@ def plan_iia(
     while plan.navpoints[-1] != dest:
         cur, cur_xyz = plan.navpoints[-1], plan.positions[-1]
         k = len(plan.segments)
+        if deadline is not None and time.monotonic() > deadline:
+            raise DeadlineExceeded("the planning deadline passed", segments=k)
         if distance(cur_xyz, dest_xyz) <= p.td and db.visible(cur_xyz, [(dest, dest_xyz)]):
             _final(db, plan, dest, dest_xyz, k, None)
             break
