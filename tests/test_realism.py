@@ -12,6 +12,7 @@ import psycopg
 import pytest
 from typer.testing import CliRunner
 
+from service.calibration.inmemory import measurer
 from service.cli.main import app as cli
 from service.profiles import ProfileBody, save_profile
 from service.realism import realism_report
@@ -85,6 +86,21 @@ def test_realism_across_terrains_draws_its_figure(
     assert figure.stat().st_size > 20_000 and figure.read_bytes()[:4] == b"\x89PNG"
     by = {g["generator"]: g for g in out["generators"]}
     assert by["profile truth"]["runs"] == 24
+    # a measurement profile preprocesses humans and generated runs alike (resampled every
+    # 5 m, heading runs with a 10° jitter): the humans' HRL band is another one
+    with psycopg.connect(database_url) as conn:
+        gps = realism_report(
+            conn,
+            TERRAIN,
+            "S1",
+            human_terrains=[TRACE_ONLY],
+            runs_per_walk=2,
+            repeats=2,
+            measurer=measurer(conn, "gps"),
+        )
+    assert gps["measurement"] == "gps" and out["measurement"] == "raw"
+    raw_hrl, gps_hrl = out["tolerance"]["bands"]["hrl"], gps["tolerance"]["bands"]["hrl"]
+    assert gps_hrl != raw_hrl
 
 
 def test_the_report_has_a_realism_section(terrain: int, database_url: str, tmp_path: Path) -> None:
