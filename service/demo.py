@@ -58,7 +58,7 @@ REALISTIC = "REALISTIC"
 class DemoOptions:
     out: Path = Path("demo-report")
     terrain: str = "demo-altona"
-    seeds: int = 20  # realistic runs per configuration
+    seeds: int = 10  # realistic runs per configuration
     dissertation_seeds: int = 3  # dissertation IIA* runs per configuration
     base_seed: int = 2013
     configs: int | None = None  # the first N route configurations; None: all

@@ -17,7 +17,7 @@ if TYPE_CHECKING:
 def demo(
     out: Path = typer.Option(Path("demo-report"), "--out", help="Report directory."),
     seeds: int = typer.Option(
-        20, "--seeds", min=0, max=1000, help="Runs of the realistic profile per configuration."
+        10, "--seeds", min=0, max=1000, help="Runs of the realistic profile per configuration."
     ),
     dissertation_seeds: int = typer.Option(
         3,
