@@ -71,7 +71,17 @@ def other_category(conn: psycopg.Connection, run_id: int, category: str | None) 
 
 
 def annotate(conn: psycopg.Connection, outcomes: list[RunOutcome]) -> None:
-    """Add the warnings of the checks above to the outcomes of a load (in place)."""
+    """Add the warnings of the checks above to the outcomes of a load (in place). They are
+    advice: when the database went away during the load, the outcomes stay without them."""
+    if conn.closed or conn.broken:
+        return
+    try:
+        _annotate(conn, outcomes)
+    except psycopg.OperationalError:
+        return
+
+
+def _annotate(conn: psycopg.Connection, outcomes: list[RunOutcome]) -> None:
     loaded = [o for o in outcomes if o.status == "loaded" and o.run_id is not None]
     gaps = coverage_warnings(conn, [o.run_id for o in loaded if o.run_id is not None])
     for o in loaded:
