@@ -195,7 +195,7 @@ class Generator:
         return out
 
     def resolve(self, params: IIAParams) -> ResolvedParams:
-        return resolve(params, self.db.frame.unit_m)
+        return resolve(params, self.db.frame.unit_m, real_world=self.db.frame.real_world)
 
     def generate(
         self,
@@ -405,6 +405,8 @@ def calibrate(
             inc=vals["inc"],
             goal_weight=vals["goal_weight"],
             max_segments=opts.max_segments,
+            patience=defaults.patience,
+            patience_mode=defaults.patience_mode,
         )
 
     def evaluate(p: ResolvedParams, configs: Sequence[ConfigRef]) -> dict[str, float]:

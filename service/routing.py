@@ -166,7 +166,7 @@ def plan_and_store(
             if req.profile is not None:
                 chosen = profile_params(conn, req.profile, tid, req.params)
                 params["profile"] = req.profile
-            resolved = resolve(chosen, db.frame.unit_m)
+            resolved = resolve(chosen, db.frame.unit_m, real_world=db.frame.real_world)
             seed = req.seed if req.seed is not None else secrets.randbelow(2**31)
             plan = plan_iia(db, start, dest, a, b, resolved, seed)
             params.update(resolved.as_dict())

@@ -173,3 +173,15 @@ def ensure_altona(database_url: str, path: str, name: str = "altona-planner") ->
             found = conn.execute("SELECT id FROM iia.terrain WHERE name = %s", (name,)).fetchone()
         assert found is not None
         return int(found[0])
+
+
+#: Where the georeferenced test grids lie: UTM zone 32N, in Hamburg.
+UTM_SRID, UTM_ORIGIN = 32632, (560000.0, 5930000.0)
+
+
+def ensure_utm_grid(database_url: str, name: str, n: int, m: int, spacing: float = 20.0) -> Grid:
+    """A committed metre grid in UTM 32N: a real-world terrain (walked by the human walker,
+    planned with patience by default)."""
+    return ensure_grid(
+        database_url, name, n, m, spacing=spacing, unit_m=1.0, srid=UTM_SRID, origin=UTM_ORIGIN
+    )

@@ -24,7 +24,7 @@ from service.profiles import ProfileBody, save_profile
 from service.routing import RouteRequest, plan_and_store
 from service.sensor import SensorParams
 from service.settings import Settings
-from tests.graphs import Grid, ensure_grid
+from tests.graphs import Grid, ensure_grid, ensure_utm_grid
 
 #: A 20 m grid in UTM 32N (a real-world terrain) and the same in a game's frame (srid 0).
 REAL, GAME = "walk-utm", "walk-game"
@@ -33,16 +33,7 @@ A, B = Grid.ext(1, 1), Grid.ext(14, 9)
 
 @pytest.fixture(scope="module")
 def grids(database_url: str) -> tuple[Grid, Grid]:
-    real = ensure_grid(
-        database_url,
-        REAL,
-        16,
-        12,
-        spacing=20.0,
-        unit_m=1.0,
-        srid=32632,
-        origin=(560000.0, 5930000.0),
-    )
+    real = ensure_utm_grid(database_url, REAL, 16, 12)
     game = ensure_grid(database_url, GAME, 16, 12, spacing=1000.0)
     return real, game
 

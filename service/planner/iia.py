@@ -12,10 +12,19 @@ graph ends the route). A candidate without a path inside the box is dropped and 
 picked (`no_path_in_box`, counted in `rejected`; at most 8 per stage). `segment_cap`: after
 `max_segments` exploring segments the route ends with the shortest path. A walk that reaches
 the destination stops there.
+
+Patience (beyond the dissertation; docs/locomotion.md#patience): with `patience_mode`
+``astar`` a walker who has walked `patience` × SL (SL: the straight-line distance start →
+destination) without the destination in view stops exploring at the navpoint where that
+happens and walks the shortest path (`patience`); with ``goal`` it keeps exploring with the
+reference heading on the destination (goal_weight 1, `impatient`) and walks the shortest
+path once it has walked twice that. Either way the exploring part is at most the limit plus
+one reachspec, which bounds the route's length.
 """
 
 from __future__ import annotations
 
+import math
 import random
 from dataclasses import dataclass, field
 
@@ -163,14 +172,26 @@ def _choose(
     return None
 
 
-def _steps_to_walk(rows: PathRows, reach: float, dest: int) -> int:
-    """Walk until the distance walked reaches `reach`, the target, or the destination."""
+def _steps_to_walk(rows: PathRows, reach: float, dest: int, budget: float = math.inf) -> int:
+    """Walk until the distance walked reaches `reach` or `budget` (patience), the target, or
+    the destination."""
     walked = 0.0
     for i, length in enumerate(rows.step_lengths, start=1):
         walked += length
-        if walked >= reach or rows.nodes[i] == dest:
+        if walked >= reach or walked >= budget or rows.nodes[i] == dest:
             return i
     return len(rows.step_lengths)
+
+
+def patience_limits(p: ResolvedParams, sl: float) -> tuple[float, float]:
+    """(length walked after which the heading turns to the destination, length after which the
+    final A* runs); inf: never."""
+    limit = p.patience * sl
+    if p.patience_mode == "astar":
+        return math.inf, limit
+    if p.patience_mode == "goal":
+        return limit, 2 * limit
+    return math.inf, math.inf
 
 
 def plan_iia(
@@ -188,6 +209,7 @@ def plan_iia(
     prev_xyz = start_xyz  # no last move yet: the reference heading is the bearing to dest
     reach = p.rl
     explored = 0
+    impatient_at, give_up_at = patience_limits(p, distance(start_xyz, dest_xyz))
     while plan.navpoints[-1] != dest:
         cur, cur_xyz = plan.navpoints[-1], plan.positions[-1]
         k = len(plan.segments)
@@ -197,12 +219,17 @@ def plan_iia(
         if explored >= p.max_segments:
             _final(db, plan, dest, dest_xyz, k, "segment_cap")
             break
-        heading = reference_heading(prev_xyz, cur_xyz, dest_xyz, p.goal_weight)
+        if plan.length >= give_up_at:
+            _final(db, plan, dest, dest_xyz, k, "patience")
+            break
+        impatient = plan.length >= impatient_at
+        weight = 1.0 if impatient else p.goal_weight
+        heading = reference_heading(prev_xyz, cur_xyz, dest_xyz, weight)
         choice = _choose(db, rng, cur, cur_xyz, heading, reach, p)
         if choice is None:
             _final(db, plan, dest, dest_xyz, k, "no_candidate")
             break
-        steps = _steps_to_walk(choice.rows, reach, dest)
+        steps = _steps_to_walk(choice.rows, reach, dest, give_up_at - plan.length)
         plan.walk(choice.rows, steps)
         plan.segments.append(
             Segment(
@@ -221,7 +248,7 @@ def plan_iia(
                 target_distance=choice.target.distance,
                 target_turn_deg=choice.target.turn_deg,
                 rejected=choice.rejected,
-                fallback="+".join(choice.labels) or None,
+                fallback="+".join(choice.labels + (("impatient",) if impatient else ())) or None,
             )
         )
         prev_xyz = plan.positions[-2]

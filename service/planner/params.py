@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -12,6 +12,10 @@ from service.terrains import UT2004_UNIT_M
 # The tuned defaults of §6.2.2, in UT2004 units (converted by the terrain's unit_m).
 UT2004_DEFAULTS = {"td": 4500.0, "rl": 1500.0, "inc": 400.0}
 MAX_DISTANCE = 1e9
+#: Patience on real-world terrains (docs/locomotion.md#patience): after walking this many
+#: straight-line distances without the destination in view, the walker heads for it.
+REAL_WORLD_PATIENCE = 2.0
+PatienceMode = Literal["off", "astar", "goal"]
 
 
 class IIAParams(BaseModel):
@@ -53,6 +57,20 @@ class IIAParams(BaseModel):
         description="Pull of the reference heading towards the destination (0: last move).",
     )
     max_segments: int = Field(default=500, ge=1, le=5000, description="Cap on exploring segments.")
+    patience: float | None = Field(
+        default=None,
+        ge=1,
+        le=1000,
+        description="Having walked patience × SL without the destination in view, the walker"
+        " heads for it (see patience_mode); default 2 where patience is on.",
+    )
+    patience_mode: PatienceMode | None = Field(
+        default=None,
+        description="off: the dissertation's IIA*; astar: the final A* runs; goal: the"
+        " heading turns to the destination (goal_weight 1), the final A* runs at"
+        " 2 × patience × SL. Default: astar on real-world terrains (and when patience is"
+        " given), off elsewhere.",
+    )
 
     @model_validator(mode="after")
     def _turn_window(self) -> IIAParams:
@@ -72,6 +90,8 @@ class ResolvedParams:
     inc: float
     goal_weight: float
     max_segments: int
+    patience: float
+    patience_mode: PatienceMode
 
     @property
     def max_turn_deg(self) -> float:
@@ -82,9 +102,13 @@ class ResolvedParams:
         return asdict(self)
 
 
-def resolve(params: IIAParams, unit_m: float) -> ResolvedParams:
-    """Fill defaults, converting the UT2004 values to the terrain's unit (uu · 0.01905 / unit_m)."""
+def resolve(params: IIAParams, unit_m: float, *, real_world: bool = False) -> ResolvedParams:
+    """Fill defaults, converting the UT2004 values to the terrain's unit (uu · 0.01905 / unit_m);
+    patience is on by default on real-world terrains (`service.terrains.real_world`)."""
     scale = UT2004_UNIT_M / unit_m
+    mode: PatienceMode = params.patience_mode or (
+        "astar" if real_world or params.patience is not None else "off"
+    )
 
     def dist(name: str, value: float | None) -> float:
         return float(value) if value is not None else UT2004_DEFAULTS[name] * scale
@@ -97,6 +121,8 @@ def resolve(params: IIAParams, unit_m: float) -> ResolvedParams:
         inc=dist("inc", params.inc),
         goal_weight=params.goal_weight,
         max_segments=params.max_segments,
+        patience=params.patience if params.patience is not None else REAL_WORLD_PATIENCE,
+        patience_mode=mode,
     )
 
 

@@ -17,6 +17,7 @@ import psycopg
 from psycopg import sql
 
 from service.errors import NotFound
+from service.terrains import real_world
 
 Box = tuple[float, float, float, float]  # xmin, ymin, xmax, ymax
 XYZ = tuple[float, float, float]
@@ -56,6 +57,7 @@ class TerrainFrame:
     srid: int  # of the stored navpoint geometries (the box must carry it)
     has_obstacles: bool
     obstacle_srid: int
+    real_world: bool = False  # georeferenced (service.terrains.real_world): patience by default
 
 
 def square(center: XYZ, half_width: float) -> Box:
@@ -127,7 +129,8 @@ ORDER BY c.id
 _FRAME = """
 SELECT t.unit_m,
        (SELECT ST_SRID(n.geom) FROM iia.navpoint n WHERE n.terrain_id = t.id LIMIT 1),
-       (SELECT ST_SRID(o.geom) FROM iia.obstacle o WHERE o.terrain_id = t.id LIMIT 1)
+       (SELECT ST_SRID(o.geom) FROM iia.obstacle o WHERE o.terrain_id = t.id LIMIT 1),
+       t.srid
 FROM iia.terrain t WHERE t.id = %s
 """
 
@@ -151,6 +154,7 @@ class PlannerDb:
             srid=int(row[1] or 0),
             has_obstacles=row[2] is not None,
             obstacle_srid=int(row[2] or 0),
+            real_world=real_world(int(row[3])),
         )
 
     @contextmanager
