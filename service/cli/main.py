@@ -9,6 +9,7 @@ from service.cli import (
     calibrate,
     db,
     demo,
+    fit,
     load,
     observations,
     route,
@@ -26,7 +27,19 @@ app = typer.Typer(
 app.add_typer(db.app, name="db")
 app.command("migrate")(db.migrate_command)
 # `load` before `observations`: the latter adds `iia load observations` to the load group.
-for module in (terrain, load, build, route, serve, observations, stats_cmd, up, demo, calibrate):
+for module in (
+    terrain,
+    load,
+    build,
+    route,
+    serve,
+    observations,
+    stats_cmd,
+    up,
+    demo,
+    calibrate,
+    fit,
+):
     module.register(app)
 
 if __name__ == "__main__":

@@ -38,6 +38,12 @@ def route(
     inc: float | None = typer.Option(None, "--inc", help="Reach growth per segment."),
     goal_weight: float | None = typer.Option(None, "--goal-weight", help="Pull to the goal."),
     max_segments: int | None = typer.Option(None, "--max-segments", help="Segment cap."),
+    patience: float | None = typer.Option(
+        None, "--patience", help="Head for the destination after patience × SL walked."
+    ),
+    patience_mode: str | None = typer.Option(
+        None, "--patience-mode", help="off (the dissertation's IIA*), astar or goal."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print the stored route as JSON."),
 ) -> None:
     """Plan a route between two navpoints (or a route configuration) and store it as a run."""
@@ -53,6 +59,8 @@ def route(
             "inc": inc,
             "goal_weight": goal_weight,
             "max_segments": max_segments,
+            "patience": patience,
+            "patience_mode": patience_mode,
         }.items()
         if v is not None
     }
