@@ -18,11 +18,11 @@ from service.routing import RouteRequest, plan_and_store  # noqa: E402
 
 SETTINGS = [
     ("A* (BOT)", "astar", IIAParams()),
-    ("IIA*, dissertation defaults", "iia", IIAParams()),
+    ("IIA*, dissertation (patience off)", "iia", IIAParams(patience_mode="off")),
+    ("IIA*, defaults (patience 2)", "iia", IIAParams()),
     ("IIA*, TD = 250 m", "iia", IIAParams(td=250)),
     ("IIA*, FOV = 45°", "iia", IIAParams(fov_deg=45)),
     ("IIA*, goal_weight = 0.5", "iia", IIAParams(goal_weight=0.5)),
-    ("IIA*, goal_weight = 1", "iia", IIAParams(goal_weight=1.0)),
 ]
 
 
