@@ -184,3 +184,15 @@ def navpoint_positions(
         (terrain_id,),
     ).fetchall()
     return {str(r[0]): (float(r[1]), float(r[2]), float(r[3])) for r in rows}
+
+
+#: Where the georeferenced test grids lie: UTM zone 32N, in Hamburg.
+UTM_SRID, UTM_ORIGIN = 32632, (560000.0, 5930000.0)
+
+
+def ensure_utm_grid(database_url: str, name: str, n: int, m: int, spacing: float = 20.0) -> Grid:
+    """A committed metre grid in UTM 32N: a real-world terrain (walked by the human walker,
+    planned with patience by default)."""
+    return ensure_grid(
+        database_url, name, n, m, spacing=spacing, unit_m=1.0, srid=UTM_SRID, origin=UTM_ORIGIN
+    )
