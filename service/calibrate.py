@@ -71,7 +71,7 @@ class CalibrationOptions:
 class Calibration:
     """The calibrated parameters and the fit statistics stored with the profile."""
 
-    params: dict[str, float | int]
+    params: dict[str, Any]
     fit: dict[str, Any]
     seconds: dict[str, float] = field(default_factory=dict)
     walker: Walker | None = None
@@ -249,8 +249,9 @@ def calibrate(
         heldout = held_out_realism(ev, held, fitted, first, opts.seed)
         seconds = {**factory.seconds, "total": time.perf_counter() - t_start}
         counts = {"plans": factory.plans, "cache_hits": factory.cache_hits}
-    params: dict[str, float | int] = {d.name: float(getattr(best, d.name)) for d in dims}
+    params: dict[str, Any] = {d.name: float(getattr(best, d.name)) for d in dims}
     params["max_segments"] = opts.max_segments
+    params["patience_mode"] = best.patience_mode  # explicit: the same routes on any terrain
     fit = {
         "human_category": opts.category,
         "human_terrains": list(opts.human_terrains or [terrain]),

@@ -62,7 +62,8 @@ class DemoOptions:
     dissertation_seeds: int = 3  # dissertation IIA* runs per configuration
     base_seed: int = 2013
     configs: int | None = None  # the first N route configurations; None: all
-    params: IIAParams = field(default_factory=IIAParams)  # the dissertation's IIA*
+    # the dissertation's IIA*: its defaults, patience off (on by default on real terrains)
+    params: IIAParams = field(default_factory=lambda: IIAParams(patience_mode="off"))
     profile: str = REALISTIC_PROFILE
     walks: bool = True  # compare with the shipped GPS walks
     humans: Path | None = None  # manifest of human observation logs (loaders.observation_files)

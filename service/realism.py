@@ -34,6 +34,8 @@ from service.realism_stats import FEATURES, compare, human_ceiling, inside_share
 from service.stats.bands import Band, bands_from_values
 
 Rows = Sequence[Mapping[str, float]]
+#: The dissertation's IIA*: its defaults and no patience (on every terrain).
+DISSERTATION = IIAParams(patience_mode="off")
 
 
 def ci_bands(category: str, human: Rows) -> dict[str, Band]:
@@ -140,7 +142,7 @@ def realism_report(
             )
         gens = [
             Generator("A*", None, dissertation),
-            Generator("IIA* (dissertation)", factory.resolve(IIAParams()), dissertation),
+            Generator("IIA* (dissertation)", factory.resolve(DISSERTATION), dissertation),
         ]
         gens += [profile_generator(conn, factory, name, walker) for name in profiles]
         generated = []

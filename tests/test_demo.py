@@ -39,7 +39,7 @@ def test_demo_runs_reports_and_is_deterministic(tmp_path: Path) -> None:
             assert all(float(r[3]) >= 1.0 for r in first)  # type: ignore[arg-type]
             # the realistic walker walks as its profile says (sensor: one fix a second),
             # the dissertation's runs at the bot's 250 ms
-            follow = dict(
+            follow: dict[str, str] = dict(
                 conn.execute(
                     "SELECT DISTINCT r.category, r.params->'follow'->'locomotion'->>'model' FROM iia.run r"
                     " JOIN iia.terrain t ON t.id = r.terrain_id WHERE t.name = %s",

@@ -18,8 +18,11 @@ import numpy as np
 from service.calibration.inmemory import RouteWalker
 from service.planner.params import ResolvedParams
 
-#: The IIA* parameters of the route stage, in the order of the optimiser's vector.
+#: The IIA* parameters of the route stage, in the order of the optimiser's vector (and
+#: `patience` after them when the start has patience on).
 ROUTE_PARAMS: tuple[str, ...] = ("td", "fov_deg", "rl", "inc", "goal_weight")
+#: Patience (× SL walked before heading for the destination) searched in this range.
+PATIENCE_BOUNDS = (1.05, 6.0)
 
 
 @dataclass(frozen=True)
@@ -39,16 +42,21 @@ def route_dims(defaults: ResolvedParams, start: ResolvedParams) -> list[Dim]:
     """The route stage's parameters: bounds relative to the terrain's defaults `defaults`
     (td 0.25–12× — at the top the final A* starts at once on routes of up to about a
     kilometre on a metre terrain, the walker who knows the way —, rl 0.25–3×, inc 0–3×,
-    fov_deg 20–180°, goal_weight 0–1), starting at `start`."""
+    fov_deg 20–180°, goal_weight 0–1; patience 1.05–6 × SL when `start` has patience on,
+    its mode kept), starting at `start`."""
     bounds = {
         "td": (0.25 * defaults.td, 12.0 * defaults.td),
         "fov_deg": (20.0, 180.0),
         "rl": (0.25 * defaults.rl, 3.0 * defaults.rl),
         "inc": (0.0, 3.0 * defaults.inc),
         "goal_weight": (0.0, 1.0),
+        "patience": PATIENCE_BOUNDS,
     }
+    names = list(ROUTE_PARAMS)
+    if start.patience_mode != "off":
+        names.append("patience")
     out = []
-    for name in ROUTE_PARAMS:
+    for name in names:
         lo, hi = bounds[name]
         d = Dim(name, lo, hi, lo)
         out.append(replace(d, start=d.clip(float(getattr(start, name)))))

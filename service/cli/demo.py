@@ -64,7 +64,7 @@ def demo(
         walks=walks,
         base_seed=base_seed,
         configs=configs,
-        params=IIAParams(goal_weight=goal_weight, td=td),
+        params=IIAParams(goal_weight=goal_weight, td=td, patience_mode="off"),
         humans=humans,
         workers=workers,
     )

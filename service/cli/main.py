@@ -16,6 +16,7 @@ from service.cli import (
     calibrate,
     db,
     demo,
+    fit,
     legs,
     load,
     measure_cmd,
@@ -39,7 +40,7 @@ app.command("migrate")(db.migrate_command)
 # `load` before `observations`: the latter adds `iia load observations` to the load group.
 for module in (
     terrain, load, build, route, runs, serve, observations, legs, stats_cmd, up, demo,
-    calibrate, measure_cmd, reproduce,
+    calibrate, measure_cmd, reproduce, fit,
 ):  # fmt: skip
     module.register(app)
 

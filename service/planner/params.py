@@ -14,6 +14,10 @@ UT2004_DEFAULTS = {"td": 4500.0, "rl": 1500.0, "inc": 400.0}
 MAX_DISTANCE = 1e9
 #: Cap of `max_segments`: about 5 s of planning on the 2-core machine (docs/reliability.md).
 MAX_SEGMENTS = 1000
+#: Patience on real-world terrains (docs/locomotion.md#patience): after walking this many
+#: straight-line distances without the destination in view, the walker heads for it.
+REAL_WORLD_PATIENCE = 2.0
+PatienceMode = Literal["off", "astar", "goal"]
 
 
 class IIAParams(BaseModel):
@@ -65,6 +69,20 @@ class IIAParams(BaseModel):
     max_widenings: int = Field(
         default=20, ge=0, le=500, description="Cap on widened segments per route (widen)."
     )
+    patience: float | None = Field(
+        default=None,
+        ge=1,
+        le=1000,
+        description="Having walked patience × SL without the destination in view, the walker"
+        " heads for it (see patience_mode); default 2 where patience is on.",
+    )
+    patience_mode: PatienceMode | None = Field(
+        default=None,
+        description="off: the dissertation's IIA*; astar: the final A* runs; goal: the"
+        " heading turns to the destination (goal_weight 1), the final A* runs at"
+        " 2 × patience × SL. Default: astar on real-world terrains (and when patience is"
+        " given), off elsewhere.",
+    )
 
     @model_validator(mode="after")
     def _turn_window(self) -> IIAParams:
@@ -84,6 +102,8 @@ class ResolvedParams:
     inc: float
     goal_weight: float
     max_segments: int
+    patience: float
+    patience_mode: PatienceMode
     no_candidate: str = "widen"
     max_widenings: int = 20
 
@@ -96,9 +116,13 @@ class ResolvedParams:
         return asdict(self)
 
 
-def resolve(params: IIAParams, unit_m: float) -> ResolvedParams:
-    """Fill defaults, converting the UT2004 values to the terrain's unit (uu · 0.01905 / unit_m)."""
+def resolve(params: IIAParams, unit_m: float, *, real_world: bool = False) -> ResolvedParams:
+    """Fill defaults, converting the UT2004 values to the terrain's unit (uu · 0.01905 / unit_m);
+    patience is on by default on real-world terrains (`service.terrains.real_world`)."""
     scale = UT2004_UNIT_M / unit_m
+    mode: PatienceMode = params.patience_mode or (
+        "astar" if real_world or params.patience is not None else "off"
+    )
 
     def dist(name: str, value: float | None) -> float:
         return float(value) if value is not None else UT2004_DEFAULTS[name] * scale
@@ -113,6 +137,8 @@ def resolve(params: IIAParams, unit_m: float) -> ResolvedParams:
         max_segments=params.max_segments,
         no_candidate=params.no_candidate,
         max_widenings=params.max_widenings,
+        patience=params.patience if params.patience is not None else REAL_WORLD_PATIENCE,
+        patience_mode=mode,
     )
 
 
