@@ -155,7 +155,9 @@ def main(budget: int) -> None:
         f" {fit['objective_heldout']:.2f} (start {fit['objective_start_heldout']:.2f}); runs"
         f" left behind: {left[0] if left else '?'}.",
         "Calibrated: "
-        + ", ".join(f"{k} {v:.3g}" for k, v in result.params.items())
+        + ", ".join(
+            f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}" for k, v in result.params.items()
+        )
         + "; walker "
         + ", ".join(f"{k} {v:.3g}" for k, v in walk_values(result).items())
         + ".",

@@ -238,7 +238,9 @@ def calibrate_command(
     held = fit["objective_heldout"]
     typer.echo(
         f"profile {profile}: "
-        + ", ".join(f"{k}={v:.4g}" for k, v in result.params.items())
+        + ", ".join(
+            f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in result.params.items()
+        )
         + f"; objective train {fit['objective_train']:.3f}"
         + (f", held-out {held:.3f}" if held is not None else "")
         + f" (start {fit['objective_start_train']:.3f}); {fit['evaluations']} evaluations;"
