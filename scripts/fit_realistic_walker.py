@@ -3,18 +3,20 @@
 Reproducible: a throwaway database (IIA_TEST_ADMIN_URL, else the local cluster) gets the
 Altona terrain and the three shipped GPS walks (data/gpx: Hamburg, Lübeck, Stockholm), each
 on its trace-only terrain, cut into legs of 400 m (`service.demo_data.ensure_demo_walks`).
-A seeded third of the legs is held out. Then, on the other legs only:
+A fit, on a set of legs:
 
 1. the walker and the sensor are fitted to their traces (`service.locomotion_fit`, what
    `iia fit locomotion` does);
 2. `calibrate` searches IIA*'s parameters (with patience) on Altona, legs matched by
-   straight line, measured with `gps`, starting from that walker, and then the walker;
-3. the realism report compares A*, the dissertation's IIA* and the fitted profile with the
-   held-out legs, walks the fit has never seen.
+   straight line, measured with `gps`, starting from that walker, and then the walker.
 
-The profile (IIA* parameters in metres, locomotion, sensor), with the walks it was fitted
-on and the held-out numbers, is written to --out (default the shipped file), and the
-numbers are printed as Markdown for docs/calibration.md.
+How well it generalises is measured by cross-validation: the legs in --folds seeded folds;
+per fold a fit on the other folds, and the realism report of A*, the dissertation's IIA*
+and that fit beside the fold's legs, walks it has never seen; the folds pooled, every leg
+judged once. The shipped profile is then fitted to every leg. It (IIA* parameters in
+metres, locomotion, sensor), with the walks it was fitted on and the cross-validated
+numbers, is written to --out (default the shipped file), and the numbers are printed as
+Markdown for docs/calibration.md.
 
 Usage: .venv/bin/python scripts/fit_realistic_walker.py [--budget 100] [--seed 1] [--out PATH]
 """
@@ -37,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from bench.benchlib import machine, throwaway_database
 from service.calibrate import CalibrationOptions, calibrate
 from service.calibration.inmemory import RouteWalker, measurer
-from service.calibration.walks import load_walks, split_walks
+from service.calibration.walks import Walk, load_walks
 from service.demo_data import (
     DEMO_TERRAINS,
     DEMO_WALKS,
@@ -53,7 +55,6 @@ from service.realism import realism_markdown
 ROOT = Path(__file__).resolve().parent.parent
 TERRAIN = "altona"
 MEASUREMENT = "gps"
-HOLDOUT = 1.0 / 3.0
 
 
 def load(conn: psycopg.Connection) -> list[str]:
@@ -71,10 +72,9 @@ def load(conn: psycopg.Connection) -> list[str]:
 
 def fit_walker(
     conn: psycopg.Connection, run_ids: list[int], seed: int
-) -> tuple[Any, dict[str, Any]]:
+) -> tuple[RouteWalker, dict[str, Any]]:
     """The walker and sensor fitted to the traces of `run_ids` (all in metres)."""
     from service.locomotion_fit import fit_locomotion
-
     from service.measure.trace import load_traces
 
     traces = load_traces(conn, run_ids)
@@ -82,39 +82,125 @@ def fit_walker(
     return RouteWalker(fit.locomotion, fit.sensor), fit.report
 
 
-def realism(
-    conn: psycopg.Connection, walks: list[str], held: list[int], seed: int
-) -> dict[str, Any]:
-    from service.realism import realism_report
-
-    return realism_report(
-        conn,
-        TERRAIN,
+def fit_profile(
+    conn: psycopg.Connection,
+    url: str,
+    walks: list[str],
+    train: list[Walk],
+    held: list[Walk],
+    budget: int,
+    seed: int,
+) -> tuple[ProfileBody, dict[str, Any], dict[str, Any]]:
+    """Fit the walker to the `train` legs, calibrate on them (`held` held out), and store
+    the result as REALISTIC_PROFILE; the profile, the calibration's fit, the walker's fit."""
+    gps = measurer(conn, MEASUREMENT)
+    walker, walk_fit = fit_walker(conn, [w.run_id for w in train], seed)
+    opts = CalibrationOptions(
         LEG_CATEGORY,
-        [REALISTIC_PROFILE],
-        human_terrains=walks,
-        walks=held,
-        runs_per_walk=2,
+        human_terrains=tuple(walks),
+        budget=budget,
         seed=seed,
-        measurer=measurer(conn, MEASUREMENT),
+        runs_per_walk=2,
+        holdout=0.0,
+        heldout_runs=[w.run_id for w in held],
+        start=IIAParams(patience_mode="astar"),
+        max_segments=60,
+        walker=walker,
+        measurer=gps,
+        workers=2,
+    )
+    result = calibrate(conn, TERRAIN, opts, connect=lambda: psycopg.connect(url))
+    assert isinstance(result.walker, RouteWalker)
+    body = ProfileBody(
+        params=IIAParams.model_validate(result.params),
+        description="The realistic walker: IIA* with patience, the human walker and a GPS"
+        " sensor, fitted to the legs of the shipped GPS walks (data/gpx) on Altona;"
+        " distances in metres, for real-world terrains (docs/calibration.md).",
+        locomotion=result.walker.locomotion,
+        sensor=result.walker.sensor,
+    )
+    save_profile(conn, REALISTIC_PROFILE, body)
+    conn.commit()
+    return body, result.fit, walk_fit
+
+
+def folds_of(legs: list[Walk], k: int, seed: int) -> list[list[Walk]]:
+    """`legs` in k folds of (nearly) equal size, by a seeded shuffle."""
+    import random
+
+    order = sorted(legs, key=lambda w: w.run_id)
+    random.Random(seed).shuffle(order)
+    return [sorted(order[i::k], key=lambda w: w.run_id) for i in range(k)]
+
+
+def cross_validated(
+    conn: psycopg.Connection, url: str, walks: list[str], legs: list[Walk], args: Any
+) -> dict[str, Any]:
+    """Every leg judged by a profile fitted without it: per fold, fit on the other folds and
+    generate beside the fold's legs (A*, the dissertation's IIA*, the fold's profile); all
+    folds pooled into one comparison over every leg."""
+    from service.realism import compare_generators, realism_report
+
+    humans: list[dict[str, float]] = []
+    generated: dict[str, list[dict[str, float]]] = {}
+    folds = folds_of(legs, args.folds, args.seed)
+    for k, held in enumerate(folds):
+        train = [w for w in legs if w not in held]
+        fit_profile(conn, url, walks, train, held, args.budget, args.seed + k)
+        found = realism_report(
+            conn,
+            TERRAIN,
+            LEG_CATEGORY,
+            [REALISTIC_PROFILE],
+            human_terrains=walks,
+            walks=[w.run_id for w in held],
+            runs_per_walk=2,
+            seed=args.seed,
+            measurer=measurer(conn, MEASUREMENT),
+            repeats=2,
+        )
+        humans += found["samples"]["humans"]
+        for label, rows in found["samples"]["generated"].items():
+            generated.setdefault(label, []).extend(rows)
+    return compare_generators(
+        LEG_CATEGORY, humans, [(g, rows, {}) for g, rows in generated.items()], seed=args.seed
     )
 
 
 def table(found: dict[str, Any]) -> list[str]:
-    """The held-out comparison as Markdown, with the legs' own ceiling."""
+    """The comparison as Markdown, with the legs' own ceiling."""
     ceiling = found["tolerance"]["leave_one_out_all"]
     return [
         *realism_markdown(found),
         "",
-        "The held-out legs' own share inside all tolerance bands (leave-one-out):"
+        "The legs' own share inside all tolerance bands (each against the others):"
         f" {100 * ceiling:.0f} %.",
     ]
 
 
+def summary(found: dict[str, Any]) -> dict[str, Any]:
+    """The numbers of a comparison worth keeping with the profile."""
+    return {
+        "ceiling": found["tolerance"]["leave_one_out_all"],
+        "generators": {
+            g["generator"]: {
+                "runs": g["runs"],
+                "auc": g["auc"]["auc"],
+                "auc_ci": [g["auc"]["lower"], g["auc"]["upper"]],
+                "ks": {m: v["ks"] for m, v in g["metrics"].items()},
+                "giveaway": g["giveaway"],
+                "in_all_tolerance_bands": g["in_all_tolerance_bands"],
+            }
+            for g in found["generators"]
+        },
+    }
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
     ap.add_argument("--budget", type=int, default=100)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--folds", type=int, default=3, help="Cross-validation folds of the legs.")
     ap.add_argument(
         "--out", type=Path, default=ROOT / "data" / "profiles" / "realistic-walker.json"
     )
@@ -122,80 +208,45 @@ def main() -> None:
     t0 = time.perf_counter()
     with throwaway_database() as url, psycopg.connect(url) as conn:
         walks = load(conn)
-        gps = measurer(conn, MEASUREMENT)
-        legs = [w for t in walks for w in load_walks(conn, t, LEG_CATEGORY, gps)]
-        train, held = split_walks(legs, args.seed, HOLDOUT, "run")
-        walker, walk_fit = fit_walker(conn, [w.run_id for w in train], args.seed)
-        opts = CalibrationOptions(
-            LEG_CATEGORY,
-            human_terrains=tuple(walks),
-            budget=args.budget,
-            seed=args.seed,
-            runs_per_walk=2,
-            heldout_runs=[w.run_id for w in held],
-            start=IIAParams(patience_mode="astar"),
-            max_segments=60,
-            walker=walker,
-            measurer=gps,
-            workers=2,
-        )
-        result = calibrate(conn, TERRAIN, opts, connect=lambda: psycopg.connect(url))
-        assert isinstance(result.walker, RouteWalker)
-        params = IIAParams.model_validate({**result.params, "patience_mode": "astar"})
-        body = ProfileBody(
-            params=params,
-            description="The realistic walker: IIA* with patience, the human walker and a GPS"
-            " sensor, fitted to the legs of the shipped GPS walks (data/gpx) on Altona;"
-            " distances in metres, for real-world terrains (docs/calibration.md).",
-            locomotion=result.walker.locomotion,
-            sensor=result.walker.sensor,
-        )
-        save_profile(conn, REALISTIC_PROFILE, body)
-        conn.commit()
-        found = realism(conn, walks, [w.run_id for w in held], args.seed)
+        legs = [
+            w for t in walks for w in load_walks(conn, t, LEG_CATEGORY, measurer(conn, MEASUREMENT))
+        ]
+        cv = cross_validated(conn, url, walks, legs, args)
+        # the shipped profile: fitted to every leg
+        body, fit, walk_fit = fit_profile(conn, url, walks, legs, [], args.budget, args.seed)
     minutes = (time.perf_counter() - t0) / 60
     commit = subprocess.run(
         ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
     ).stdout.strip()
-    fit = result.fit
+    assert body.locomotion is not None
     spec = {
         "name": REALISTIC_PROFILE,
         "description": body.description,
-        "params": params.model_dump(exclude_none=True),
-        "locomotion": result.walker.locomotion.model_dump(),
-        "sensor": None if result.walker.sensor is None else result.walker.sensor.model_dump(),
+        "params": body.params.model_dump(exclude_none=True),
+        "locomotion": body.locomotion.model_dump(),
+        "sensor": None if body.sensor is None else body.sensor.model_dump(),
         "fit": {
             "fitted_on": [w.gpx.name for w in DEMO_WALKS],
+            "legs": len(legs),
             "legs_m": LEG_M,
-            "legs_train": len(train),
-            "legs_heldout": len(held),
             "terrain": "the Altona extract (data/osm), pairs matched by straight line",
             "measurement": MEASUREMENT,
             "budget": args.budget,
             "seed": args.seed,
-            "objective_train": fit["objective_train"],
-            "objective_heldout": fit["objective_heldout"],
-            "ks_heldout": fit["ks_heldout"],
+            "objective": fit["objective_train"],
+            "ks": fit["ks_train"],
             "walker_fit": {k: walk_fit[k] for k in ("runs", "km", "stops", "fitted")},
-            "heldout": {
-                g["generator"]: {
-                    "auc": g["auc"]["auc"],
-                    "auc_ci": [g["auc"]["lower"], g["auc"]["upper"]],
-                    "ks": {m: v["ks"] for m, v in g["metrics"].items()},
-                    "giveaway": g["giveaway"],
-                    "in_all_tolerance_bands": g["in_all_tolerance_bands"],
-                }
-                for g in found["generators"]
-            },
-            "heldout_ceiling": found["tolerance"]["leave_one_out_all"],
+            "cross_validated": {"folds": args.folds, **summary(cv)},
             "script": "scripts/fit_realistic_walker.py",
-            "fitted": f"{date.today().isoformat()} (commit {commit}, {minutes:.0f} min; {machine()})",
+            "fitted": f"{date.today().isoformat()} (commit {commit}, {minutes:.0f} min;"
+            f" {machine()})",
         },
     }
     args.out.write_text(json.dumps(spec, indent=2) + "\n", encoding="utf-8")
     print(f"wrote {args.out} in {minutes:.1f} min")
     print(json.dumps(spec["params"]), json.dumps(spec["locomotion"]), json.dumps(spec["sensor"]))
-    print("\n".join(table(found)))
+    print(f"cross-validated over {len(legs)} legs in {args.folds} folds:")
+    print("\n".join(table(cv)))
 
 
 if __name__ == "__main__":

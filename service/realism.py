@@ -171,6 +171,10 @@ def realism_report(
         "runs_per_walk": runs_per_walk,
         "seed": seed,
         **out,
+        "samples": {
+            "humans": human_rows,
+            "generated": {label: rows for label, rows, _ in generated},
+        },
         "seconds": seconds,
     }
 

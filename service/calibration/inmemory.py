@@ -90,10 +90,18 @@ class RouteWalker:
         for key, v in values.items():
             part, name = key.split(".", 1)
             (loco if part == "locomotion" else sens)[name] = v
+        if "wander_sd_m" in loco:
+            # the wander's bound moves with its SD, as `iia fit locomotion` sets it
+            from service.locomotion_fit import WANDER_BOUND
+
+            loco["wander_max_m"] = WANDER_BOUND * loco["wander_sd_m"]
         sensor = self.sensor
         if sens:
-            sensor = (sensor or SensorParams()).model_copy(update=sens)
-        return replace(self, locomotion=self.locomotion.model_copy(update=loco), sensor=sensor)
+            sensor = SensorParams.model_validate(
+                {**(sensor or SensorParams()).model_dump(), **sens}
+            )
+        locomotion = LocomotionParams.model_validate({**self.locomotion.model_dump(), **loco})
+        return replace(self, locomotion=locomotion, sensor=sensor)
 
 
 def constant_walker(dt_ms: int = 250) -> RouteWalker:
