@@ -52,6 +52,12 @@ from service.terrains import terrain_id
 Progress = Callable[[str, int, int], None]
 #: Category of the realistic profile's runs.
 REALISTIC = "REALISTIC"
+#: The bots' (A*, the dissertation's IIA*) sampling interval in the demo: once a second, as
+#: the GPS walks they are compared with and the realistic walker's sensor record. The
+#: dissertation sampled every 250 ms; on a city network its IIA* wanders for hours, and
+#: four times the samples cost four times to store, measure and draw while changing CD not
+#: at all and the heading metrics little (docs/guide.md §10).
+BOT_DT_MS = 1000
 
 
 @dataclass
@@ -79,6 +85,8 @@ class DemoResult:
     files: list[Path]
     summary: Path
     seconds: dict[str, float]
+    #: the comparable metrics of the runs by category, as compared with the walks
+    measured: dict[str, list[dict[str, float]]] = field(default_factory=dict)
 
 
 def _noop(_: str, __: int, ___: int) -> None:
@@ -131,11 +139,8 @@ class Measured:
         return {c: [found[k] for k in sorted(found)] for c, found in self.found.items()}
 
     def add(self, conn: psycopg.Connection, run_id: int, task: Task) -> None:
-        """Walk the run's stored route again in memory and measure it. The realistic runs
-        walk exactly as stored (the same walker, sensor and seed); A* and the dissertation's
-        IIA* are walked by their bot once a second, as the GPS walks were recorded (the
-        stored 250 ms traces of a wandering IIA* hold millions of samples; the `gps`
-        measurement resamples every 5 m, so the rate changes little but the time)."""
+        """Walk the run's stored route again in memory, exactly as it was followed (the same
+        walker, sensor and seed: the stored trace, without reading it back), and measure it."""
         row = conn.execute(
             "SELECT t.unit_m, t.walk_speed, (SELECT array_agg(ARRAY[ST_X(d.geom), ST_Y(d.geom),"
             " coalesce(ST_Z(d.geom), 0)] ORDER BY d.path) FROM ST_DumpPoints(r.geom) d),"
@@ -170,8 +175,10 @@ def plan_and_follow(
     if task.category != run["category"]:
         conn.execute("UPDATE iia.run SET category = %s WHERE id = %s", (task.category, run_id))
     conn.commit()
-    locomotion = CONSTANT if task.dissertation else None
-    follow_run(conn, run_id, seed=task.follow_seed, locomotion=locomotion)
+    if task.dissertation:
+        follow_run(conn, run_id, seed=task.follow_seed, locomotion=CONSTANT, dt_ms=BOT_DT_MS)
+    else:
+        follow_run(conn, run_id, seed=task.follow_seed)
     if measured is not None:
         measured.add(conn, run_id, task)
     return run_id
@@ -228,7 +235,7 @@ def demo_walkers(conn: psycopg.Connection, profile: str) -> dict[str, Walker]:
 
     loco, sensor = profile_walk(get_profile(conn, profile))
     conn.commit()
-    bot = constant_walker(dt_ms=1000)
+    bot = constant_walker(dt_ms=BOT_DT_MS)
     return {
         "BOT": bot,
         "IIA": bot,
@@ -300,7 +307,10 @@ def run_demo(conn: psycopg.Connection, opts: DemoOptions, progress: Progress = _
     summary, extra = write_summary(conn, opts, configs, runs, walks, measured, out)
     conn.commit()
     seconds["summary"] = time.perf_counter() - t0
-    return DemoResult(opts.terrain, configs, runs, [*files, *extra, summary], summary, seconds)
+    rows = {} if measured is None else measured.rows
+    return DemoResult(
+        opts.terrain, configs, runs, [*files, *extra, summary], summary, seconds, rows
+    )
 
 
 def load_humans(conn: psycopg.Connection, terrain: str, manifest: Path) -> int:

@@ -168,8 +168,9 @@ def write_summary(
         f"Terrain: the Altona OpenStreetMap extract ({ATTRIBUTION}); {len(configs)} route"
         f" configurations; per configuration one A* run (category BOT),"
         f" {opts.dissertation_seeds} runs of the dissertation's IIA* (category IIA, its default"
-        " parameters converted to metres, walked at constant speed with a sample every"
-        f" 250 ms, as the dissertation's bot) and {opts.seeds} runs of the shipped profile"
+        " parameters converted to metres, patience off, walked at constant speed as the"
+        " dissertation's bot, with a sample a second like the GPS walks) and"
+        f" {opts.seeds} runs of the shipped profile"
         f" `{opts.profile}` (category REALISTIC, walked and recorded as its locomotion and"
         f" sensor say); seeds {opts.base_seed}– ({sum(runs.values())} runs).",
         "",

@@ -8,6 +8,8 @@ from pathlib import Path
 import psycopg
 import pytest
 
+from service.calibration.inmemory import measurer
+from service.calibration.walks import runs_as_walks
 from service.demo import DemoOptions, run_demo
 from service.settings import Settings
 from tests.conftest import fresh_database
@@ -58,6 +60,23 @@ def test_demo_runs_reports_and_is_deterministic(tmp_path: Path) -> None:
             assert "Can they be told apart from real walks?" in summary and "gps" in summary
             assert (tmp_path / "a" / "report.md").exists()
             assert (tmp_path / "a" / "realism_walks.png").stat().st_size > 20_000
+            # what the summary compared is the stored runs, measured with gps
+            gps = measurer(conn, "gps")
+            for cat in ("IIA", "REALISTIC"):
+                ids = [
+                    int(r[0])
+                    for r in conn.execute(
+                        "SELECT r.id FROM iia.run r JOIN iia.terrain t ON t.id = r.terrain_id"
+                        " JOIN iia.route_config c ON c.id = r.route_config_id"
+                        " WHERE t.name = %s AND r.category = %s ORDER BY c.name, r.seed",
+                        (opts.terrain, cat),
+                    ).fetchall()
+                ]
+                by_id = {w.run_id: w.metrics for w in runs_as_walks(conn, ids, gps)}
+                stored = [by_id[i] for i in ids]
+                assert len(stored) == len(result.measured[cat])
+                for a, b in zip(stored, result.measured[cat], strict=True):
+                    assert a == pytest.approx(b, rel=1e-9, abs=1e-12)
             # the same options again (the terrain is reloaded): the same runs, value for value
             again = run_demo(conn, DemoOptions(**{**opts.__dict__, "out": tmp_path / "b"}))
             assert _metrics(conn, opts.terrain) == first
