@@ -31,7 +31,6 @@ import psycopg
 from service.calibration.inmemory import (
     CONSTANT,
     Measurer,
-    RouteWalker,
     TerrainUnits,
     Walker,
     constant_walker,
@@ -154,6 +153,7 @@ class Measured:
         conn.commit()
         assert row is not None
         units = TerrainUnits(float(row[0]), float(row[1]))
+        assert task.category in self.walkers
         trace = self.walkers[task.category](np.asarray(row[2], float), units, task.follow_seed)
         ends = ((row[3], row[4], row[5]), (row[6], row[7], row[8]))
         values = comparable(self.measurer(trace, ends, units.unit_m), units.unit_m)
@@ -179,7 +179,7 @@ def plan_and_follow(
         follow_run(conn, run_id, seed=task.follow_seed, locomotion=CONSTANT, dt_ms=BOT_DT_MS)
     else:
         follow_run(conn, run_id, seed=task.follow_seed)
-    if measured is not None:
+    if measured is not None and task.category in measured.walkers:
         measured.add(conn, run_id, task)
     return run_id
 
@@ -226,21 +226,11 @@ def plan_all(
         raise failures[0]
 
 
-def demo_walkers(conn: psycopg.Connection, profile: str) -> dict[str, Walker]:
-    """How each category is walked for the comparison with the real walks: A* and the
-    dissertation's IIA* by the bot once a second, the profile as it says (its locomotion
-    and sensor; the human walker without)."""
-    from service.locomotion import default_locomotion
-    from service.profiles import get_profile, profile_walk
-
-    loco, sensor = profile_walk(get_profile(conn, profile))
-    conn.commit()
-    bot = constant_walker(dt_ms=BOT_DT_MS)
-    return {
-        "BOT": bot,
-        "IIA": bot,
-        REALISTIC: RouteWalker(loco or default_locomotion(True), sensor),
-    }
+def demo_walkers() -> dict[str, Walker]:
+    """The categories measured as they are generated, and how they are walked: the
+    dissertation's IIA* by the bot once a second, as followed (A* and the realistic
+    profile get runs of their own beside the walks, `service.demo_summary`)."""
+    return {"IIA": constant_walker(dt_ms=BOT_DT_MS)}
 
 
 def demo_tasks(opts: DemoOptions, configs: list[str]) -> list[Task]:
@@ -282,7 +272,7 @@ def run_demo(conn: psycopg.Connection, opts: DemoOptions, progress: Progress = _
     total = len(configs) + len(tasks)
     from service.demo_summary import demo_measurer
 
-    measured = Measured(demo_measurer(), demo_walkers(conn, opts.profile)) if walks else None
+    measured = Measured(demo_measurer(), demo_walkers()) if walks else None
     # A* first, on this connection: it also fills the terrain's component cache once.
     for k, c in enumerate(configs, start=1):
         astar = Task(RouteRequest(config=c, algorithm="astar"), "BOT", 0, dissertation=True)

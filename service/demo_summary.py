@@ -9,8 +9,8 @@ from typing import TYPE_CHECKING, Any
 
 import psycopg
 
-from service.calibration.inmemory import Measurer
-from service.calibration.walks import Walk, load_walks
+from service.calibration.inmemory import Measurer, constant_walker
+from service.calibration.walks import Walk
 from service.demo_data import ATTRIBUTION, LEG_CATEGORY, LEG_M
 from service.measure.profiles import BUILTIN
 from service.realism import FEATURE_NAMES, compare_generators, realism_markdown
@@ -62,18 +62,44 @@ def metric_table(conn: psycopg.Connection, tid: int) -> list[str]:
 Rows = list[dict[str, float]]
 
 
+#: Runs of A* and of the profile beside every leg in the comparison with the walks.
+RUNS_PER_LEG = 2
+
+
 def realism_against_walks(
-    conn: psycopg.Connection, walks: Sequence[str], measured: Measured
+    conn: psycopg.Connection, opts: DemoOptions, walks: Sequence[str], measured: Measured
 ) -> tuple[list[Walk], list[tuple[str, Rows]], dict[str, Any]] | None:
-    """The shipped walks' legs against each generator's runs (measured as they were
-    generated), both measured alike: the legs, the generated metric rows by generator, and
-    `compare_generators`' result; None without walks."""
+    """The shipped walks' legs against the generators, all measured alike: A* and the
+    realistic profile by RUNS_PER_LEG runs beside every leg on pairs of the demo terrain
+    matched by straight line (as calibration places them; planned, walked and measured in
+    memory), the dissertation's IIA* by its demo runs (measured as they were generated:
+    its wandering routes cost seconds each to plan, so it gets no runs of its own here).
+    The legs, the metric rows by generator and `compare_generators`' result; None without
+    walks."""
+    from service.calibration.factory import Generator, run_factory
+    from service.demo import BOT_DT_MS
+    from service.realism import beside, load_humans, profile_generator
+
     if not walks:
         return None
-    humans = [w for t in walks for w in load_walks(conn, t, LEG_CATEGORY, measured.measurer)]
-    generated = [(label, measured.rows[c]) for c, label in GENERATORS if measured.rows.get(c)]
+    gps = measured.measurer
+    legs = load_humans(conn, walks, LEG_CATEGORY, gps)
+    url = opts.settings.resolved_database_url()
+    with run_factory(
+        conn, opts.terrain, connect=lambda: psycopg.connect(url), workers=opts.workers
+    ) as factory:
+        gens = [
+            Generator("A*", None, constant_walker(BOT_DT_MS)),
+            profile_generator(conn, factory, opts.profile),
+        ]
+        humans, rows, _ = beside(conn, factory, legs, gens, RUNS_PER_LEG, opts.base_seed, gps)
+    by = {label: r for label, r, _ in rows}
+    generated: list[tuple[str, Rows]] = [("A*", [dict(r) for r in by["A*"]])]
+    if measured.rows.get("IIA"):
+        generated.append(("IIA* (dissertation)", measured.rows["IIA"]))
+    generated.append(("realistic profile", [dict(r) for r in by[f"profile {opts.profile}"]]))
     found = compare_generators(
-        "walks", [w.metrics for w in humans], [(g, rows, {}) for g, rows in generated]
+        "walks", [w.metrics for w in humans], [(g, r, {}) for g, r in generated]
     )
     return humans, generated, found
 
@@ -88,7 +114,10 @@ def realism_lines(humans: Sequence[Walk], found: dict[str, Any], measurer: Measu
         f"Against {len(humans)} legs (about {LEG_M:.0f} m walked each, {km:.1f} km of straight"
         " line in all) of the three shipped GPS walks (Hamburg, Lübeck, Stockholm; data/gpx,"
         f" MIT), generated and human runs both measured with the `{measurer.name}`"
-        " measurement. AUC: a classifier's cross-validated ability to tell a run's origin from"
+        f" measurement. A* and the realistic profile: {RUNS_PER_LEG} runs beside every leg,"
+        " on pairs of the demo terrain whose straight line matches the leg's (as calibration"
+        " places them); the dissertation's IIA*: its runs above (on the demo's route"
+        " configurations; its wandering routes cost seconds each to plan). AUC: a classifier's cross-validated ability to tell a run's origin from"
         " its four metrics (0.5: it cannot, 1: always), with its 95 % interval; *given away"
         " by*: the metric that tells them apart best on its own; KS: the largest gap between"
         " the human and the generated distribution of a metric (0: the same); *inside*: the"
@@ -161,7 +190,7 @@ def write_summary(
         conn, [tid], [Group(c, (c,)) for c in cats], metrics=list(VALIDATED_METRICS)
     )
     by = {(r["category"], r["metric"]): r for r in stats}
-    found = None if measured is None else realism_against_walks(conn, walks, measured)
+    found = None if measured is None else realism_against_walks(conn, opts, walks, measured)
     lines = [
         f"# A*, the dissertation's IIA* and the realistic walker on {opts.terrain}",
         "",

@@ -101,6 +101,50 @@ def heldout_walks(conn: psycopg.Connection, profile: str) -> list[int]:
     return [int(i) for i in held]
 
 
+def load_humans(
+    conn: psycopg.Connection,
+    terrains: Sequence[str],
+    category: str,
+    measurer: Measurer,
+    *,
+    configs: Sequence[str] | None = None,
+    walks: Sequence[int] | None = None,
+) -> list[Walk]:
+    """The usable walks of `category` on `terrains` (only the run ids `walks` if given)."""
+    humans = [w for t in terrains for w in load_walks(conn, t, category, measurer, configs=configs)]
+    if walks is not None:
+        wanted = set(walks)
+        humans = [w for w in humans if w.run_id in wanted]
+    return usable(humans)[0]
+
+
+def beside(
+    conn: psycopg.Connection,
+    factory: RunFactory,
+    humans: Sequence[Walk],
+    gens: Sequence[Generator],
+    runs_per_walk: int,
+    seed: int,
+    measurer: Measurer,
+) -> tuple[list[Walk], list[tuple[str, Rows, dict[str, Any]]], list[Pair]]:
+    """Each generator's runs beside the human walks, as calibration places them (the walks'
+    configurations, or pairs matched by straight line), walked and measured in memory: the
+    walks that found pairs, (label, metric rows, params and walker) per generator, the
+    pairs."""
+    pairs, unmatched = pairs_for(conn, factory.db, humans, runs_per_walk, seed)
+    matched = [w for w in humans if w not in unmatched]
+    if len(matched) < 2:
+        raise InvalidInput("fewer than 2 human walks to compare with", field="walks")
+    mine = _pairs_of(pairs, matched)
+    out: list[tuple[str, Rows, dict[str, Any]]] = []
+    for g in gens:
+        rows = factory.measure(g, mine, seed, measurer)
+        extra: dict[str, Any] = {"params": None if g.params is None else g.params.as_dict()}
+        extra["walker"] = g.walker.describe()
+        out.append((g.label, rows, extra))
+    return matched, out, mine
+
+
 def realism_report(
     conn: psycopg.Connection,
     terrain: str,
@@ -124,33 +168,15 @@ def realism_report(
     distributions there (PNG)."""
     measurer = measurer or Measurer()
     dissertation = constant_walker()
+    terrains = list(human_terrains or [terrain])
     with run_factory(conn, terrain, connect=connect, workers=workers) as factory:
-        humans = [
-            w
-            for t in human_terrains or [terrain]
-            for w in load_walks(conn, t, category, measurer, configs=configs)
-        ]
-        if walks is not None:
-            wanted = set(walks)
-            humans = [w for w in humans if w.run_id in wanted]
-        humans, _ = usable(humans)
-        pairs, unmatched = pairs_for(conn, factory.db, humans, runs_per_walk, seed)
-        humans = [w for w in humans if w not in unmatched]
-        if len(humans) < 2:
-            raise InvalidInput(
-                f"fewer than 2 walks of category {category!r} to compare with", field="walks"
-            )
+        found = load_humans(conn, terrains, category, measurer, configs=configs, walks=walks)
         gens = [
             Generator("A*", None, dissertation),
             Generator("IIA* (dissertation)", factory.resolve(DISSERTATION), dissertation),
         ]
         gens += [profile_generator(conn, factory, name, walker) for name in profiles]
-        generated = []
-        for g in gens:
-            rows = factory.measure(g, _pairs_of(pairs, humans), seed, measurer)
-            extra = {"params": None if g.params is None else g.params.as_dict()}
-            extra["walker"] = g.walker.describe()
-            generated.append((g.label, rows, extra))
+        humans, generated, pairs = beside(conn, factory, found, gens, runs_per_walk, seed, measurer)
         seconds = dict(factory.seconds)
     human_rows = [w.metrics for w in humans]
     out = compare_generators(category, human_rows, generated, seed=seed, repeats=repeats)
@@ -163,10 +189,10 @@ def realism_report(
     return {
         "terrain": terrain,
         "human_category": category,
-        "human_terrains": list(human_terrains or [terrain]),
+        "human_terrains": terrains,
         "measurement": measurer.name,
         "human_runs": len(humans),
-        "unmatched": [w.run_id for w in unmatched],
+        "unmatched": sorted({w.run_id for w in found} - {w.run_id for w in humans}),
         "pairs": "route configuration" if all(p.config_id for p in pairs) else "SL-matched",
         "runs_per_walk": runs_per_walk,
         "seed": seed,

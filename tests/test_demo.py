@@ -55,14 +55,18 @@ def test_demo_runs_reports_and_is_deterministic(tmp_path: Path) -> None:
             ).fetchall()
             assert [w[0] for w in walks] == ["walk-hamburg", "walk-luebeck", "walk-stockholm"]
             summary = result.summary.read_text()
-            for label in ("| A* |", "| IIA* (dissertation) |", "| realistic profile |"):
-                assert label in summary
+            for label in (
+                "| A* | 140 |",
+                "| IIA* (dissertation) | 2 |",
+                "| realistic profile | 140 |",
+            ):
+                assert label in summary  # 2 runs beside each of the 70 legs; the 2 demo runs
             assert "Can they be told apart from real walks?" in summary and "gps" in summary
             assert (tmp_path / "a" / "report.md").exists()
             assert (tmp_path / "a" / "realism_walks.png").stat().st_size > 20_000
             # what the summary compared is the stored runs, measured with gps
             gps = measurer(conn, "gps")
-            for cat in ("IIA", "REALISTIC"):
+            for cat in ("IIA",):
                 ids = [
                     int(r[0])
                     for r in conn.execute(
