@@ -26,7 +26,7 @@ from service.calibration.factory import Connect, Generator, RunFactory, run_fact
 from service.calibration.inmemory import Measurer, RouteWalker, Walker, constant_walker
 from service.calibration.objective import comparable
 from service.calibration.pairs import Pair, pairs_for
-from service.calibration.walks import Walk, load_walks, usable
+from service.calibration.walks import Walk, load_walks, recording_interval, usable
 from service.errors import InvalidInput
 from service.planner.params import IIAParams
 from service.profiles import get_profile
@@ -167,10 +167,10 @@ def realism_report(
     (only the run ids `walks` when given); nothing is stored. `figure`: also draw the
     distributions there (PNG)."""
     measurer = measurer or Measurer()
-    dissertation = constant_walker()
     terrains = list(human_terrains or [terrain])
     with run_factory(conn, terrain, connect=connect, workers=workers) as factory:
         found = load_humans(conn, terrains, category, measurer, configs=configs, walks=walks)
+        dissertation = constant_walker(recording_interval(found))
         gens = [
             Generator("A*", None, dissertation),
             Generator("IIA* (dissertation)", factory.resolve(DISSERTATION), dissertation),

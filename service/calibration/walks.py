@@ -20,6 +20,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+import numpy as np
 import psycopg
 
 from service.calibration.inmemory import Measurer
@@ -51,6 +52,8 @@ class Walk:
     sl_m: float
     metrics: dict[str, float] = field(default_factory=dict)
     samples: int = 0
+    #: the median interval between its samples, ms (how it was recorded)
+    interval_ms: float = 0.0
 
     def group(self, by: HoldoutBy) -> str:
         """The holdout group key of this walk."""
@@ -152,9 +155,17 @@ def _measured(
                 sl_m=float(row["straight_line_distance"] or 0.0) * unit_m,
                 metrics=comparable(row, unit_m),
                 samples=len(trace),
+                interval_ms=float(np.median(np.diff(trace.t_ms))) if len(trace) > 1 else 0.0,
             )
         )
     return walks
+
+
+def recording_interval(walks: Sequence[Walk], default: int = 250) -> int:
+    """The median of the walks' sampling intervals (ms), how the humans were recorded:
+    the interval a bot compared with them is sampled at; `default` without walks."""
+    found = [w.interval_ms for w in walks if w.interval_ms > 0]
+    return max(1, round(float(np.median(found)))) if found else default
 
 
 def usable(walks: Sequence[Walk]) -> tuple[list[Walk], list[Walk]]:
