@@ -126,6 +126,8 @@ def main(budget: int) -> None:
             "SELECT count(*) FROM iia.run WHERE category <> %s AND category <> 'WALK'", (CATEGORY,)
         ).fetchone()
 
+    rest_mem = t_memory - mem_sec["planning"]
+    rest_db = t_db - db_sec.get("planning", 0.0)
     lines = [
         "## Calibration (bench/bench_calibrate.py)",
         "",
@@ -141,8 +143,9 @@ def main(budget: int) -> None:
         f" {mem_sec['measuring']:.2f}); through the database as before **{t_db:.1f} s**"
         f" (planning + storing {db_sec.get('planning', 0):.1f}, following and SQL metrics at"
         f" commit {db_sec.get('following', 0):.1f}, reading {db_sec.get('metrics', 0):.2f},"
-        f" deleting {db_sec.get('cleanup', 0):.1f}): **ratio {t_db / t_memory:.1f}x**. The"
-        f" metrics of both agree to {worst:.1e}.",
+        f" deleting {db_sec.get('cleanup', 0):.1f}): **ratio {t_db / t_memory:.1f}x**; without"
+        f" the planning, which both do alike, {rest_db:.1f} s against {rest_mem:.2f} s"
+        f" (**{rest_db / rest_mem:.0f}x**). The metrics of both agree to {worst:.1e}.",
         "",
         f"**Calibration, budget {budget}** ({fit['evaluations']} evaluations, 2 planning"
         f" workers, {opts.runs_per_walk} runs per leg, {len(fit['walks_train'])} legs fitted,"

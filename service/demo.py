@@ -72,6 +72,7 @@ class DemoOptions:
     profile: str = REALISTIC_PROFILE
     walks: bool = True  # compare with the shipped GPS walks
     humans: Path | None = None  # manifest of human observation logs (loaders.observation_files)
+    bot_dt_ms: int = BOT_DT_MS  # how often A* and the dissertation's IIA* are sampled
     workers: int = 2  # connections planning and following in parallel
     settings: Settings = field(default_factory=Settings)
 
@@ -119,6 +120,7 @@ class Task:
     category: str
     follow_seed: int
     dissertation: bool = False
+    dt_ms: int = BOT_DT_MS  # the bot's sampling interval
 
 
 @dataclass
@@ -176,7 +178,7 @@ def plan_and_follow(
         conn.execute("UPDATE iia.run SET category = %s WHERE id = %s", (task.category, run_id))
     conn.commit()
     if task.dissertation:
-        follow_run(conn, run_id, seed=task.follow_seed, locomotion=CONSTANT, dt_ms=BOT_DT_MS)
+        follow_run(conn, run_id, seed=task.follow_seed, locomotion=CONSTANT, dt_ms=task.dt_ms)
     else:
         follow_run(conn, run_id, seed=task.follow_seed)
     if measured is not None and task.category in measured.walkers:
@@ -226,11 +228,11 @@ def plan_all(
         raise failures[0]
 
 
-def demo_walkers() -> dict[str, Walker]:
+def demo_walkers(dt_ms: int = BOT_DT_MS) -> dict[str, Walker]:
     """The categories measured as they are generated, and how they are walked: the
     dissertation's IIA* by the bot once a second, as followed (A* and the realistic
     profile get runs of their own beside the walks, `service.demo_summary`)."""
-    return {"IIA": constant_walker(dt_ms=BOT_DT_MS)}
+    return {"IIA": constant_walker(dt_ms=dt_ms)}
 
 
 def demo_tasks(opts: DemoOptions, configs: list[str]) -> list[Task]:
@@ -244,7 +246,7 @@ def demo_tasks(opts: DemoOptions, configs: list[str]) -> list[Task]:
         for i in range(opts.dissertation_seeds):
             seed = opts.base_seed + i
             req = RouteRequest(config=c, algorithm="iia", seed=seed, params=opts.params)
-            tasks.append(Task(req, "IIA", seed, dissertation=True))
+            tasks.append(Task(req, "IIA", seed, dissertation=True, dt_ms=opts.bot_dt_ms))
     return tasks
 
 
@@ -272,10 +274,12 @@ def run_demo(conn: psycopg.Connection, opts: DemoOptions, progress: Progress = _
     total = len(configs) + len(tasks)
     from service.demo_summary import demo_measurer
 
-    measured = Measured(demo_measurer(), demo_walkers()) if walks else None
+    measured = Measured(demo_measurer(), demo_walkers(opts.bot_dt_ms)) if walks else None
     # A* first, on this connection: it also fills the terrain's component cache once.
     for k, c in enumerate(configs, start=1):
-        astar = Task(RouteRequest(config=c, algorithm="astar"), "BOT", 0, dissertation=True)
+        astar = Task(
+            RouteRequest(config=c, algorithm="astar"), "BOT", 0, True, dt_ms=opts.bot_dt_ms
+        )
         plan_and_follow(conn, opts.terrain, astar, measured)
         progress("routes", k, total)
     plan_all(opts, tasks, progress, len(configs), measured)

@@ -77,7 +77,6 @@ def realism_against_walks(
     The legs, the metric rows by generator and `compare_generators`' result; None without
     walks."""
     from service.calibration.factory import Generator, run_factory
-    from service.demo import BOT_DT_MS
     from service.realism import beside, load_humans, profile_generator
 
     if not walks:
@@ -89,7 +88,7 @@ def realism_against_walks(
         conn, opts.terrain, connect=lambda: psycopg.connect(url), workers=opts.workers
     ) as factory:
         gens = [
-            Generator("A*", None, constant_walker(BOT_DT_MS)),
+            Generator("A*", None, constant_walker(opts.bot_dt_ms)),
             profile_generator(conn, factory, opts.profile),
         ]
         humans, rows, _ = beside(conn, factory, legs, gens, RUNS_PER_LEG, opts.base_seed, gps)
