@@ -113,6 +113,13 @@ def test_calibration_with_one_run_per_configuration(terrain: int, database_url: 
     assert fit["objective_heldout"] < fit["objective_start_heldout"] - 0.5
     assert set(fit["ks_train"]) == {"cd", "ccd_per_sl", "nrd_r", "hrl"}
     assert fit["counts"]["cache_hits"] > 0  # the best's re-evaluation on train was cached
+    real = fit["heldout_realism"]  # the realism report's numbers on the held-out walks
+    assert real["walks"] == 4 and 0 <= real["ceiling"] <= 1
+    for label in ("calibrated", "start"):
+        auc = real[label]["auc"]
+        assert 0 <= auc["lower"] <= auc["auc"] <= auc["upper"] <= 1
+        assert set(real[label]["ks"]) == {"cd", "ccd_per_sl", "nrd_r", "hrl"}
+    assert sum(real["calibrated"]["ks"].values()) == pytest.approx(fit["objective_heldout"])
 
 
 @pytest.mark.slow
