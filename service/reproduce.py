@@ -19,7 +19,9 @@ from typing import Any
 import numpy as np
 import psycopg
 
-from service.calibrate import FollowOptions, Generator
+from service.calibration.factory import Generator, run_factory
+from service.calibration.inmemory import RouteWalker
+from service.calibration.pairs import config_pairs
 from service.errors import Conflict, InvalidInput, NotConnected
 from service.locomotion import YAW_UNITS_PER_DEG, LocomotionParams
 from service.planner.params import IIAParams
@@ -262,27 +264,38 @@ def reproduce_ut2004(
     loco = LocomotionParams(
         model="constant", speed_m_s=BOT_SPEED_UU_S * unit_m, yaw_rate_deg_s=opts.yaw_rate_deg_s
     )
-    follow = FollowOptions(dt_ms=250, locomotion=loco)
-    gen = Generator(conn, terrain, follow)
-    refs = gen.configs([p.name for p in pairs])
-    params = gen.resolve(IIAParams.model_validate({**TUNED, "no_candidate": opts.no_candidate}))
+    walker = RouteWalker(loco, None, dt_ms=250)
+    follow = walker.describe()
+    names = [p.name for p in pairs]
     extra = {"experiment": "reproduce ut2004", "experiment_seed": opts.seed}
-    try:
-        iia = gen.generate(
-            params, refs, opts.seeds, opts.seed, category=opts.category("IIA"), keep=opts.keep,
-            extra=extra,
-        )  # fmt: skip
-        bot = gen.generate(
-            None, refs, 1, opts.seed, category=opts.category("BOT"), keep=opts.keep, extra=extra
+    with run_factory(conn, terrain) as factory:
+        params = factory.resolve(
+            IIAParams.model_validate({**TUNED, "no_candidate": opts.no_candidate})
         )
-    finally:
-        if not opts.keep and created:
-            conn.rollback()
-            conn.execute("DELETE FROM iia.route_config WHERE id = ANY(%s)", (created,))
-            conn.commit()
+        try:
+            # stored as runs (kept), or walked and measured in memory: the same metrics
+            iia = factory.metric_rows(
+                Generator("IIA", params, walker),
+                config_pairs(conn, factory.db, opts.seeds, names),
+                opts.seed,
+                store_as=opts.category("IIA") if opts.keep else None,
+                extra=extra,
+            )
+            bot = factory.metric_rows(
+                Generator("BOT", None, walker),
+                config_pairs(conn, factory.db, 1, names),
+                opts.seed,
+                store_as=opts.category("BOT") if opts.keep else None,
+                extra=extra,
+            )
+        finally:
+            if not opts.keep and created:
+                conn.rollback()
+                conn.execute("DELETE FROM iia.route_config WHERE id = ANY(%s)", (created,))
+                conn.commit()
+        seconds = dict(factory.seconds)
     results: dict[str, Any] = {}
-    for base, rows_by in (("IIA", iia), ("BOT", bot)):
-        rows = [r for c in refs for r in rows_by[c.id]]
+    for base, rows in (("IIA", iia), ("BOT", bot)):
         results[base] = {
             "category": opts.category(base),
             "runs": len(rows),
@@ -311,14 +324,14 @@ def reproduce_ut2004(
         "seed": opts.seed,
         "kept": opts.keep,
         "params": params.as_dict(),
-        "follow": follow.as_dict(),
+        "follow": follow,
         "bands": [
             {"metric": b.metric, "lower": b.lower, "upper": b.upper, "source": b.source}
             for b in profile.bands.values()
         ],
         "validated_metrics": list(VALIDATED_METRICS),
         "categories": results,
-        "seconds": {k: round(v, 3) for k, v in gen.seconds.items()},
+        "seconds": {k: round(v, 3) for k, v in seconds.items()},
     }
 
 

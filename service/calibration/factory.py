@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 import psycopg
+from psycopg.rows import dict_row
 
 from service.calibration.inmemory import Measurer, TerrainUnits, Walker
 from service.calibration.objective import comparable
@@ -179,6 +180,32 @@ class RunFactory:
         out = [comparable(r, unit) for r in rows]
         self.seconds["measuring"] += time.perf_counter() - t0
         return out
+
+    def metric_rows(
+        self,
+        gen: Generator,
+        pairs: Sequence[Pair],
+        seed: int,
+        *,
+        store_as: str | None = None,
+        extra: Mapping[str, Any] | None = None,
+    ) -> list[dict[str, Any]]:
+        """The raw metric rows (the columns of `iia.run_metrics`, with `route_config_id`) of
+        `gen`'s runs on `pairs`: stored as category `store_as` and read back (with their
+        `run_id`), or, without `store_as`, walked and measured in memory — the same values
+        (the numpy metrics equal the SQL), nothing stored."""
+        if store_as is not None:
+            ids = self.store(gen, pairs, seed, category=store_as, extra=extra)
+            with self.conn.cursor(row_factory=dict_row) as cur:
+                rows = cur.execute(
+                    "SELECT * FROM iia.run_metrics WHERE run_id = ANY(%s) ORDER BY run_id", (ids,)
+                ).fetchall()
+            self.conn.commit()
+            return [dict(r) for r in rows]
+        traces = self.traces(gen, pairs, seed)
+        unit = self.units.unit_m
+        measured = Measurer().batch(traces, [(p.start_xyz, p.dest_xyz) for p in pairs], unit)
+        return [{**m, "route_config_id": p.config_id} for m, p in zip(measured, pairs, strict=True)]
 
     def store(
         self,
