@@ -32,23 +32,15 @@ from service.locomotion import LocomotionParams, walk
 from service.measure.trace import Trace, load_traces
 from service.profiles import check_name, save_walk
 from service.sensor import SensorParams, sense
+from service.sensor_stats import noise_of, noise_variances, sampling_stats
 from service.terrains import terrain_id
 from service.walk_stats import (
     SMOOTH_S,
-    WANDER_E_FOLD,
-    WANDER_TOLERANCE_M,
-    WalkStats,
+    Statistics,
     in_metres,
-    lag_variances,
-    noise_fit,
-    noise_of,
-    noise_variances,
-    sampling_stats,
+    route_of,
     sensor_recorded,
-    series,
-    simplified,
-    walk_stats,
-    wander_stats,
+    statistics,
 )
 
 #: The most runs and samples a fit reads (a larger category is subsampled evenly).
@@ -63,68 +55,8 @@ MIN_ELASTICITY = 0.35
 MAX_STEP = 2.0
 DAMPING = 0.8
 MAX_POWER = 1.0
-#: The interquartile range of a normal distribution in SDs.
-IQR_SD = 1.3489795003921634
 #: The fitted bound of the wander, in SDs of it.
 WANDER_BOUND = 3.0
-
-
-@dataclass
-class Statistics:
-    """The matched statistics of a set of runs, by name, and the per-run speeds."""
-
-    values: dict[str, float]
-    run_speed: np.ndarray
-    walk: WalkStats
-    lags: np.ndarray | None = None  # second-difference variances (sensor-recorded runs)
-    dt: float = math.nan
-
-
-def _log_spread(d: np.ndarray, robust: bool) -> float:
-    """SD of the logs of durations; `robust`: from their interquartile range (a few short
-    stops that are the sensor's noise do not count)."""
-    if len(d) < 4:
-        return math.nan
-    if robust:
-        return float(np.subtract(*np.percentile(np.log(d), [75, 25]))) / IQR_SD
-    return float(np.std(np.log(d)))
-
-
-def statistics(traces: Sequence[Trace], sensed: bool) -> Statistics:
-    """Every matched statistic of traces in metres."""
-    w = walk_stats(traces, sensed)
-    d = w.durations
-    vals: dict[str, float] = {
-        "speed_var_m_s": w.speed_var,
-        "speed_tau_s": w.speed_tau,
-        "pause_per_km": w.pause_count / w.km if w.km > 0 else math.nan,
-        "pause_median_s": float(np.median(d)) if len(d) else math.nan,
-        "pause_sigma": _log_spread(d, robust=sensed),
-        "turn_rate_deg_s": w.turn_rate,
-    }
-    lags, dt = None, math.nan
-    if sensed:
-        dt, lags = lag_variances(traces)
-        vals["noise_sd_m"], vals["noise_tau_s"] = noise_of(lags, dt)
-        vals["noise_z_sd_m"] = noise_fit(traces, vertical=True)[0]
-    else:
-        rms, dist = wander_stats(traces)
-        speed = float(np.nanmean(w.run_speed)) if w.runs else math.nan
-        vals["wander_sd_m"] = rms
-        vals["wander_tau_s"] = dist / WANDER_E_FOLD / speed if speed > 0 else math.nan
-    return Statistics(vals, w.run_speed, w, lags, dt)
-
-
-def route_of(tr: Trace, sensed: bool, noise_sd: float = 0.0) -> np.ndarray | None:
-    """The run's simplified trace (smoothed, for sensor-recorded runs, and simplified with a
-    tolerance of at least twice the noise): the route that the simulations walk again (z 0)."""
-    s = series(tr, sensed)
-    if s is None:
-        return None
-    legs = simplified(s.xy, max(WANDER_TOLERANCE_M, 2 * noise_sd))
-    if len(legs) < 2:
-        return None
-    return np.column_stack([legs, np.zeros(len(legs))])
 
 
 class _Simulator:

@@ -18,6 +18,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 from service.measure.trace import Trace
+from service.sensor_stats import lag_variances, noise_fit, noise_of
 
 #: A trace with a median interval of at least this and no yaw is sensor-recorded.
 SENSOR_MIN_INTERVAL_MS = 500
@@ -37,8 +38,6 @@ CORNER_DEG_S = 12.0
 TURN_PERCENTILE = 90.0
 #: The speed's autocorrelation is taken on a grid of about this step (s).
 ACF_STEP_S = 1.0
-#: Lags (in samples) of the noise estimate from second differences.
-NOISE_LAGS = (1, 2, 3, 4)
 
 
 def in_metres(tr: Trace, unit_m: float) -> Trace:
@@ -212,81 +211,6 @@ def walk_stats(traces: Sequence[Trace], sensed: bool) -> WalkStats:
     )
 
 
-def _robust_sd(x: np.ndarray) -> float:
-    """SD of a zero-centred Gaussian sample from its median absolute value."""
-    return float(np.median(np.abs(x)) / 0.6744897501960817) if len(x) else math.nan
-
-
-def noise_fit(traces: Sequence[Trace], vertical: bool = False) -> tuple[float, float]:
-    """(SD per axis, correlation time in s) of an AR(1) position noise: `noise_of` the
-    `lag_variances`. A walker's own motion (straight at a slowly varying speed) nearly
-    cancels in second differences at such short lags, and corners and stops are outliers the
-    median ignores; what is left of it the fit removes by simulation."""
-    dt, v = lag_variances(traces, vertical)
-    return noise_of(v, dt)
-
-
-def noise_variances(sd: float, tau: float, dt: float) -> np.ndarray:
-    """Variances of the second differences at NOISE_LAGS of AR(1) noise (SD sd, time tau)."""
-    rho = math.exp(-dt / tau) ** np.asarray(NOISE_LAGS, dtype=float)
-    return np.asarray(2 * sd * sd * (1 - rho) * (3 - rho))
-
-
-def lag_variances(traces: Sequence[Trace], vertical: bool = False) -> tuple[float, np.ndarray]:
-    """(the sampling interval dt in s, the robust variances of the second differences
-    x[k+m] − 2x[k] + x[k−m] at lags m = NOISE_LAGS fixes over complete triples of fixes;
-    x and y pooled, or z when `vertical`)."""
-    dts = [float(np.median(np.diff(t.t_ms))) / 1000.0 for t in traces if len(t) > 2]
-    if not dts:
-        return math.nan, np.full(len(NOISE_LAGS), np.nan)
-    dt = float(np.median(dts))
-    grids = []
-    for tr in traces:
-        slot = np.round((tr.t_ms - tr.t_ms[0]) / 1000.0 / dt).astype(int)
-        grid = np.full((int(slot[-1]) + 1, 3), np.nan)
-        grid[slot] = tr.xyz
-        grids.append(grid[:, 2:] if vertical else grid[:, :2])
-    sds = []
-    for m in NOISE_LAGS:
-        parts = [(g[2 * m :] - 2 * g[m:-m] + g[: -2 * m]).ravel() for g in grids if len(g) > 2 * m]
-        vals = np.concatenate(parts) if parts else np.zeros(0)
-        sds.append(_robust_sd(vals[~np.isnan(vals)]))
-    return dt, np.asarray(sds) ** 2
-
-
-def noise_of(v: np.ndarray, dt: float) -> tuple[float, float]:
-    """(σ, τ) whose second-difference variances 2σ²(1 − ρ^m)(3 − ρ^m), ρ = exp(−dt/τ), fit
-    `v` best in logs; along the ridge of long τ (where only σ²/τ is determined) the
-    shortest τ that fits about as well as the best."""
-    if np.all(v == 0):
-        return 0.0, math.nan
-    if not np.all(np.isfinite(v)) or np.any(v <= 0):
-        return math.nan, math.nan
-    lags = np.asarray(NOISE_LAGS, dtype=float)
-    taus = np.geomspace(0.05 * dt, 500.0 * dt, 400)
-    rho = np.exp(-dt / taus)[:, None] ** lags
-    logf = np.log(2 * (1 - rho) * (3 - rho))
-    c = np.mean(np.log(v) - logf, axis=1)
-    err = np.sum((np.log(v) - logf - c[:, None]) ** 2, axis=1)
-    k = int(np.flatnonzero(err <= err.min() * 1.1 + 1e-4)[0])
-    return math.sqrt(math.exp(float(c[k]))), float(taus[k])
-
-
-def sampling_stats(traces: Sequence[Trace]) -> dict[str, float]:
-    """Interval (ms, the median), the share of missing fixes and the mean outage (s)."""
-    gaps = np.concatenate([np.diff(t.t_ms) for t in traces if len(t) > 1])
-    interval = float(np.median(gaps))
-    missing = np.round(gaps / interval).astype(int) - 1
-    fixes = sum(len(t) for t in traces)
-    slots = float(fixes + missing.clip(0).sum())
-    out = missing[missing > 0]
-    return {
-        "interval_ms": interval,
-        "dropout_rate": float(missing.clip(0).sum()) / slots,
-        "dropout_mean_s": float(out.mean()) * interval / 1000.0 if len(out) else math.nan,
-    }
-
-
 def simplified(xy: np.ndarray, tolerance: float) -> np.ndarray:
     """The Douglas–Peucker simplification of a path (shapely), as an n × 2 array."""
     from shapely import LineString
@@ -295,6 +219,8 @@ def simplified(xy: np.ndarray, tolerance: float) -> np.ndarray:
     return np.asarray(line.coords)[:, :2]
 
 
+#: The interquartile range of a normal distribution in SDs.
+IQR_SD = 1.3489795003921634
 #: The wander is measured against the trace simplified with this tolerance (m), away from its
 #: vertices (corners) by at least CORNER_CLEAR_M.
 WANDER_TOLERANCE_M = 2.0
@@ -340,3 +266,61 @@ def wander_stats(traces: Sequence[Trace]) -> tuple[float, float]:
         return math.nan, math.nan
     rms = float(np.sqrt(np.mean(np.concatenate(offsets) ** 2)))
     return rms, _acf_time_scale([o - o.mean() for o in offsets], 0.5, max_lag=200.0)
+
+
+@dataclass
+class Statistics:
+    """The matched statistics of a set of runs, by name, and the per-run speeds."""
+
+    values: dict[str, float]
+    run_speed: np.ndarray
+    walk: WalkStats
+    lags: np.ndarray | None = None  # second-difference variances (sensor-recorded runs)
+    dt: float = math.nan
+
+
+def _log_spread(d: np.ndarray, robust: bool) -> float:
+    """SD of the logs of durations; `robust`: from their interquartile range (a few short
+    stops that are the sensor's noise do not count)."""
+    if len(d) < 4:
+        return math.nan
+    if robust:
+        return float(np.subtract(*np.percentile(np.log(d), [75, 25]))) / IQR_SD
+    return float(np.std(np.log(d)))
+
+
+def statistics(traces: Sequence[Trace], sensed: bool) -> Statistics:
+    """Every matched statistic of traces in metres."""
+    w = walk_stats(traces, sensed)
+    d = w.durations
+    vals: dict[str, float] = {
+        "speed_var_m_s": w.speed_var,
+        "speed_tau_s": w.speed_tau,
+        "pause_per_km": w.pause_count / w.km if w.km > 0 else math.nan,
+        "pause_median_s": float(np.median(d)) if len(d) else math.nan,
+        "pause_sigma": _log_spread(d, robust=sensed),
+        "turn_rate_deg_s": w.turn_rate,
+    }
+    lags, dt = None, math.nan
+    if sensed:
+        dt, lags = lag_variances(traces)
+        vals["noise_sd_m"], vals["noise_tau_s"] = noise_of(lags, dt)
+        vals["noise_z_sd_m"] = noise_fit(traces, vertical=True)[0]
+    else:
+        rms, dist = wander_stats(traces)
+        speed = float(np.nanmean(w.run_speed)) if w.runs else math.nan
+        vals["wander_sd_m"] = rms
+        vals["wander_tau_s"] = dist / WANDER_E_FOLD / speed if speed > 0 else math.nan
+    return Statistics(vals, w.run_speed, w, lags, dt)
+
+
+def route_of(tr: Trace, sensed: bool, noise_sd: float = 0.0) -> np.ndarray | None:
+    """The run's simplified trace (smoothed, for sensor-recorded runs, and simplified with a
+    tolerance of at least twice the noise): the route that the simulations walk again (z 0)."""
+    s = series(tr, sensed)
+    if s is None:
+        return None
+    legs = simplified(s.xy, max(WANDER_TOLERANCE_M, 2 * noise_sd))
+    if len(legs) < 2:
+        return None
+    return np.column_stack([legs, np.zeros(len(legs))])

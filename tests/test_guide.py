@@ -75,3 +75,8 @@ def test_every_guide_example_runs(live: tuple[str, dict[str, str]]) -> None:
     assert "8" in upload
     metrics = next(o for c, o in outputs.items() if c.endswith("/runs/6/metrics"))
     assert json.loads(metrics)["cd"] >= 1.0
+    # the walkers' section follows the runs it planned: a pedestrian on Altona, then the
+    # profile's walk and sensor
+    assert json.loads(outputs["iia follow --run 10 --seed 1"])["model"] == "human"
+    named = next(o for c, o in outputs.items() if "runs/12/follow" in c and '{"seed": 1}' in c)
+    assert json.loads(named)["profile"] == "altona-walker" and json.loads(named)["sensor"]

@@ -37,7 +37,9 @@ def test_sensing_is_seeded_and_records_fixes_without_yaw() -> None:
     assert np.array_equal(a.t_ms, b.t_ms) and np.array_equal(a.xyz, b.xyz)
     assert not np.array_equal(a.xyz[:100], c.xyz[:100])
     assert a.yaw is None
-    assert a.t_ms[0] == tr.t_ms[0] and a.t_ms[-1] == tr.t_ms[-1]
+    # the first and the last slot are kept (each a fix within its jitter of the slot)
+    assert tr.t_ms[0] <= a.t_ms[0] < tr.t_ms[0] + 4 * 50
+    assert tr.t_ms[-1] - 1000 - 4 * 50 < a.t_ms[-1] <= tr.t_ms[-1]
     assert np.all(np.diff(a.t_ms) > 0)
     clean = sense(tr, SensorParams(noise_sd_m=0.0), unit_m=1.0, seed=0)
     assert np.all(np.diff(clean.t_ms) == 1000)

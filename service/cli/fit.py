@@ -9,6 +9,8 @@ import typer
 from service.cli.common import cli_connection, print_json
 
 app = typer.Typer(help="Fit models to stored human traces.", no_args_is_help=True)
+#: Sensor fields read off the sampling directly.
+MEASURED = ("interval_ms", "dropout_rate", "dropout_mean_s")
 
 
 @app.command("locomotion")
@@ -26,7 +28,9 @@ def fit_locomotion_cmd(
     """Fit the walker's speed, pauses, turn rate and wander (and, for GPS-like traces, the
     sensor: interval, outages, position noise) to the traces of a human category, and store
     them in a parameter profile, keeping its IIA* parameters (docs/locomotion.md#fitting)."""
+    from service.locomotion import LocomotionParams
     from service.locomotion_fit import fit_category
+    from service.sensor import SensorParams
 
     with cli_connection() as conn:
         out = fit_category(conn, terrain, category, profile, seed=seed)
@@ -40,12 +44,15 @@ def fit_locomotion_cmd(
         f" ({fit['samples']} samples, {fit['km']:.2f} km, {fit['stops']} stops;"
         f" {'sensor-recorded' if fit['sensor_recorded'] else 'clean'} traces)"
     )
-    for key, value in out["locomotion"].items():
-        mark = "fitted" if key in fit["fitted"] else fit["kept"].get(key, "")
-        typer.echo(f"  locomotion.{key:<16} {value!s:<22} {mark}")
-    for key, value in (out["sensor"] or {}).items():
-        mark = "fitted" if key in fit["fitted"] else fit["kept"].get(key, "measured")
-        typer.echo(f"  sensor.{key:<20} {value!s:<22} {mark}")
+    for group, model in (("locomotion", LocomotionParams), ("sensor", SensorParams)):
+        values = out[group]
+        for key in model.model_fields if values is not None else ():
+            value = values.get(key, model.model_fields[key].default)
+            mark = "fitted" if key in fit["fitted"] else fit["kept"].get(key, "")
+            if group == "sensor" and key in MEASURED:
+                mark = "measured"
+            shown = f"{value:.4g}" if isinstance(value, float) else str(value)
+            typer.echo(f"  {group}.{key:<18} {shown:<10} {mark}")
 
 
 def register(root: typer.Typer) -> None:
