@@ -27,14 +27,14 @@ import psycopg
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.benchlib import machine, throwaway_database, write_section  # noqa: E402
-from service.demo_data import ensure_demo_terrains  # noqa: E402
-from service.locomotion import LocomotionParams, walk  # noqa: E402
-from service.planner.geometry import distance  # noqa: E402
-from service.planner.iia import plan_iia  # noqa: E402
-from service.planner.params import IIAParams, resolve  # noqa: E402
-from service.planner.queries import PlannerDb  # noqa: E402
-from service.sensor import SensorParams, sense  # noqa: E402
+from bench.benchlib import machine, throwaway_database, write_section
+from service.demo_data import ensure_demo_terrains
+from service.locomotion import LocomotionParams, walk
+from service.planner.geometry import distance
+from service.planner.iia import plan_iia
+from service.planner.params import IIAParams, resolve
+from service.planner.queries import PlannerDb
+from service.sensor import SensorParams, sense
 
 MARK = "walkers"
 
