@@ -3,6 +3,8 @@ them."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import psycopg
@@ -36,37 +38,37 @@ VALUES (%(run)s, %(k)s, %(from)s, %(target)s, %(kind)s, %(reach)s,
 """
 
 
-def store_run(
-    conn: psycopg.Connection,
-    *,
-    terrain_id: int,
-    srid: int,
-    category: str,
-    source: str,
-    route_config_id: int | None,
-    params: dict[str, Any],
-    seed: int | None,
-    plan: Plan,
-) -> int:
-    """Insert the run and its segments; returns the run id (the caller owns the transaction)."""
-    row = conn.execute(
-        _INSERT_RUN,
-        {
-            "tid": terrain_id,
-            "config": route_config_id,
-            "category": category,
-            "source": source,
-            "params": Jsonb(params),
-            "seed": seed,
-            "start": plan.navpoints[0],
-            "dest": plan.navpoints[-1],
-            "nav": plan.navpoints,
-            "length": plan.length,
-            "cost": plan.cost,
-        },
-    ).fetchone()
-    assert row is not None
-    run_id = int(row[0])
+@dataclass(frozen=True)
+class NewRun:
+    """A planned route to store as a run."""
+
+    terrain_id: int
+    srid: int
+    category: str
+    source: str
+    route_config_id: int | None
+    params: dict[str, Any]
+    seed: int | None
+    plan: Plan
+
+
+def _run_row(run: NewRun) -> dict[str, Any]:
+    return {
+        "tid": run.terrain_id,
+        "config": run.route_config_id,
+        "category": run.category,
+        "source": run.source,
+        "params": Jsonb(run.params),
+        "seed": run.seed,
+        "start": run.plan.navpoints[0],
+        "dest": run.plan.navpoints[-1],
+        "nav": run.plan.navpoints,
+        "length": run.plan.length,
+        "cost": run.plan.cost,
+    }
+
+
+def _segment_rows(run_id: int, srid: int, plan: Plan) -> list[dict[str, Any]]:
     rows = []
     for s in plan.segments:
         box = s.box or (None, None, None, None)
@@ -99,9 +101,48 @@ def store_run(
                 "rejected": s.rejected,
             }
         )
+    return rows
+
+
+def store_run(
+    conn: psycopg.Connection,
+    *,
+    terrain_id: int,
+    srid: int,
+    category: str,
+    source: str,
+    route_config_id: int | None,
+    params: dict[str, Any],
+    seed: int | None,
+    plan: Plan,
+) -> int:
+    """Insert the run and its segments; returns the run id (the caller owns the transaction)."""
+    run = NewRun(terrain_id, srid, category, source, route_config_id, params, seed, plan)
+    row = conn.execute(_INSERT_RUN, _run_row(run)).fetchone()
+    assert row is not None
+    run_id = int(row[0])
     with conn.cursor() as cur:
-        cur.executemany(_INSERT_SEGMENT, rows)
+        cur.executemany(_INSERT_SEGMENT, _segment_rows(run_id, srid, plan))
     return run_id
+
+
+def store_runs(conn: psycopg.Connection, runs: Sequence[NewRun]) -> list[int]:
+    """Insert many runs and their segments as two pipelined statements (a round trip each);
+    returns the run ids in order (the caller owns the transaction)."""
+    if not runs:
+        return []
+    ids: list[int] = []
+    with conn.cursor() as cur:
+        cur.executemany(_INSERT_RUN, [_run_row(r) for r in runs], returning=True)
+        for _ in cur.results():
+            row = cur.fetchone()
+            assert row is not None
+            ids.append(int(row[0]))
+        segments = [
+            s for i, r in zip(ids, runs, strict=True) for s in _segment_rows(i, r.srid, r.plan)
+        ]
+        cur.executemany(_INSERT_SEGMENT, segments)
+    return ids
 
 
 _RUN = """

@@ -58,6 +58,13 @@ class Settings(BaseSettings):
     cors_origins: list[str] = Field(
         default_factory=list, description="Origins allowed by CORS; empty: CORS off."
     )
+    batch_max_routes: int = Field(
+        default=1000,
+        ge=1,
+        le=100_000,
+        description="Most route requests in one POST /terrains/{name}/routes/batch or"
+        " `iia route --batch` (docs/batch.md).",
+    )
     max_body_bytes: int = Field(
         default=512 * 1024 * 1024, ge=1024, description="Largest accepted request body."
     )

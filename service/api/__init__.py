@@ -7,6 +7,7 @@ from fastapi import APIRouter
 
 def routers() -> list[APIRouter]:
     from service.api import (
+        batch,
         health,
         measurements,
         metrics,
@@ -22,6 +23,7 @@ def routers() -> list[APIRouter]:
         health.router,
         terrains.router,
         routes.router,
+        batch.router,
         runs.router,
         stats.router,
         observations.router,

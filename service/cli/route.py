@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+import sys
+from pathlib import Path
 from typing import Any
 
 import typer
@@ -40,9 +43,19 @@ def route(
     goal_weight: float | None = typer.Option(None, "--goal-weight", help="Pull to the goal."),
     max_segments: int | None = typer.Option(None, "--max-segments", help="Segment cap."),
     as_json: bool = typer.Option(False, "--json", help="Print the stored route as JSON."),
+    batch: Path | None = typer.Option(
+        None,
+        "--batch",
+        help="A JSON file of route requests ({routes: [...], seed_base?} as POST"
+        " /terrains/{name}/routes/batch takes, or a list); prints one JSON line a route.",
+    ),
 ) -> None:
     """Plan a route between two navpoints (or a route configuration) and store it as a run."""
     from service.routing import plan_and_store
+
+    if batch is not None:
+        _batch(terrain, batch)
+        return
 
     params = {
         k: v
@@ -79,6 +92,33 @@ def route(
         f"straight line {result['straight_line_distance']:.1f}, "
         f"{len(result['segments'])} segments, {result['timings']['total_ms']:.0f} ms"
     )
+
+
+def _batch(terrain: str, path: Path) -> None:
+    """`iia route --batch FILE`: the batch endpoint's NDJSON on stdout; exit 1 if a route failed."""
+    from pydantic import ValidationError
+
+    from service.batch import BatchRequest, check_size, plan_batch
+    from service.settings import Settings
+
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        fail(f"{path}: {exc}", 2)
+    try:
+        req = BatchRequest.model_validate({"routes": data} if isinstance(data, list) else data)
+    except ValidationError as exc:
+        e = exc.errors()[0]
+        where = ".".join(str(p) for p in e["loc"]) or "request"
+        fail(f"{path}: {where}: {e['msg']}", 2)
+    failed = 0
+    with cli_connection() as conn:
+        check_size(req, Settings().batch_max_routes)
+        for out in plan_batch(conn, terrain, req):
+            failed += "error" in out
+            sys.stdout.write(json.dumps(out, separators=(",", ":"), default=str) + "\n")
+    if failed:
+        fail(f"{failed} of {len(req.routes)} routes failed (their lines hold the errors)")
 
 
 def register(root: typer.Typer) -> None:

@@ -1,0 +1,61 @@
+"""POST /terrains/{name}/routes/batch: many route requests at once, streamed back as NDJSON."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, Path, Request
+from fastapi.responses import StreamingResponse
+from psycopg_pool import ConnectionPool
+
+from service.api.deps import WriteAccess, get_settings
+from service.batch import BatchRequest, check_size, plan_batch
+from service.db import translate_errors
+from service.settings import Settings
+
+router = APIRouter(tags=["routes"])
+
+
+def _lines(pool: ConnectionPool, name: str, batch: BatchRequest) -> Iterator[bytes]:
+    with translate_errors(), pool.connection() as conn:
+        for out in plan_batch(conn, name, batch):
+            yield json.dumps(out, separators=(",", ":"), default=str).encode() + b"\n"
+
+
+def _first(lines: Iterator[bytes]) -> Iterator[bytes]:
+    """Run the stream up to its first line now, so an unknown terrain is a 404, not a stream."""
+    head = next(lines)
+
+    def rest() -> Iterator[bytes]:
+        yield head
+        yield from lines
+
+    return rest()
+
+
+@router.post(
+    "/terrains/{name}/routes/batch",
+    dependencies=[WriteAccess],
+    response_class=StreamingResponse,
+    responses={200: {"content": {"application/x-ndjson": {}}}},
+)
+def post_route_batch(
+    request: Request,
+    batch: BatchRequest,
+    settings: Annotated[Settings, Depends(get_settings)],
+    name: str = Path(min_length=1, max_length=200, description="The terrain's unique name."),
+) -> Any:
+    """Plan up to `IIA_BATCH_MAX_ROUTES` routes (each item the body of POST
+    /terrains/{name}/routes) and store them as runs, committed in chunks of 64.
+
+    Streams NDJSON in request order: one line a route, the single route's body with its
+    `index`, or for a route that failed its error body with `index` and `status` (the others
+    go on). A route without a seed gets `seed_base + index` (drawn without a base). The same
+    request and seed give the same route as a single request. 404: unknown terrain; 422: an
+    invalid item (nothing planned) or too many routes.
+    """
+    check_size(batch, settings.batch_max_routes)
+    lines = _first(_lines(request.app.state.pool, name, batch))
+    return StreamingResponse(lines, media_type="application/x-ndjson")

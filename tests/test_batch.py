@@ -1,0 +1,136 @@
+"""Batch route planning (POST /terrains/{name}/routes/batch, `iia route --batch`): every route
+of a batch equals the single route for the same request and seed, errors keep their place and
+shape, the size limit holds, runs are stored."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import psycopg
+import pytest
+from fastapi.testclient import TestClient
+
+from service.app import create_app
+from service.settings import Settings
+from tests.graphs import Grid, ensure_grid
+
+# Fields that differ between two stored copies of the same route.
+VOLATILE = {"run_id", "created_at", "timings", "index"}
+WALL = "POLYGON((1500 300, 1700 300, 1700 2900, 1500 2900, 1500 300))"  # a gap at either end
+
+
+@pytest.fixture(scope="module")
+def grid(database_url: str) -> Grid:
+    g = ensure_grid(database_url, "batch_grid", 16, 16, obstacles=[WALL])
+    with psycopg.connect(database_url) as conn:
+        conn.execute(
+            "INSERT INTO iia.route_config (terrain_id, name, start_id, dest_id)"
+            " SELECT %s, 'across', a.id, b.id FROM iia.navpoint a, iia.navpoint b"
+            " WHERE a.terrain_id = %s AND b.terrain_id = %s AND a.ext_id = 'g0_7'"
+            "   AND b.ext_id = 'g15_8' ON CONFLICT DO NOTHING",
+            (g.id, g.id, g.id),
+        )
+    return g
+
+
+@pytest.fixture(scope="module")
+def client(settings: Settings) -> Iterator[TestClient]:
+    with TestClient(create_app(settings.model_copy(update={"batch_max_routes": 8}))) as c:
+        yield c
+
+
+def _stable(body: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in body.items() if k not in VOLATILE}
+
+
+ITEMS: list[dict[str, Any]] = [
+    {"start": "g0_7", "destination": "g15_8"},
+    {"config": "across", "params": {"fov_deg": 90}},
+    {"start": {"x": 10.0, "y": 1390.0}, "destination": {"x": 2990.0, "y": 1610.0}},
+    {"start": "g0_0", "destination": "g15_15", "seed": 77},
+    {"start": "g0_7", "destination": "nowhere"},
+    {"start": "g2_2", "destination": "g13_13", "algorithm": "astar"},
+]
+
+
+def test_batch_routes_equal_single_routes(client: TestClient, grid: Grid) -> None:
+    r = client.post(f"/terrains/{grid.name}/routes/batch", json={"routes": ITEMS, "seed_base": 40})
+    assert r.status_code == 200, r.text
+    assert r.headers["content-type"].startswith("application/x-ndjson")
+    lines = [json.loads(line) for line in r.text.splitlines()]
+    assert [line["index"] for line in lines] == list(range(len(ITEMS)))
+    for i, (item, line) in enumerate(zip(ITEMS, lines, strict=True)):
+        single_body = dict(item)
+        if item.get("algorithm") != "astar":
+            single_body.setdefault("seed", 40 + i)
+        single = client.post(f"/terrains/{grid.name}/routes", json=single_body)
+        if "error" in line:
+            assert line["status"] == single.status_code == 404
+            assert {"error": line["error"]} == single.json()
+            continue
+        assert single.status_code == 201, single.text
+        assert _stable(line) == _stable(single.json())
+        assert line["seed"] == (77 if i == 3 else None if i == 5 else 40 + i)
+        stored = client.get(f"/runs/{line['run_id']}").json()
+        assert stored["navpoints"] == line["navpoints"] and stored["segments"] == line["segments"]
+    # the wall is in the way of the route across: the sight-line test ran
+    assert any(s["fallback"] is None for s in lines[0]["segments"])
+
+
+def test_batch_stores_one_run_per_route(client: TestClient, grid: Grid, database_url: str) -> None:
+    with psycopg.connect(database_url) as conn:
+        before = conn.execute("SELECT count(*) FROM iia.run").fetchone()
+    routes = [{"start": "g0_0", "destination": f"g15_{k}"} for k in range(5)]
+    r = client.post(f"/terrains/{grid.name}/routes/batch", json={"routes": routes})
+    ids = [json.loads(line)["run_id"] for line in r.text.splitlines()]
+    with psycopg.connect(database_url) as conn:
+        after = conn.execute("SELECT count(*) FROM iia.run").fetchone()
+        dests = conn.execute(
+            "SELECT n.ext_id FROM iia.run r JOIN iia.navpoint n ON n.id = r.dest_id"
+            " WHERE r.id = ANY(%s) ORDER BY r.id",
+            (ids,),
+        ).fetchall()
+    assert before is not None and after is not None and after[0] - before[0] == 5
+    assert [d[0] for d in dests] == [f"g15_{k}" for k in range(5)]
+
+
+def test_batch_limits_and_errors(client: TestClient, grid: Grid) -> None:
+    url = f"/terrains/{grid.name}/routes/batch"
+    many = {"routes": [{"start": "g0_0", "destination": "g1_1"}] * 9}
+    r = client.post(url, json=many)
+    assert r.status_code == 422 and r.json()["error"]["field"] == "routes"
+    assert "at most 8" in r.json()["error"]["message"]
+    r = client.post("/terrains/no-such-terrain/routes/batch", json={"routes": ITEMS[:1]})
+    assert r.status_code == 404 and r.json()["error"]["field"] == "terrain"
+    r = client.post(url, json={"routes": [{"start": "g0_0"}]})
+    assert r.status_code == 422
+    r = client.post(url, json={"routes": []})
+    assert r.status_code == 422
+
+
+def test_cli_route_batch(tmp_path: Path, grid: Grid, database_url: str) -> None:
+    env = {**os.environ, "IIA_DATABASE_URL": database_url}
+    path = tmp_path / "routes.json"
+    path.write_text(json.dumps({"routes": ITEMS[:2], "seed_base": 40}))
+    cmd = [
+        str(Path(sys.executable).parent / "iia"),
+        "route",
+        "--terrain",
+        grid.name,
+        "--batch",
+        str(path),
+    ]
+    res = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=120, check=False)
+    assert res.returncode == 0, res.stderr
+    lines = [json.loads(line) for line in res.stdout.splitlines()]
+    assert [(x["index"], x["seed"]) for x in lines] == [(0, 40), (1, 41)]
+    path.write_text(json.dumps(ITEMS[4:5]))
+    bad = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=120, check=False)
+    assert bad.returncode == 1 and "1 of 1 routes failed" in bad.stderr
+    assert json.loads(bad.stdout)["error"]["code"] == "not_found"
