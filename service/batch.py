@@ -18,6 +18,7 @@ from typing import Any
 import psycopg
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from service.batch_db import CachedPlannerDb
 from service.db import translate_errors
 from service.errors import DomainError, InvalidInput, NotConnected
 from service.planner.iia import plan_astar, plan_iia
@@ -120,7 +121,7 @@ def plan_batch(
     and `status`). A route's error stores nothing of it and does not stop the others."""
     with translate_errors():
         tid = terrain_id(conn, terrain_name)
-        db = PlannerDb(conn, tid)
+        db = CachedPlannerDb(conn, tid)
         conn.commit()
     for first in range(0, len(batch.routes), CHUNK):
         results: list[_Planned | dict[str, Any]] = []

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import random
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -17,6 +18,8 @@ import pytest
 from fastapi.testclient import TestClient
 
 from service.app import create_app
+from service.batch_db import CachedPlannerDb
+from service.planner.queries import PlannerDb, square
 from service.settings import Settings
 from tests.graphs import Grid, ensure_grid
 
@@ -134,3 +137,40 @@ def test_cli_route_batch(tmp_path: Path, grid: Grid, database_url: str) -> None:
     bad = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=120, check=False)
     assert bad.returncode == 1 and "1 of 1 routes failed" in bad.stderr
     assert json.loads(bad.stdout)["error"]["code"] == "not_found"
+
+
+@pytest.mark.parametrize("utm", [False, True])
+def test_cached_candidates_equal_the_sql(database_url: str, grid: Grid, utm: bool) -> None:
+    """The batch's in-memory candidate query against the SQL one, on boxes, windows and turn
+    limits that fall exactly on grid navpoints (ties at every boundary) and on random ones;
+    `utm`: a grid at UTM coordinates 10.3 m apart, where float4 boxes round (PostGIS `&&`)."""
+    if utm:
+        grid = ensure_grid(
+            database_url, "batch_utm", 14, 14, spacing=10.3, unit_m=1.0, srid=32632,
+            origin=(565_000.0, 5_933_000.0),
+        )  # fmt: skip
+    step = grid.spacing
+    rng = random.Random(5)
+    with psycopg.connect(database_url) as conn:
+        sql_db, mem_db = PlannerDb(conn, grid.id), CachedPlannerDb(conn, grid.id)
+        assert mem_db.cached
+        ids = [int(r[0]) for r in conn.execute(
+            "SELECT id FROM iia.navpoint WHERE terrain_id = %s ORDER BY id", (grid.id,)
+        )]  # fmt: skip
+        checked = 0
+        for n in range(300):
+            cur = rng.choice(ids)
+            xyz = sql_db.position(cur)
+            assert mem_db.position(cur) == xyz
+            exact = n % 2 == 0
+            outer = step * rng.randint(1, 6) if exact else rng.uniform(0.25, 6.5) * step
+            inner = step * rng.randint(0, 2) if exact else rng.uniform(0, outer)
+            half = outer if exact else rng.uniform(outer * 0.5, outer * 1.2)
+            heading = 45.0 * rng.randint(-4, 4) if exact else rng.uniform(-180, 180)
+            turns = (45.0 * rng.randint(0, 2), 45.0 * rng.randint(2, 4))
+            box = square(xyz, half)
+            want = sql_db.candidates(cur, xyz, box, (inner, outer), heading, turns)
+            got = mem_db.candidates(cur, xyz, box, (inner, outer), heading, turns)
+            assert got == want, (cur, box, inner, outer, heading, turns)
+            checked += len(want)
+        assert checked > 1000

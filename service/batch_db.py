@@ -1,0 +1,116 @@
+"""The batch planner's terrain cache: a `PlannerDb` that answers the candidate and position
+queries from the terrain's navpoints held in memory, the same rows as the SQL.
+
+A batch plans many routes on one terrain, so it reads the terrain's navpoints once (one
+query, ordered by id) and answers `candidates` and `position` without a round trip; the
+segment A* (`pgr_aStar` on the visible box) and the sight lines stay in the database.
+
+The answers equal `service.planner.queries._CANDIDATES` row for row:
+* the box filter is PostGIS's `&&`, which compares float4 boxes rounded outward (a point's
+  box is [down(x), up(x)]; the envelope's [down(x0), up(x1)]), reproduced with numpy;
+* dx, dy, dz and the distance are the same IEEE double operations in the same order;
+* the turn uses the C library's atan2/sin/cos through `math` (what PostgreSQL's float8
+  functions call) and PostgreSQL's radians()/degrees() (× and ÷ RADIANS_PER_DEGREE).
+`tests/test_batch.py` checks the equality against the SQL on every candidate query of a batch.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import psycopg
+
+from service.planner.queries import XYZ, Box, Candidate, PlannerDb
+
+#: PostgreSQL's float.c constant: radians(x) = x * it, degrees(x) = x / it.
+RADIANS_PER_DEGREE = 0.0174532925199432957692
+#: Terrains with more navpoints are not cached (the SQL answers as for single routes).
+MAX_CACHED_NAVPOINTS = 2_000_000
+
+
+def _down(v: np.ndarray) -> np.ndarray:
+    f = v.astype(np.float32)
+    return np.where(f.astype(np.float64) <= v, f, np.nextafter(f, np.float32(-np.inf)))
+
+
+def _up(v: np.ndarray) -> np.ndarray:
+    f = v.astype(np.float32)
+    return np.where(f.astype(np.float64) >= v, f, np.nextafter(f, np.float32(np.inf)))
+
+
+def _scalar_down(v: float) -> np.float32:
+    return _down(np.array([v]))[0]  # type: ignore[no-any-return]
+
+
+def _scalar_up(v: float) -> np.float32:
+    return _up(np.array([v]))[0]  # type: ignore[no-any-return]
+
+
+class CachedPlannerDb(PlannerDb):
+    """`PlannerDb` with the terrain's navpoints in memory for candidates and positions."""
+
+    def __init__(self, conn: psycopg.Connection, terrain_id: int) -> None:
+        super().__init__(conn, terrain_id)
+        row = conn.execute(
+            "SELECT count(*) FROM iia.navpoint WHERE terrain_id = %s", (terrain_id,)
+        ).fetchone()
+        self.cached = row is not None and int(row[0]) <= MAX_CACHED_NAVPOINTS
+        if not self.cached:
+            return
+        with conn.cursor(binary=True) as cur:
+            cur.execute(
+                "SELECT coalesce(array_agg(id ORDER BY id), '{}'),"
+                " coalesce(array_agg(ST_X(geom) ORDER BY id), '{}'),"
+                " coalesce(array_agg(ST_Y(geom) ORDER BY id), '{}'),"
+                " coalesce(array_agg(coalesce(ST_Z(geom), 'NaN') ORDER BY id), '{}')"
+                " FROM iia.navpoint WHERE terrain_id = %s",
+                (terrain_id,),
+            )
+            ids, xs, ys, zs = cur.fetchone() or ([], [], [], [])
+        self.ids = np.asarray(ids, dtype=np.int64)
+        self.x = np.asarray(xs, dtype=np.float64)
+        self.y = np.asarray(ys, dtype=np.float64)
+        self.z = np.asarray(zs, dtype=np.float64)
+        self.x_lo, self.x_hi = _down(self.x), _up(self.x)
+        self.y_lo, self.y_hi = _down(self.y), _up(self.y)
+        self.row = {int(i): k for k, i in enumerate(self.ids)}
+
+    def position(self, navpoint_id: int) -> XYZ:
+        k = self.row.get(navpoint_id) if self.cached else None
+        if k is None or math.isnan(self.z[k]):
+            return super().position(navpoint_id)  # its NotFound, or the SQL's answer
+        return (float(self.x[k]), float(self.y[k]), float(self.z[k]))
+
+    def candidates(
+        self,
+        cur: int,
+        xyz: XYZ,
+        box: Box,
+        window: tuple[float, float],
+        heading: float,
+        turns: tuple[float, float],
+    ) -> list[Candidate]:
+        if not self.cached:
+            return super().candidates(cur, xyz, box, window, heading, turns)
+        in_box = (
+            (self.x_lo <= _scalar_up(box[2]))
+            & (self.x_hi >= _scalar_down(box[0]))
+            & (self.y_lo <= _scalar_up(box[3]))
+            & (self.y_hi >= _scalar_down(box[1]))
+            & (self.ids != cur)
+        )
+        k = np.flatnonzero(in_box)
+        dx, dy, dz = self.x[k] - xyz[0], self.y[k] - xyz[1], self.z[k] - xyz[2]
+        dist = np.sqrt(dx * dx + dy * dy + dz * dz)
+        keep = (dist > window[0]) & (dist < window[1])  # NaN (no z) is never kept, as NULL
+        h = heading * RADIANS_PER_DEGREE
+        out = []
+        for j in np.flatnonzero(keep):
+            bearing = math.atan2(float(dy[j]), float(dx[j])) - h
+            turn = abs(math.atan2(math.sin(bearing), math.cos(bearing)) / RADIANS_PER_DEGREE)
+            if turns[0] <= turn <= turns[1]:
+                i = int(k[j])
+                xyz_j = (float(self.x[i]), float(self.y[i]), float(self.z[i]))
+                out.append(Candidate(int(self.ids[i]), xyz_j, float(dist[j]), turn))
+        return out
