@@ -5,7 +5,14 @@ A batch plans many routes on one terrain, so it reads the terrain's navpoints on
 query, ordered by id) and answers `candidates` and `position` without a round trip; the
 segment A* (`pgr_aStar` on the visible box) and the sight lines stay in the database.
 
-The answers equal `service.planner.queries._CANDIDATES` row for row:
+A segment A* whose target cannot be reached inside the box returns no path: after the
+first such answer for a (source, box), the other targets of that box are checked in memory
+against the navpoints reachable from the source over a superset of the box's reachspecs
+(every reachspec whose box comes within a margin of it, each in its pgRouting directions);
+a target outside that set has no path in the box for certain, and skips its query. Targets
+inside the set still go to `pgr_aStar`, so the paths are the database's.
+
+The candidate answers equal `service.planner.queries._CANDIDATES` row for row:
 * the box filter is PostGIS's `&&`, which compares float4 boxes rounded outward (a point's
   box is [down(x), up(x)]; the envelope's [down(x0), up(x1)]), reproduced with numpy;
 * dx, dy, dz and the distance are the same IEEE double operations in the same order;
@@ -20,8 +27,10 @@ import math
 
 import numpy as np
 import psycopg
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import breadth_first_order
 
-from service.planner.queries import XYZ, Box, Candidate, PlannerDb
+from service.planner.queries import XYZ, Box, Candidate, PathRows, PlannerDb
 
 #: PostgreSQL's float.c constant: radians(x) = x * it, degrees(x) = x / it.
 RADIANS_PER_DEGREE = 0.0174532925199432957692
@@ -75,6 +84,28 @@ class CachedPlannerDb(PlannerDb):
         self.x_lo, self.x_hi = _down(self.x), _up(self.x)
         self.y_lo, self.y_hi = _down(self.y), _up(self.y)
         self.row = {int(i): k for k, i in enumerate(self.ids)}
+        with conn.cursor(binary=True) as cur:
+            cur.execute(
+                "SELECT coalesce(array_agg(source), '{}'), coalesce(array_agg(target), '{}'),"
+                " coalesce(array_agg(two_way), '{}'), coalesce(array_agg(ST_XMin(geom)), '{}'),"
+                " coalesce(array_agg(ST_YMin(geom)), '{}'), coalesce(array_agg(ST_XMax(geom)),"
+                " '{}'), coalesce(array_agg(ST_YMax(geom)), '{}')"
+                " FROM iia.reachspec WHERE terrain_id = %s",
+                (terrain_id,),
+            )
+            src, dst, two, *bounds = cur.fetchone() or ([], [], [], [], [], [], [])
+        src_ids, dst_ids = np.asarray(src, dtype=np.int64), np.asarray(dst, dtype=np.int64)
+        self.e_src = np.searchsorted(self.ids, src_ids).clip(0, max(len(self.ids) - 1, 0))
+        self.e_dst = np.searchsorted(self.ids, dst_ids).clip(0, max(len(self.ids) - 1, 0))
+        # reachspecs between the terrain's own navpoints only (else no skipping at all)
+        self.edges_known = bool(
+            len(self.ids) and (self.ids[self.e_src] == src_ids).all()
+            and (self.ids[self.e_dst] == dst_ids).all()
+        )  # fmt: skip
+        self.e_two = np.asarray(two, dtype=bool)
+        self.e_box = [np.asarray(b, dtype=np.float64) for b in bounds]
+        self.unreachable: tuple[int, Box, np.ndarray] | None = None
+        self.skipped = 0
 
     def position(self, navpoint_id: int) -> XYZ:
         k = self.row.get(navpoint_id) if self.cached else None
@@ -114,3 +145,46 @@ class CachedPlannerDb(PlannerDb):
                 xyz_j = (float(self.x[i]), float(self.y[i]), float(self.z[i]))
                 out.append(Candidate(int(self.ids[i]), xyz_j, float(dist[j]), turn))
         return out
+
+    def _reachable(self, source: int, box: Box) -> np.ndarray:
+        """Whether each navpoint is reachable from `source` over the reachspecs whose box
+        comes within a margin of `box` (a superset of pgr_aStar's edges for the box)."""
+        margin = 1e-6 + 2.0**-20 * max(abs(v) for v in box)
+        x0, y0, x1, y1 = box[0] - margin, box[1] - margin, box[2] + margin, box[3] + margin
+        exmin, eymin, exmax, eymax = self.e_box
+        sel = (exmax >= x0) & (exmin <= x1) & (eymax >= y0) & (eymin <= y1)
+        a, b, two = self.e_src[sel], self.e_dst[sel], self.e_two[sel]
+        rows = np.concatenate([a, b[two]])
+        cols = np.concatenate([b, a[two]])
+        n = len(self.ids)
+        graph = csr_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(n, n))
+        seen = np.zeros(n, dtype=bool)
+        seen[
+            breadth_first_order(graph, self.row[source], directed=True, return_predecessors=False)
+        ] = True
+        return seen
+
+    def astar(self, source: int, target: int, box: Box | None) -> PathRows | None:
+        known = self.unreachable
+        if (
+            known is not None
+            and box is not None
+            and known[0] == source
+            and known[1] == box
+            and target in self.row
+            and source in self.row
+            and not known[2][self.row[target]]
+        ):
+            self.skipped += 1
+            return None
+        rows = super().astar(source, target, box)
+        if (
+            rows is None
+            and self.cached
+            and self.edges_known
+            and box is not None
+            and source in self.row
+        ):
+            if known is None or known[0] != source or known[1] != box:
+                self.unreachable = (source, box, self._reachable(source, box))
+        return rows

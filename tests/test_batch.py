@@ -19,6 +19,8 @@ from fastapi.testclient import TestClient
 
 from service.app import create_app
 from service.batch_db import CachedPlannerDb
+from service.planner.iia import plan_iia
+from service.planner.params import IIAParams, resolve
 from service.planner.queries import PlannerDb, square
 from service.settings import Settings
 from tests.graphs import Grid, ensure_grid
@@ -174,3 +176,35 @@ def test_cached_candidates_equal_the_sql(database_url: str, grid: Grid, utm: boo
             assert got == want, (cur, box, inner, outer, heading, turns)
             checked += len(want)
         assert checked > 1000
+
+
+def test_cached_planner_plans_the_same_routes(database_url: str) -> None:
+    """On a grid cut in two but for its first and last rows: every segment A* of a box that
+    holds both sides, answered by the cached planner (targets it knows unreachable skipped)
+    and by pgr_aStar, is the same; and IIA* plans the same routes on both planners."""
+    grid = ensure_grid(database_url, "batch_cut", 24, 24)
+    with psycopg.connect(database_url) as conn:
+        conn.execute(
+            "DELETE FROM iia.reachspec r USING iia.navpoint a, iia.navpoint b"
+            " WHERE r.terrain_id = %s AND a.id = r.source AND b.id = r.target"
+            " AND ST_X(a.geom) + ST_X(b.geom) = 2 * 2300 AND ST_Y(a.geom) NOT IN (0, 4600)",
+            (grid.id,),
+        )
+        conn.commit()
+        sql_db, mem_db = PlannerDb(conn, grid.id), CachedPlannerDb(conn, grid.id)
+        ids: dict[str, int] = dict(conn.execute(
+            "SELECT ext_id, id FROM iia.navpoint WHERE terrain_id = %s", (grid.id,)
+        ).fetchall())  # fmt: skip
+        box = (1000.0, 1000.0, 3600.0, 3600.0)  # both sides, neither gap
+        source = ids["g10_12"]
+        for i in range(5, 19):
+            for j in (6, 12, 17):
+                target = ids[f"g{i}_{j}"]
+                if target != source:
+                    assert mem_db.astar(source, target, box) == sql_db.astar(source, target, box)
+        assert mem_db.skipped >= 3 * 5  # the far side, after its first pgr_aStar
+        params = resolve(IIAParams(fov_deg=120.0, td=400.0), sql_db.frame.unit_m)
+        for seed in range(6):
+            a, b = ids["g0_12"], ids[f"g23_{seed * 4}"]
+            ends = (a, b, sql_db.position(a), sql_db.position(b))
+            assert plan_iia(mem_db, *ends, params, seed) == plan_iia(sql_db, *ends, params, seed)
