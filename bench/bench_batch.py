@@ -165,8 +165,9 @@ def main() -> None:
         f"Per-route floor: the stored segment searches alone (pgr_aStar on the visible box,"
         f" {segs:.1f} per route, re-run one after another) take {floor:.1f} ms a route ="
         f" **{1000 / floor:.1f} routes/s**, {1000 / floor / res['batch', 1][0]:.2f}× the batch"
-        f" with 1 client. Rejected draws (a target without a path in the box) and fallback"
-        " stages add searches the stored segments do not show, so the true floor is lower still.",
+        " with 1 client. Draws whose target has no path in the box add searches the stored"
+        " segments do not show (the batch skips those it knows unreachable), so the real"
+        " floor is a little higher than this.",
     ]
     write_section("batch", lines)
     print("\n".join(lines))
