@@ -20,7 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from service.batch_db import CachedPlannerDb
 from service.db import translate_errors
-from service.errors import DomainError, InvalidInput, NotConnected
+from service.errors import DeadlineExceeded, DomainError, InvalidInput, NotConnected
 from service.planner.iia import plan_astar, plan_iia
 from service.planner.params import resolve
 from service.planner.queries import PlannerDb
@@ -66,10 +66,17 @@ class _Planned:
 
 
 def _plan(
-    conn: psycopg.Connection, db: PlannerDb, req: RouteRequest, seed: int | None, index: int
+    conn: psycopg.Connection,
+    db: PlannerDb,
+    req: RouteRequest,
+    seed: int | None,
+    index: int,
+    deadline_s: float | None,
 ) -> _Planned:
-    """One route, planned as `plan_and_store` plans it (same reads, same parameters)."""
+    """One route, planned as `plan_and_store` plans it (same reads, same parameters), within
+    its own deadline of `deadline_s` seconds (as a single request's)."""
     t0 = time.perf_counter()
+    deadline = None if deadline_s is None else time.monotonic() + deadline_s
     db.query_ms, db.queries = 0.0, 0
     tid = db.frame.id
     start, dest, config_id, snaps = _ends(conn, tid, req)
@@ -88,7 +95,7 @@ def _plan(
             params["profile"] = req.profile
         resolved = resolve(chosen, db.frame.unit_m)
         seed = seed if seed is not None else secrets.randbelow(2**31)
-        plan = plan_iia(db, start, dest, a, b, resolved, seed)
+        plan = plan_iia(db, start, dest, a, b, resolved, seed, deadline=deadline)
         params.update(resolved.as_dict())
     else:
         seed = None
@@ -114,11 +121,15 @@ def _error_line(index: int, exc: DomainError) -> dict[str, Any]:
 
 
 def plan_batch(
-    conn: psycopg.Connection, terrain_name: str, batch: BatchRequest
+    conn: psycopg.Connection,
+    terrain_name: str,
+    batch: BatchRequest,
+    deadline_s: float | None = None,
 ) -> Iterator[dict[str, Any]]:
     """Plan every route of the batch and store them as runs; yields, in request order, each
     route as `plan_and_store` returns it (with its `index`) or its error body (with `index`
-    and `status`). A route's error stores nothing of it and does not stop the others."""
+    and `status`). A route's error stores nothing of it and does not stop the others; a route
+    that plans longer than `deadline_s` is a `deadline_exceeded` error (503)."""
     with translate_errors():
         tid = terrain_id(conn, terrain_name)
         db = CachedPlannerDb(conn, tid)
@@ -128,7 +139,17 @@ def plan_batch(
         for i in range(first, min(first + CHUNK, len(batch.routes))):
             try:
                 with translate_errors():
-                    results.append(_plan(conn, db, batch.routes[i], batch.seed(i), i))
+                    results.append(_plan(conn, db, batch.routes[i], batch.seed(i), i, deadline_s))
+            except DeadlineExceeded as exc:
+                conn.rollback()
+                segments = exc.details.get("segments")
+                late = DeadlineExceeded(
+                    f"planning stopped at the route deadline of {deadline_s:g} s"
+                    + (f" after {segments} segments" if segments is not None else "")
+                    + " (IIA_ROUTE_DEADLINE_S)",
+                    deadline_s=deadline_s,
+                )
+                results.append(_error_line(i, late))
             except DomainError as exc:
                 conn.rollback()  # a database error aborted the transaction: plans are in memory
                 results.append(_error_line(i, exc))

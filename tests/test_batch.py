@@ -208,3 +208,17 @@ def test_cached_planner_plans_the_same_routes(database_url: str) -> None:
             a, b = ids["g0_12"], ids[f"g23_{seed * 4}"]
             ends = (a, b, sql_db.position(a), sql_db.position(b))
             assert plan_iia(mem_db, *ends, params, seed) == plan_iia(sql_db, *ends, params, seed)
+
+
+def test_batch_route_deadline(settings: Settings, grid: Grid) -> None:
+    """Each route of a batch has a single route's deadline: past it, its line is the 503."""
+    late = settings.model_copy(update={"route_deadline_s": 1e-6})
+    with TestClient(create_app(late)) as c:
+        body = {"routes": [{"start": "g0_7", "destination": "g15_8", "seed": 1}] * 2}
+        r = c.post(f"/terrains/{grid.name}/routes/batch", json=body)
+    lines = [json.loads(line) for line in r.text.splitlines()]
+    assert [(x["index"], x["status"], x["error"]["code"]) for x in lines] == [
+        (0, 503, "deadline_exceeded"),
+        (1, 503, "deadline_exceeded"),
+    ]
+    assert "IIA_ROUTE_DEADLINE_S" in lines[0]["error"]["message"]

@@ -18,9 +18,11 @@ from service.settings import Settings
 router = APIRouter(tags=["routes"])
 
 
-def _lines(pool: ConnectionPool, name: str, batch: BatchRequest) -> Iterator[bytes]:
+def _lines(
+    pool: ConnectionPool, name: str, batch: BatchRequest, deadline_s: float
+) -> Iterator[bytes]:
     with translate_errors(), pool.connection() as conn:
-        for out in plan_batch(conn, name, batch):
+        for out in plan_batch(conn, name, batch, deadline_s):
             yield json.dumps(out, separators=(",", ":"), default=str).encode() + b"\n"
 
 
@@ -53,9 +55,10 @@ def post_route_batch(
     Streams NDJSON in request order: one line a route, the single route's body with its
     `index`, or for a route that failed its error body with `index` and `status` (the others
     go on). A route without a seed gets `seed_base + index` (drawn without a base). The same
-    request and seed give the same route as a single request. 404: unknown terrain; 422: an
-    invalid item (nothing planned) or too many routes.
+    request and seed give the same route as a single request; each route has the deadline of
+    a single one (IIA_ROUTE_DEADLINE_S: its line is a 503 `deadline_exceeded`). 404: unknown
+    terrain; 422: an invalid item (nothing planned) or too many routes.
     """
     check_size(batch, settings.batch_max_routes)
-    lines = _first(_lines(request.app.state.pool, name, batch))
+    lines = _first(_lines(request.app.state.pool, name, batch, settings.route_deadline_s))
     return StreamingResponse(lines, media_type="application/x-ndjson")

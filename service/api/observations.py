@@ -4,9 +4,10 @@ follow a route."""
 from __future__ import annotations
 
 import tempfile
-from collections.abc import Iterator
+from contextlib import AbstractContextManager
 from typing import Any, Literal
 
+import psycopg
 from fastapi import APIRouter, Path, Query, Request, status
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
@@ -15,10 +16,12 @@ from pydantic import BaseModel, Field
 from loaders.observation_formats import csv_rows, ndjson_rows
 from loaders.observations import load_into_run
 from service.api.deps import Conn, WriteAccess
+from service.api.streaming import DeadlineStreamingResponse
 from service.db import translate_errors
 from service.errors import InvalidInput, NotFound, PayloadTooLarge
-from service.export import MEDIA_TYPES, Format, check_run, observation_chunks
+from service.export import MEDIA_TYPES, Format, export_state, observation_pages
 from service.follow import FollowRequest, follow_request
+from service.follow_limits import check_follow_cost
 
 router = APIRouter(tags=["observations"])
 RunId = Path(ge=1, le=2**63 - 1, description="The run's id.")
@@ -156,40 +159,43 @@ def get_observations(
 ) -> StreamingResponse:
     """The run's stored samples (`timestamp_ms, x, y, z, vx, vy, vz, yaw`), streamed: a
     followed route as the trajectory of a synthetic character. Loading the export again
-    into the run's terrain finds it already stored."""
+    into the run's terrain finds it already stored.
+
+    Read page by page, each page on a pooled connection that is given back at once, so a
+    slow client holds no connection; a client that takes no data for
+    IIA_EXPORT_WRITE_TIMEOUT_S seconds, or a run whose observations are replaced meanwhile,
+    ends the transfer early (truncated, never complete-looking)."""
     pool = request.app.state.pool
-    with translate_errors():
-        conn = pool.getconn()
-    try:
-        with translate_errors():
-            n = check_run(conn, run_id)
-    except BaseException:
-        pool.putconn(conn)
-        raise
+    settings = request.app.state.settings
+    with translate_errors(pool), pool.connection() as conn:
+        n, version, last_seq = export_state(conn, run_id)
 
-    def body() -> Iterator[str]:
-        # the connection is the stream's until its last chunk (or the client goes away)
-        try:
-            with translate_errors():
-                yield from observation_chunks(conn, run_id, fmt)
-        finally:
-            pool.putconn(conn)
+    def connection() -> AbstractContextManager[psycopg.Connection]:
+        cm: AbstractContextManager[psycopg.Connection] = pool.connection()
+        return cm
 
-    return StreamingResponse(
-        body(),
+    return DeadlineStreamingResponse(
+        observation_pages(connection, run_id, fmt, version, last_seq),
         media_type=MEDIA_TYPES[fmt],
         headers={
             "X-Observations": str(n),
             "Content-Disposition": f'attachment; filename="run-{run_id}.{fmt}"',
         },
+        write_timeout_s=settings.export_write_timeout_s,
+        what=f"export of run {run_id}",
     )
 
 
 @router.post("/runs/{run_id}/follow", dependencies=[WriteAccess])
 def post_follow(
-    conn: Conn, params: FollowParams | None = None, run_id: int = RunId
+    request: Request, conn: Conn, params: FollowParams | None = None, run_id: int = RunId
 ) -> dict[str, Any]:
     """Walk the run's planned route and store the samples as its observations (replacing):
     with `locomotion` and `sensor` given, else those of `profile` or of the profile the run
-    was planned with, else the terrain's walker (docs/locomotion.md)."""
-    return follow_request(conn, run_id, params or FollowParams()).as_dict()
+    was planned with, else the terrain's walker (docs/locomotion.md). 422 when it would
+    record more than IIA_FOLLOW_MAX_SAMPLES observations (the message names the smallest
+    dt_ms that fits)."""
+    p = params or FollowParams()
+    limit = request.app.state.settings.follow_max_samples
+    check_follow_cost(conn, run_id, p.speed, p.dt_ms, limit)
+    return follow_request(conn, run_id, p).as_dict()

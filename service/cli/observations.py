@@ -82,7 +82,7 @@ def observations_cmd(
         else:
             result = load_jobs(conn, t, jobs, run_column=run_column, workers=jobs_n)
     _report(result, as_json)
-    if result.count("rejected"):
+    if result.count("rejected") or result.count("unknown"):
         raise typer.Exit(2)
 
 
@@ -90,9 +90,11 @@ def _report(result: LoadResult, as_json: bool) -> None:
     if as_json:
         print_json(result.as_dict())
         return
+    unknown = result.count("unknown")
     typer.echo(
         f"{result.count('loaded')} run(s) loaded ({result.observations} observations), "
         f"{result.count('duplicate')} already stored, {result.count('rejected')} rejected"
+        + (f", {unknown} unknown (the connection was lost at their commit)" if unknown else "")
     )
     loaded = [r for r in result.runs if r.status == "loaded"]
     for r in result.runs:
@@ -102,7 +104,7 @@ def _report(result: LoadResult, as_json: bool) -> None:
                            f"{r.observations} observations)")  # fmt: skip
         elif r.status == "duplicate":
             typer.echo(f"already stored: {r.file} {r.key or ''} = run {r.run_id}")
-        elif r.status == "rejected":
+        elif r.status in ("rejected", "unknown"):
             err_console().print(f"[red]rejected:[/] {r.error}", highlight=False, soft_wrap=True)
         for warning in r.warnings or []:
             err_console().print(f"[yellow]warning:[/] run {r.run_id} ({r.file} {r.key or ''}):"
@@ -180,7 +182,11 @@ def follow_cmd(
         fail(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}", 2)
     req.locomotion = json_model(LocomotionParams, locomotion, "--locomotion")
     req.sensor = json_model(SensorParams, sensor, "--sensor")
+    from service.follow_limits import check_follow_cost
+    from service.settings import Settings
+
     with cli_connection() as conn:
+        check_follow_cost(conn, run, speed, dt_ms, Settings().follow_max_samples)
         stats = follow_request(conn, run, req)
     print_json(stats.as_dict())
 

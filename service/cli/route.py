@@ -112,9 +112,10 @@ def _batch(terrain: str, path: Path) -> None:
         where = ".".join(str(p) for p in e["loc"]) or "request"
         fail(f"{path}: {where}: {e['msg']}", 2)
     failed = 0
+    settings = Settings()
     with cli_connection() as conn:
-        check_size(req, Settings().batch_max_routes)
-        for out in plan_batch(conn, terrain, req):
+        check_size(req, settings.batch_max_routes)
+        for out in plan_batch(conn, terrain, req, settings.route_deadline_s):
             failed += "error" in out
             sys.stdout.write(json.dumps(out, separators=(",", ":"), default=str) + "\n")
     if failed:
