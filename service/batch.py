@@ -9,7 +9,6 @@ plans it, so a route of a batch equals the single route for the same request and
 
 from __future__ import annotations
 
-import secrets
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -21,11 +20,8 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from service.batch_db import CachedPlannerDb
 from service.db import translate_errors
 from service.errors import DeadlineExceeded, DomainError, InvalidInput, NotConnected
-from service.planner.iia import plan_astar, plan_iia
-from service.planner.params import resolve
 from service.planner.queries import PlannerDb
-from service.profiles import profile_params
-from service.routing import MAX_SEED, RouteRequest, _ends
+from service.routing import MAX_SEED, RouteRequest, _ends, plan_request
 from service.runs import NewRun, get_run, store_runs
 from service.terrains import terrain_id
 
@@ -87,21 +83,7 @@ def _plan(
             " terrain's navigation graph",
             field="destination",
         )
-    params: dict[str, Any] = {"algorithm": req.algorithm}
-    if req.algorithm == "iia":
-        chosen = req.params
-        if req.profile is not None:
-            chosen = profile_params(conn, req.profile, tid, req.params)
-            params["profile"] = req.profile
-        resolved = resolve(chosen, db.frame.unit_m)
-        seed = seed if seed is not None else secrets.randbelow(2**31)
-        plan = plan_iia(db, start, dest, a, b, resolved, seed, deadline=deadline)
-        params.update(resolved.as_dict())
-    else:
-        seed = None
-        plan = plan_astar(db, start, dest, a, b)
-    if snaps:
-        params["snap"] = snaps
+    plan, params, seed = plan_request(conn, db, req, (start, dest, a, b), seed, snaps, deadline)
     run = NewRun(
         terrain_id=tid,
         srid=db.frame.srid,

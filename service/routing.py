@@ -13,9 +13,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validat
 
 from service import idempotency
 from service.errors import DeadlineExceeded, InvalidInput, NotConnected, NotFound
-from service.planner.iia import plan_astar, plan_iia
+from service.planner.iia import Plan, plan_astar, plan_iia
 from service.planner.params import IIAParams, resolve
-from service.planner.queries import PlannerDb
+from service.planner.queries import XYZ, PlannerDb
 from service.profiles import profile_params
 from service.runs import get_run, store_run
 from service.snap import SnapLimit, snap
@@ -163,6 +163,36 @@ FROM (SELECT extract(epoch FROM current_setting('statement_timeout')::interval) 
 """
 
 
+def plan_request(
+    conn: psycopg.Connection,
+    db: PlannerDb,
+    req: RouteRequest,
+    ends: tuple[int, int, XYZ, XYZ],
+    seed: int | None,
+    snaps: dict[str, Any],
+    deadline: float | None,
+) -> tuple[Plan, dict[str, Any], int | None]:
+    """Plan the request between resolved ends (start, destination and their positions): the
+    plan, the parameters to store with the run, and the seed (IIA*: `seed`, drawn if None;
+    A*: None). The parameter profile is read on `conn`."""
+    start, dest, a, b = ends
+    params: dict[str, Any] = {"algorithm": req.algorithm}
+    if req.algorithm != "iia":
+        plan, seed = plan_astar(db, start, dest, a, b), None
+    else:
+        chosen = req.params
+        if req.profile is not None:
+            chosen = profile_params(conn, req.profile, db.frame.id, req.params)
+            params["profile"] = req.profile
+        resolved = resolve(chosen, db.frame.unit_m)
+        seed = seed if seed is not None else secrets.randbelow(2**31)
+        plan = plan_iia(db, start, dest, a, b, resolved, seed, deadline=deadline)
+        params.update(resolved.as_dict())
+    if snaps:
+        params["snap"] = snaps
+    return plan, params, seed
+
+
 def plan_and_store(
     conn: psycopg.Connection,
     terrain_name: str,
@@ -248,26 +278,14 @@ def _plan_and_store(
         )
     if was_idle:
         conn.commit()  # read-only so far (and the component cache): release its lock
-    params: dict[str, Any] = {"algorithm": req.algorithm}
-    seed: int | None = None
     try:
         with conn.transaction():
             if deadline is not None:
                 left_ms = max(1, int((deadline - time.monotonic()) * 1000))
                 conn.execute(_DEADLINE_TIMEOUT, {"left": left_ms})
-            if req.algorithm == "iia":
-                chosen = req.params
-                if req.profile is not None:
-                    chosen = profile_params(conn, req.profile, tid, req.params)
-                    params["profile"] = req.profile
-                resolved = resolve(chosen, db.frame.unit_m)
-                seed = req.seed if req.seed is not None else secrets.randbelow(2**31)
-                plan = plan_iia(db, start, dest, a, b, resolved, seed, deadline=deadline)
-                params.update(resolved.as_dict())
-            else:
-                plan = plan_astar(db, start, dest, a, b)
-            if snaps:
-                params["snap"] = snaps
+            plan, params, seed = plan_request(
+                conn, db, req, (start, dest, a, b), req.seed, snaps, deadline
+            )
             planning_ms = db.query_ms
             run_id = store_run(
                 conn,
