@@ -28,8 +28,10 @@ from dataclasses import dataclass
 import psycopg
 from psycopg import errors as pgerr
 
+from loaders import observation_metrics
 from loaders.observations import (
     LoadResult,
+    Record,
     Row,
     RunMeta,
     RunOutcome,
@@ -65,6 +67,7 @@ class _Pending:
     outcome: RunOutcome
     values: RunValues
     body: str
+    records: list[Record] | None = None
 
     @property
     def sha(self) -> str:
@@ -167,6 +170,7 @@ class _Batch:
             with self.conn.transaction():
                 self.writer.copy_bodies(p.body for p in fresh)
                 self.conn.execute(_INSERT_RUNS, columns)
+                _store_metrics(self.conn, fresh)
         except psycopg.Error:
             for p in fresh:
                 self._write_one(p)
@@ -185,6 +189,7 @@ class _Batch:
                     return
                 self.writer.copy_bodies([p.body])
                 self.conn.execute(_INSERT_RUNS, [[v] for v in p.values])
+                _store_metrics(self.conn, [p])
             o.status, o.run_id = "loaded", p.values[0]
         except pgerr.UniqueViolation:  # another session stored the same samples first
             o.status = "duplicate"
@@ -193,6 +198,12 @@ class _Batch:
             o.status, o.run_id, o.observations = "rejected", None, 0
             line = f":{o.first_line}" if o.first_line else ""
             o.error = f"{o.file}{line}: the database refused the run ({_reason(exc)})"
+
+
+def _store_metrics(conn: psycopg.Connection, runs: list[_Pending]) -> None:
+    """The written short runs' metrics, from their samples in memory (not at COMMIT)."""
+    done = [(p.values[0], p.records) for p in runs if p.records is not None]
+    observation_metrics.store_loaded_metrics(conn, done)
 
 
 def _reason(exc: psycopg.Error) -> str:
@@ -328,7 +339,7 @@ def _load_one(
     outcome.observations = n
     if body is not None:
         outcome.status = "pending"
-        return _Pending(outcome, values, body)
+        return _Pending(outcome, values, body, writer.last_records)
     other = stored_run_with_hash(writer.conn, writer.terrain_id, sha)
     if other is not None:  # the same samples are stored (or loaded earlier in this batch)
         outcome.status, outcome.run_id = "duplicate", other

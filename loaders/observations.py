@@ -132,6 +132,9 @@ class RunWriter:
         self._ids: list[int] = []
         self._batch = 1
         self.last_sha = ""
+        #: The samples of the last run `write_deferred` returned a text for (a short run),
+        #: for the loader's in-memory metrics; None after a streamed run.
+        self.last_records: list[Record] | None = None
 
     def next_run_id(self) -> int:
         """A fresh run id from the run sequence, drawn in batches that double up to 256, so
@@ -193,6 +196,7 @@ class RunWriter:
         last_t: int | None = None
         last_line = 0
         seq = 0
+        records: list[Record] | None = []
         for row in _chain(first, rows):
             rec = row.rec
             if isinstance(rec, LoadError):
@@ -208,8 +212,11 @@ class RunWriter:
                 )
             last_t, last_line = t, row.line
             rests.append(f"{seq}\t{copy_text(rec, prefix)}")
+            if records is not None:
+                records.append(rec)
             seq += 1
             if len(rests) >= CHUNK_ROWS:
+                records = None  # streamed: its metrics are the SQL's, at COMMIT
                 self.copy_bodies([self._body(rests, rid, digest)])
                 on_rows(len(rests))
                 rests = []
@@ -221,6 +228,7 @@ class RunWriter:
                 self.copy_bodies([body])
                 body = None
         self.last_sha = digest.hexdigest()
+        self.last_records = records if body is not None else None
         return seq, self.last_sha, body
 
     @staticmethod

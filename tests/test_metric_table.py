@@ -196,7 +196,9 @@ def test_parallel_refresh_recomputes_every_run_in_chunks(
     assert refresh_metrics_parallel(database_url, name, jobs=3, chunk=2) == 7
     for rid in rids:
         got = assert_current(db, rid)
-        assert got["path_length"] == want[rid]["path_length"]  # type: ignore[index]
+        # the loader stored numpy's value (loaders/observation_metrics.py), the refresh the
+        # SQL's: equal to rounding (the order of a float sum), as tests/test_metrics_numpy.py
+        assert got["path_length"] == pytest.approx(want[rid]["path_length"], rel=1e-12)  # type: ignore[index]
 
 
 def test_upgrade_recomputes_stored_rows_when_the_definitions_change(
