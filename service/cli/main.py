@@ -16,6 +16,7 @@ from service.cli import (
     calibrate,
     db,
     demo,
+    fit,
     load,
     measure_cmd,
     observations,
@@ -38,7 +39,7 @@ app.command("migrate")(db.migrate_command)
 # `load` before `observations`: the latter adds `iia load observations` to the load group.
 for module in (
     terrain, load, build, route, runs, serve, observations, stats_cmd, up, demo, calibrate,
-    measure_cmd, reproduce,
+    measure_cmd, reproduce, fit,
 ):  # fmt: skip
     module.register(app)
 
