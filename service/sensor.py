@@ -114,9 +114,6 @@ def sense(trace: Trace, params: SensorParams, *, unit_m: float, seed: int) -> Tr
     slots = t0 + params.interval_ms * np.arange(n, dtype=float)
     if params.interval_jitter_ms > 0:
         slots = slots + np.round(g_time.normal(0.0, params.interval_jitter_ms, n))
-    # the walk's first and last moments are fixes too (the recording spans the whole walk)
-    slots[0] = t0
-    slots = np.append(slots, float(t1))
     t = np.unique(np.clip(slots, t0, t1).astype(np.int64))
     tf = t.astype(float)
     src = trace.t_ms.astype(float)
