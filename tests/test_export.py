@@ -98,7 +98,9 @@ def test_ndjson_round_trips_through_the_upload(
         headers={"Content-Type": "application/x-ndjson"},
     )
     assert up.status_code == 201, up.text
-    assert metrics(conn, new) == metrics(conn, rid)
+    # the log's run got numpy's metrics at load (loaders/observation_metrics.py), the upload
+    # the SQL's: equal to rounding (the order of a float sum)
+    assert metrics(conn, new) == pytest.approx(metrics(conn, rid), rel=1e-12)
 
 
 def test_a_long_run_comes_out_whole_and_in_order(
