@@ -136,7 +136,7 @@ def test_every_guide_example_runs(live: tuple[str, str, dict[str, str]],
             json.loads(step.out.splitlines()[0])  # every API answer is JSON
     values = {ASSIGN.match(s.command).group(1): int(s.value)  # type: ignore[union-attr]
               for s in steps if s.value is not None}  # fmt: skip
-    assert set(values) == {"ASTAR", "IIA", "ROUTE", "HUMAN"}
+    assert set(values) == {"ASTAR", "IIA", "ROUTE", "HUMAN", "WALK", "NAMED"}
     # the guide's runs are new, never one that was there before it
     assert min(values.values()) > max((r[0] for r in before), default=0)
     with psycopg.connect(url) as conn:
@@ -154,3 +154,9 @@ def test_every_guide_example_runs(live: tuple[str, str, dict[str, str]],
         s for s in steps if s.command.startswith("iia route --terrain mini-mout --from")
     )
     assert re.match(r"run \d+ \(IIA, seed 1\): ", route_text.out), route_text.out
+    # the walkers' section follows the runs it planned: a pedestrian on Altona, then the
+    # profile's walk and sensor
+    walked = next(s for s in steps if s.command == 'iia follow --run "$WALK" --seed 1')
+    assert json.loads(walked.out)["model"] == "human"
+    named = next(s for s in steps if "$NAMED/follow" in s.command and '{"seed": 1}' in s.command)
+    assert json.loads(named.out)["profile"] == "altona-walker" and json.loads(named.out)["sensor"]
