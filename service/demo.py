@@ -1,11 +1,19 @@
-"""The dissertation's experiment (chapters 5–6) on a real terrain, end to end.
+"""The dissertation's experiment (chapters 5–6) on a real terrain, end to end, beside the
+realistic walker and real GPS walks.
 
 A fresh copy of the Altona OSM terrain with its route configurations; per configuration one
-A* run (category BOT) and `seeds` IIA* runs (category IIA); every run followed into
-observations (algorithm.md §6); metrics (SQL); per-category statistics and intervals; assessment
-against the published human bands and, when human runs are loaded (`humans`, a manifest of
-observation logs), against bands computed from them; the report of `service.report`; and
-`summary.md`, which says in plain words how A* and IIA* compare.
+A* run (category BOT), `dissertation_seeds` runs of the dissertation's IIA* (category IIA,
+walked by its constant-speed follower) and `seeds` runs of the shipped realistic profile
+(category REALISTIC, walked and recorded as its locomotion and sensor say); the shipped
+GPS walks on their trace-only terrains, cut into legs (`service.demo_data`); metrics
+(SQL); per-category statistics; assessment against the published bands; the report of
+`service.report`; and `summary.md` (`service.demo_summary`), which compares the three
+generators with each other and, through the same measurement, with the real walks.
+
+Where the time goes (measured, docs/guide.md §10): nearly all of it in planning the
+dissertation's IIA*, which wanders for dozens of segments on a city network (about two
+seconds a route); hence fewer of those runs than of the realistic ones, whose patience
+ends the wandering.
 """
 
 from __future__ import annotations
@@ -16,33 +24,48 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
+import numpy as np
 import psycopg
 
+from service.calibration.inmemory import (
+    CONSTANT,
+    Measurer,
+    RouteWalker,
+    TerrainUnits,
+    Walker,
+    constant_walker,
+)
+from service.calibration.objective import comparable
 from service.db import connect
-from service.demo_data import ATTRIBUTION, DEMO_TERRAINS
+from service.demo_data import (
+    DEMO_TERRAINS,
+    REALISTIC_PROFILE,
+    ensure_demo_walks,
+    ensure_shipped_profiles,
+)
 from service.planner.params import IIAParams
 from service.routing import RouteRequest, plan_and_store
 from service.settings import Settings
-from service.stats.assess import classification_table
-from service.stats.bands import VALIDATED_METRICS, published_profile, reference_profile
-from service.stats.descriptive import category_statistics, default_groups, values_by_category
-from service.stats.hypothesis_tests import mann_whitney
 from service.terrains import terrain_id
 
 Progress = Callable[[str, int, int], None]
-METRIC_NAMES = {"cd": "CD", "ccd": "CCD", "nrd_r": "NRD R", "hrl": "HRL", "mcdd": "MCDD"}
+#: Category of the realistic profile's runs.
+REALISTIC = "REALISTIC"
 
 
 @dataclass
 class DemoOptions:
     out: Path = Path("demo-report")
     terrain: str = "demo-altona"
-    seeds: int = 30
+    seeds: int = 10  # realistic runs per configuration
+    dissertation_seeds: int = 3  # dissertation IIA* runs per configuration
     base_seed: int = 2013
     configs: int | None = None  # the first N route configurations; None: all
-    params: IIAParams = field(default_factory=IIAParams)
+    # the dissertation's IIA*: its defaults, patience off (on by default on real terrains)
+    params: IIAParams = field(default_factory=lambda: IIAParams(patience_mode="off"))
+    profile: str = REALISTIC_PROFILE
+    walks: bool = True  # compare with the shipped GPS walks
     humans: Path | None = None  # manifest of human observation logs (loaders.observation_files)
     workers: int = 2  # connections planning and following in parallel
     settings: Settings = field(default_factory=Settings)
@@ -80,27 +103,96 @@ def prepare_terrain(conn: psycopg.Connection, name: str) -> list[str]:
     return [str(r[0]) for r in rows]
 
 
+@dataclass(frozen=True)
+class Task:
+    """One demo run: what to plan, its category and how to follow it (`dissertation`: with
+    the constant-speed bot; else as the profile it was planned with says)."""
+
+    request: RouteRequest
+    category: str
+    follow_seed: int
+    dissertation: bool = False
+
+
+@dataclass
+class Measured:
+    """The comparable metrics of the demo's runs by category, measured in memory as they
+    are generated (`service.demo_summary` compares them with the real walks)."""
+
+    measurer: Measurer
+    walkers: dict[str, Walker]
+    found: dict[str, dict[tuple[str, int], dict[str, float]]] = field(default_factory=dict)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    @property
+    def rows(self) -> dict[str, list[dict[str, float]]]:
+        """The metrics by category, in the order of (configuration, seed): the same order
+        whichever worker finished first, so the comparison is deterministic."""
+        return {c: [found[k] for k in sorted(found)] for c, found in self.found.items()}
+
+    def add(self, conn: psycopg.Connection, run_id: int, task: Task) -> None:
+        """Walk the run's stored route again in memory and measure it. The realistic runs
+        walk exactly as stored (the same walker, sensor and seed); A* and the dissertation's
+        IIA* are walked by their bot once a second, as the GPS walks were recorded (the
+        stored 250 ms traces of a wandering IIA* hold millions of samples; the `gps`
+        measurement resamples every 5 m, so the rate changes little but the time)."""
+        row = conn.execute(
+            "SELECT t.unit_m, t.walk_speed, (SELECT array_agg(ARRAY[ST_X(d.geom), ST_Y(d.geom),"
+            " coalesce(ST_Z(d.geom), 0)] ORDER BY d.path) FROM ST_DumpPoints(r.geom) d),"
+            " ST_X(s.geom), ST_Y(s.geom), ST_Z(s.geom), ST_X(e.geom), ST_Y(e.geom), ST_Z(e.geom)"
+            " FROM iia.run r JOIN iia.terrain t ON t.id = r.terrain_id"
+            " JOIN iia.route_config c ON c.id = r.route_config_id"
+            " JOIN iia.navpoint s ON s.id = c.start_id JOIN iia.navpoint e ON e.id = c.dest_id"
+            " WHERE r.id = %s",
+            (run_id,),
+        ).fetchone()
+        conn.commit()
+        assert row is not None
+        units = TerrainUnits(float(row[0]), float(row[1]))
+        trace = self.walkers[task.category](np.asarray(row[2], float), units, task.follow_seed)
+        ends = ((row[3], row[4], row[5]), (row[6], row[7], row[8]))
+        values = comparable(self.measurer(trace, ends, units.unit_m), units.unit_m)
+        key = (task.request.config or "", task.request.seed or 0)
+        with self.lock:
+            self.found.setdefault(task.category, {})[key] = values
+
+
 def plan_and_follow(
-    conn: psycopg.Connection, terrain: str, request: RouteRequest, follow_seed: int
+    conn: psycopg.Connection, terrain: str, task: Task, measured: Measured | None = None
 ) -> int:
-    """Plan one route, store it, follow it into observations; the run id."""
+    """Plan one route, store it, follow it into observations (and measure it into
+    `measured`); the run id. The dissertation's runs (A*, IIA* without a profile) are
+    walked by the constant-speed bot; a profile's runs as their profile says."""
     from service.follow import follow_run
 
-    run = plan_and_store(conn, terrain, request)
+    run = plan_and_store(conn, terrain, task.request)
+    run_id = int(run["run_id"])
+    if task.category != run["category"]:
+        conn.execute("UPDATE iia.run SET category = %s WHERE id = %s", (task.category, run_id))
     conn.commit()
-    follow_run(conn, int(run["run_id"]), seed=follow_seed)
-    return int(run["run_id"])
+    locomotion = CONSTANT if task.dissertation else None
+    follow_run(conn, run_id, seed=task.follow_seed, locomotion=locomotion)
+    if measured is not None:
+        measured.add(conn, run_id, task)
+    return run_id
 
 
-def plan_all(opts: DemoOptions, tasks: list[RouteRequest], progress: Progress) -> None:
+def plan_all(
+    opts: DemoOptions,
+    tasks: list[Task],
+    progress: Progress,
+    offset: int = 0,
+    measured: Measured | None = None,
+) -> None:
     """Plan and follow every task on `opts.workers` connections in parallel. Each route
     depends only on its own request and seed, so the results do not depend on the order."""
-    pending = queue.SimpleQueue[RouteRequest]()
+    pending = queue.SimpleQueue[Task]()
     for task in tasks:
         pending.put(task)
     lock = threading.Lock()
     done = [0]
     failures: list[BaseException] = []
+    total = offset + len(tasks)
 
     def worker() -> None:
         with connect(opts.settings) as conn:
@@ -110,13 +202,13 @@ def plan_all(opts: DemoOptions, tasks: list[RouteRequest], progress: Progress) -
                 except queue.Empty:
                     return
                 try:
-                    plan_and_follow(conn, opts.terrain, task, task.seed or 0)
+                    plan_and_follow(conn, opts.terrain, task, measured)
                 except BaseException as exc:  # re-raised in the caller's thread
                     failures.append(exc)
                     return
                 with lock:
                     done[0] += 1
-                    progress("routes", done[0], len(tasks))
+                    progress("routes", offset + done[0], total)
 
     threads = [threading.Thread(target=worker) for _ in range(max(1, opts.workers))]
     for t in threads:
@@ -127,8 +219,41 @@ def plan_all(opts: DemoOptions, tasks: list[RouteRequest], progress: Progress) -
         raise failures[0]
 
 
+def demo_walkers(conn: psycopg.Connection, profile: str) -> dict[str, Walker]:
+    """How each category is walked for the comparison with the real walks: A* and the
+    dissertation's IIA* by the bot once a second, the profile as it says (its locomotion
+    and sensor; the human walker without)."""
+    from service.locomotion import default_locomotion
+    from service.profiles import get_profile, profile_walk
+
+    loco, sensor = profile_walk(get_profile(conn, profile))
+    conn.commit()
+    bot = constant_walker(dt_ms=1000)
+    return {
+        "BOT": bot,
+        "IIA": bot,
+        REALISTIC: RouteWalker(loco or default_locomotion(True), sensor),
+    }
+
+
+def demo_tasks(opts: DemoOptions, configs: list[str]) -> list[Task]:
+    """The IIA* runs of the demo: the realistic profile's and the dissertation's, by seed."""
+    tasks = []
+    for c in configs:
+        for i in range(opts.seeds):
+            seed = opts.base_seed + i
+            req = RouteRequest(config=c, algorithm="iia", seed=seed, profile=opts.profile)
+            tasks.append(Task(req, REALISTIC, seed))
+        for i in range(opts.dissertation_seeds):
+            seed = opts.base_seed + i
+            req = RouteRequest(config=c, algorithm="iia", seed=seed, params=opts.params)
+            tasks.append(Task(req, "IIA", seed, dissertation=True))
+    return tasks
+
+
 def run_demo(conn: psycopg.Connection, opts: DemoOptions, progress: Progress = _noop) -> DemoResult:
     """Run the whole experiment; deterministic for the same options."""
+    from service.demo_summary import write_summary
     from service.report import write_report
 
     seconds: dict[str, float] = {}
@@ -136,21 +261,30 @@ def run_demo(conn: psycopg.Connection, opts: DemoOptions, progress: Progress = _
     configs = prepare_terrain(conn, opts.terrain)
     if opts.configs is not None:
         configs = configs[: opts.configs]
+    ensure_shipped_profiles(conn)
     seconds["terrain"] = time.perf_counter() - t0
 
+    walks: list[str] = []
+    if opts.walks:
+        t0 = time.perf_counter()
+        walks = ensure_demo_walks(conn)
+        seconds["walks"] = time.perf_counter() - t0
+
     t0 = time.perf_counter()
-    total = len(configs) * (1 + opts.seeds)
+    tasks = demo_tasks(opts, configs)
+    total = len(configs) + len(tasks)
+    from service.demo_summary import demo_measurer
+
+    measured = Measured(demo_measurer(), demo_walkers(conn, opts.profile)) if walks else None
     # A* first, on this connection: it also fills the terrain's component cache once.
     for k, c in enumerate(configs, start=1):
-        plan_and_follow(conn, opts.terrain, RouteRequest(config=c, algorithm="astar"), 0)
+        astar = Task(RouteRequest(config=c, algorithm="astar"), "BOT", 0, dissertation=True)
+        plan_and_follow(conn, opts.terrain, astar, measured)
         progress("routes", k, total)
-    tasks = [
-        RouteRequest(config=c, algorithm="iia", seed=opts.base_seed + i, params=opts.params)
-        for c in configs
-        for i in range(opts.seeds)
-    ]
-    runs = {"BOT": len(configs), "IIA": len(tasks)}
-    plan_all(opts, tasks, lambda stage, done, _: progress(stage, len(configs) + done, total))
+    plan_all(opts, tasks, progress, len(configs), measured)
+    runs = {"BOT": len(configs)}
+    for t in tasks:
+        runs[t.category] = runs.get(t.category, 0) + 1
     seconds["plan_and_follow"] = time.perf_counter() - t0
 
     if opts.humans is not None:
@@ -161,10 +295,12 @@ def run_demo(conn: psycopg.Connection, opts: DemoOptions, progress: Progress = _
     t0 = time.perf_counter()
     out = Path(opts.out)
     files = write_report(conn, opts.terrain, out)
-    summary = write_summary(conn, opts, configs, runs, out)
-    conn.commit()
     seconds["report"] = time.perf_counter() - t0
-    return DemoResult(opts.terrain, configs, runs, [*files, summary], summary, seconds)
+    t0 = time.perf_counter()
+    summary, extra = write_summary(conn, opts, configs, runs, walks, measured, out)
+    conn.commit()
+    seconds["summary"] = time.perf_counter() - t0
+    return DemoResult(opts.terrain, configs, runs, [*files, *extra, summary], summary, seconds)
 
 
 def load_humans(conn: psycopg.Connection, terrain: str, manifest: Path) -> int:
@@ -175,133 +311,3 @@ def load_humans(conn: psycopg.Connection, terrain: str, manifest: Path) -> int:
 
     result = load_jobs(conn, terrain_of(conn, terrain), read_manifest(manifest, RunMeta("H1")))
     return sum(1 for r in result.runs if r.status == "stored")
-
-
-def _fmt(v: float | None, digits: int = 3) -> str:
-    return "–" if v is None else f"{v:.{digits}g}"
-
-
-def write_summary(
-    conn: psycopg.Connection,
-    opts: DemoOptions,
-    configs: list[str],
-    runs: dict[str, int],
-    out: Path,
-) -> Path:
-    """`summary.md`: the comparison of A* and IIA* in plain words, with the key numbers."""
-    tid = terrain_id(conn, opts.terrain)
-    groups = [g for g in default_groups(conn, [tid], unions=False)]
-    stats = category_statistics(conn, [tid], groups, metrics=list(VALIDATED_METRICS))
-    by = {(r["category"], r["metric"]): r for r in stats}
-    published = published_profile()
-    counts = classification_table(conn, [tid], published)
-    verdicts = {r["category"]: r for r in counts if r["metric"] == "combined"}
-    values = values_by_category(conn, [tid], list(VALIDATED_METRICS))
-    lines = [
-        f"# IIA* against A* on {opts.terrain}",
-        "",
-        f"Terrain: the Altona OpenStreetMap extract ({ATTRIBUTION}); {len(configs)} route "
-        f"configurations; {runs['BOT']} A* runs (category BOT) and {runs['IIA']} IIA* runs "
-        f"(category IIA, {opts.seeds} seeds per configuration, seeds {opts.base_seed}–"
-        f"{opts.base_seed + opts.seeds - 1}); every run followed at the terrain's walking speed "
-        "with a sample every 250 ms. IIA* parameters: "
-        + ", ".join(f"{k}={v}" for k, v in opts.params.model_dump().items() if v is not None)
-        + " (None = the dissertation's defaults converted to metres).",
-        "",
-        "| metric | A* mean | A* 95 % interval | IIA* mean | IIA* 95 % interval "
-        "| Mann–Whitney p (IIA* vs A*) |",
-        "|---|---|---|---|---|---|",
-    ]
-    for m in VALIDATED_METRICS:
-        a, i = by.get(("BOT", m), {}), by.get(("IIA", m), {})
-        p: Any = None
-        va, vi = values.get("BOT", {}).get(m, []), values.get("IIA", {}).get(m, [])
-        if va and vi:
-            p = mann_whitney(vi, va)["p_value"]
-
-        def iv(r: dict[str, Any]) -> str:
-            x = r.get("interval") or {}
-            return f"{_fmt(x.get('lower'))} – {_fmt(x.get('upper'))}" if "lower" in x else "–"
-
-        lines.append(
-            f"| {METRIC_NAMES[m]} | {_fmt(a.get('mean'))} | {iv(a)} | {_fmt(i.get('mean'))} "
-            f"| {iv(i)} | {_fmt(p, 2)} |"
-        )
-    lines += [
-        "",
-        "Intervals as the dissertation's §5.4: for CD the Wilcoxon signed-rank interval of the median (of the"
-        " pseudo-median, which lies below the mean of a right-skewed sample), for the others"
-        " the one-sample t interval of the mean.",
-        "",
-        "## In plain words",
-        "",
-    ]
-    lines += plain_words(by, verdicts, published.bands)
-    if runs.get("human"):
-        ref = reference_profile(conn, [tid])
-        ref_counts = classification_table(conn, [tid], ref)
-        lines += ["", f"Against bands computed from the {runs['human']} loaded human runs:"]
-        for r in ref_counts:
-            if r["metric"] == "combined":
-                lines.append(
-                    f"- {r['category']}: {r['assessed_human']} assessed human, "
-                    f"{r['assessed_non_human']} not human"
-                )
-    lines += ["", "The full tables and figures are in [report.md](report.md).", ""]
-    path = out / "summary.md"
-    path.write_text("\n".join(lines), encoding="utf-8")
-    return path
-
-
-def _inside_of(band: Any) -> Callable[[float], str]:
-    def inside(v: float) -> str:
-        return "inside" if band.lower <= v <= band.upper else "outside"
-
-    return inside
-
-
-def plain_words(
-    by: dict[tuple[str, str], dict[str, Any]],
-    verdicts: dict[str, dict[str, Any]],
-    bands: dict[str, Any],
-) -> list[str]:
-    """Sentences comparing A* and IIA* on each validated metric and on the verdict."""
-    out = []
-    cd_a, cd_i = by.get(("BOT", "cd"), {}).get("mean"), by.get(("IIA", "cd"), {}).get("mean")
-    if cd_a is not None and cd_i is not None:
-        out.append(
-            f"- A* walks {cd_a:.2f} times the straight-line distance on average; IIA* walks "
-            f"{cd_i:.2f} times it, {cd_i / cd_a:.1f}× as far: IIA* re-plans from what it can see "
-            "and wanders, A* knows the whole graph and takes the shortest path."
-        )
-    for m, what in (
-        ("ccd", "turns in total (CCD, radians)"),
-        ("nrd_r", "keeps one direction (NRD R; 1 = always the same heading)"),
-        ("hrl", "keeps a heading for long runs (HRL)"),
-    ):
-        a, i = by.get(("BOT", m), {}).get("mean"), by.get(("IIA", m), {}).get("mean")
-        band = bands.get(m)
-        if a is None or i is None:
-            continue
-        where = ""
-        if band is not None:
-            inside = _inside_of(band)
-            where = (
-                f" The human band is {band.lower:g}–{band.upper:g}: A*'s mean is "
-                f"{inside(a)} it, IIA*'s {inside(i)}."
-            )
-        out.append(f"- How much a route {what}: A* {a:.3g}, IIA* {i:.3g}.{where}")
-    for cat, label in (("BOT", "A*"), ("IIA", "IIA*")):
-        v = verdicts.get(cat)
-        if v:
-            n = v["assessed_human"] + v["assessed_non_human"] + v.get("unassessed", 0)
-            out.append(
-                f"- Against the dissertation's published human bands, {v['assessed_human']} of "
-                f"{n} {label} runs are assessed human on all four validated metrics."
-            )
-    out.append(
-        "- On a real street network much larger than the dissertation's game maps, the "
-        "dissertation's parameters let IIA* wander far before the destination comes within "
-        "TD; goal awareness (`goal_weight`) and calibration to human runs narrow that."
-    )
-    return out

@@ -17,6 +17,7 @@ from service.cli import (
     db,
     demo,
     fit,
+    legs,
     load,
     measure_cmd,
     observations,
@@ -38,8 +39,8 @@ app.add_typer(db.app, name="db")
 app.command("migrate")(db.migrate_command)
 # `load` before `observations`: the latter adds `iia load observations` to the load group.
 for module in (
-    terrain, load, build, route, runs, serve, observations, stats_cmd, up, demo, calibrate,
-    measure_cmd, reproduce, fit,
+    terrain, load, build, route, runs, serve, observations, legs, stats_cmd, up, demo,
+    calibrate, measure_cmd, reproduce, fit,
 ):  # fmt: skip
     module.register(app)
 
