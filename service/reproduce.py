@@ -19,7 +19,9 @@ from typing import Any
 import numpy as np
 import psycopg
 
-from service.calibrate import FollowOptions, Generator
+from service.calibration.factory import Generator, RunFactory
+from service.calibration.inmemory import RouteWalker
+from service.calibration.pairs import config_pairs
 from service.errors import Conflict, InvalidInput, NotConnected
 from service.locomotion import YAW_UNITS_PER_DEG, LocomotionParams
 from service.planner.params import IIAParams
@@ -262,31 +264,45 @@ def reproduce_ut2004(
     loco = LocomotionParams(
         model="constant", speed_m_s=BOT_SPEED_UU_S * unit_m, yaw_rate_deg_s=opts.yaw_rate_deg_s
     )
-    follow = FollowOptions(dt_ms=250, locomotion=loco)
-    gen = Generator(conn, terrain, follow)
-    refs = gen.configs([p.name for p in pairs])
-    params = gen.resolve(IIAParams.model_validate({**TUNED, "no_candidate": opts.no_candidate}))
+    walker = RouteWalker(loco, None, dt_ms=250)
+    factory = RunFactory(conn, terrain)
+    names = [p.name for p in pairs]
+    params = factory.resolve(IIAParams.model_validate({**TUNED, "no_candidate": opts.no_candidate}))
     extra = {"experiment": "reproduce ut2004", "experiment_seed": opts.seed}
+    stored: dict[str, list[int]] = {"IIA": [], "BOT": []}
     try:
-        iia = gen.generate(
-            params, refs, opts.seeds, opts.seed, category=opts.category("IIA"), keep=opts.keep,
+        stored["IIA"] = factory.store(
+            Generator("IIA", params, walker),
+            config_pairs(conn, factory.db, opts.seeds, names),
+            opts.seed,
+            category=opts.category("IIA"),
             extra=extra,
-        )  # fmt: skip
-        bot = gen.generate(
-            None, refs, 1, opts.seed, category=opts.category("BOT"), keep=opts.keep, extra=extra
         )
+        stored["BOT"] = factory.store(
+            Generator("BOT", None, walker),
+            config_pairs(conn, factory.db, 1, names),
+            opts.seed,
+            category=opts.category("BOT"),
+            extra=extra,
+        )
+        rows_of = _metric_rows(conn, [i for ids in stored.values() for i in ids])
     finally:
-        if not opts.keep and created:
+        factory.close()
+        if not opts.keep:
             conn.rollback()
-            conn.execute("DELETE FROM iia.route_config WHERE id = ANY(%s)", (created,))
+            every = [i for ids in stored.values() for i in ids]
+            if every:
+                conn.execute("DELETE FROM iia.run WHERE id = ANY(%s)", (every,))
+            if created:
+                conn.execute("DELETE FROM iia.route_config WHERE id = ANY(%s)", (created,))
             conn.commit()
     results: dict[str, Any] = {}
-    for base, rows_by in (("IIA", iia), ("BOT", bot)):
-        rows = [r for c in refs for r in rows_by[c.id]]
+    for base in ("IIA", "BOT"):
+        rows = [rows_of[i] for i in stored[base] if i in rows_of]
         results[base] = {
             "category": opts.category(base),
             "runs": len(rows),
-            "run_ids": [int(r["run_id"]) for r in rows] if opts.keep else [],
+            "run_ids": stored[base] if opts.keep else [],
             "bands": band_counts(rows, base),
         }
     profile = published_profile()
@@ -311,15 +327,27 @@ def reproduce_ut2004(
         "seed": opts.seed,
         "kept": opts.keep,
         "params": params.as_dict(),
-        "follow": follow.as_dict(),
+        "follow": walker.describe(),
         "bands": [
             {"metric": b.metric, "lower": b.lower, "upper": b.upper, "source": b.source}
             for b in profile.bands.values()
         ],
         "validated_metrics": list(VALIDATED_METRICS),
         "categories": results,
-        "seconds": {k: round(v, 3) for k, v in gen.seconds.items()},
+        "seconds": {k: round(v, 3) for k, v in factory.seconds.items()},
     }
+
+
+def _metric_rows(conn: psycopg.Connection, run_ids: Sequence[int]) -> dict[int, dict[str, Any]]:
+    """The stored metric rows of `run_ids` (iia.run_metrics), by run id."""
+    from psycopg.rows import dict_row
+
+    with conn.cursor(row_factory=dict_row) as cur:
+        rows = cur.execute(
+            "SELECT * FROM iia.run_metrics WHERE run_id = ANY(%s)", (list(run_ids),)
+        ).fetchall()
+    conn.commit()
+    return {int(r["run_id"]): r for r in rows}
 
 
 LABELS = {"cd": "CD", "ccd": "CCD", "mcdd": "MCDD", "nrd_r": "NRD R", "hrl": "HRL"}

@@ -47,7 +47,7 @@ def test_up_loads_the_demo_terrains_once_and_the_example_request_works() -> None
                 "SELECT terrain_id, fit->>'shipped' FROM iia.param_profile"
                 " WHERE name = 'realistic-walker'"
             ).fetchone()
-            legs = dict(
+            legs: dict[str, int] = dict(
                 conn.execute(
                     "SELECT t.name, count(*) FROM iia.run r JOIN iia.terrain t"
                     " ON t.id = r.terrain_id WHERE r.category = 'LEGS' GROUP BY t.name"
