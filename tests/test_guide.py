@@ -129,7 +129,8 @@ def test_every_guide_example_runs(live: tuple[str, str, dict[str, str]],
     url = env["IIA_DATABASE_URL"]
     with psycopg.connect(url) as conn:
         before = conn.execute(SAMPLES).fetchall()
-    assert (len(before) == 3) == (kind == "used")
+    # the used database holds iia up's runs (the shipped walks' legs) and three followed ones
+    assert (len(before) >= 3) == (kind == "used")
     steps = run_guide(base, env, tmp_path)
     for step in steps:
         if step.command.startswith("curl") and step.value is None:

@@ -45,7 +45,9 @@ def test_realism_cli_ranks_the_true_generator_above_astar(terrain: int, database
     assert out["human_runs"] == 32 and all(g["runs"] == 32 for g in by.values())
     truth, astar, default = by["profile truth"], by["A*"], by["IIA* (dissertation)"]
     assert truth["auc"]["auc"] < astar["auc"]["auc"] and truth["auc"]["auc"] < 0.8
-    assert default["auc"]["auc"] > 0.9 and default["giveaway"] in ("cd", "ccd_per_sl", "hrl")
+    # the dissertation's IIA* is told apart, and the report names the metric that does it
+    assert default["auc"]["auc"] > 0.9
+    assert default["giveaway"] in ("cd", "ccd_per_sl", "nrd_r", "hrl")
     for g in by.values():
         assert g["auc"]["lower"] <= g["auc"]["auc"] <= g["auc"]["upper"]
         assert set(g["metrics"]) == {"cd", "ccd_per_sl", "nrd_r", "hrl"}

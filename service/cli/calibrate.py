@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import psycopg
 import typer
 
 from service.cli.common import cli_connection, fail, print_json
+
+if TYPE_CHECKING:
+    import psycopg
 
 profile_app = typer.Typer(help="Named, stored sets of IIA* parameters (parameter profiles).")
 
@@ -107,6 +109,8 @@ def profile_delete(name: str = typer.Argument(..., help="Profile name.")) -> Non
 
 def _worker_connection() -> psycopg.Connection:
     """Another connection to the same database, for a planning worker."""
+    import psycopg
+
     from service.settings import Settings
 
     url = Settings().resolved_database_url()
