@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import psycopg
 
-from service.calibration.factory import Generator, run_factory
+from service.calibration.factory import Generator, RunFactory
 from service.calibration.inmemory import RouteWalker
 from service.calibration.pairs import config_pairs
 from service.errors import Conflict, InvalidInput, NotConnected
@@ -265,41 +265,44 @@ def reproduce_ut2004(
         model="constant", speed_m_s=BOT_SPEED_UU_S * unit_m, yaw_rate_deg_s=opts.yaw_rate_deg_s
     )
     walker = RouteWalker(loco, None, dt_ms=250)
-    follow = walker.describe()
+    factory = RunFactory(conn, terrain)
     names = [p.name for p in pairs]
+    params = factory.resolve(IIAParams.model_validate({**TUNED, "no_candidate": opts.no_candidate}))
     extra = {"experiment": "reproduce ut2004", "experiment_seed": opts.seed}
-    with run_factory(conn, terrain) as factory:
-        params = factory.resolve(
-            IIAParams.model_validate({**TUNED, "no_candidate": opts.no_candidate})
+    stored: dict[str, list[int]] = {"IIA": [], "BOT": []}
+    try:
+        stored["IIA"] = factory.store(
+            Generator("IIA", params, walker),
+            config_pairs(conn, factory.db, opts.seeds, names),
+            opts.seed,
+            category=opts.category("IIA"),
+            extra=extra,
         )
-        try:
-            # stored as runs (kept), or walked and measured in memory: the same metrics
-            iia = factory.metric_rows(
-                Generator("IIA", params, walker),
-                config_pairs(conn, factory.db, opts.seeds, names),
-                opts.seed,
-                store_as=opts.category("IIA") if opts.keep else None,
-                extra=extra,
-            )
-            bot = factory.metric_rows(
-                Generator("BOT", None, walker),
-                config_pairs(conn, factory.db, 1, names),
-                opts.seed,
-                store_as=opts.category("BOT") if opts.keep else None,
-                extra=extra,
-            )
-        finally:
-            if not opts.keep and created:
-                conn.rollback()
+        stored["BOT"] = factory.store(
+            Generator("BOT", None, walker),
+            config_pairs(conn, factory.db, 1, names),
+            opts.seed,
+            category=opts.category("BOT"),
+            extra=extra,
+        )
+        rows_of = _metric_rows(conn, [i for ids in stored.values() for i in ids])
+    finally:
+        factory.close()
+        if not opts.keep:
+            conn.rollback()
+            every = [i for ids in stored.values() for i in ids]
+            if every:
+                conn.execute("DELETE FROM iia.run WHERE id = ANY(%s)", (every,))
+            if created:
                 conn.execute("DELETE FROM iia.route_config WHERE id = ANY(%s)", (created,))
-                conn.commit()
-        seconds = dict(factory.seconds)
+            conn.commit()
     results: dict[str, Any] = {}
-    for base, rows in (("IIA", iia), ("BOT", bot)):
+    for base in ("IIA", "BOT"):
+        rows = [rows_of[i] for i in stored[base] if i in rows_of]
         results[base] = {
             "category": opts.category(base),
             "runs": len(rows),
-            "run_ids": [int(r["run_id"]) for r in rows] if opts.keep else [],
+            "run_ids": stored[base] if opts.keep else [],
             "bands": band_counts(rows, base),
         }
     profile = published_profile()
@@ -324,15 +327,27 @@ def reproduce_ut2004(
         "seed": opts.seed,
         "kept": opts.keep,
         "params": params.as_dict(),
-        "follow": follow,
+        "follow": walker.describe(),
         "bands": [
             {"metric": b.metric, "lower": b.lower, "upper": b.upper, "source": b.source}
             for b in profile.bands.values()
         ],
         "validated_metrics": list(VALIDATED_METRICS),
         "categories": results,
-        "seconds": {k: round(v, 3) for k, v in seconds.items()},
+        "seconds": {k: round(v, 3) for k, v in factory.seconds.items()},
     }
+
+
+def _metric_rows(conn: psycopg.Connection, run_ids: Sequence[int]) -> dict[int, dict[str, Any]]:
+    """The stored metric rows of `run_ids` (iia.run_metrics), by run id."""
+    from psycopg.rows import dict_row
+
+    with conn.cursor(row_factory=dict_row) as cur:
+        rows = cur.execute(
+            "SELECT * FROM iia.run_metrics WHERE run_id = ANY(%s)", (list(run_ids),)
+        ).fetchall()
+    conn.commit()
+    return {int(r["run_id"]): r for r in rows}
 
 
 LABELS = {"cd": "CD", "ccd": "CCD", "mcdd": "MCDD", "nrd_r": "NRD R", "hrl": "HRL"}
