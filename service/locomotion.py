@@ -1,12 +1,15 @@
 """Locomotion: how a walker moves along a planned route (docs/locomotion.md).
 
 `walk(polyline, params, …)` turns a polyline (terrain units) into a `Trace` sampled every
-`dt_ms` (optionally jittered). Two models:
+`dt_ms` (optionally jittered). Three models:
 
 * ``constant`` — the dissertation's bot: constant speed along the polyline (optionally with
   corner arcs of a fixed radius), velocity along the current segment, yaw from its heading
   (instantly, or turning at `yaw_rate_deg_s`). Its output equals the follower of earlier
   versions sample for sample.
+* ``ut2004`` — the dissertation's Pogamut bot in the Unreal engine, simulated per engine tick
+  (acceleration, ground friction, GroundSpeed, the pawn's yaw rate, Pogamut's switching
+  distance, the logger's batches): `service.ut2004_walker`.
 * ``human`` — a walker whose speed is drawn per run and varies along the way (an
   Ornstein–Uhlenbeck process around the run's speed), who pauses (a Poisson process in the
   distance walked, log-normal durations), takes every corner as an arc (radius
@@ -43,8 +46,10 @@ class LocomotionParams(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    model: Literal["constant", "human"] = Field(
-        default="human", description="constant: the dissertation's bot; human: a human walker."
+    model: Literal["constant", "human", "ut2004"] = Field(
+        default="human",
+        description="constant: a constant-speed follower; human: a human walker; ut2004: the"
+        " dissertation's Pogamut bot in the Unreal engine (service/ut2004_walker.py).",
     )
     speed_m_s: float | None = Field(
         default=None,
@@ -98,7 +103,38 @@ class LocomotionParams(BaseModel):
         default=None,
         gt=0,
         le=1e5,
-        description="[constant] Yaw rotation rate (deg/s; none: the yaw follows instantly).",
+        description="[constant, ut2004] Yaw rotation rate (deg/s; none: constant — the yaw"
+        " follows instantly; ut2004 — the pawn's 20000 rotation units/s, 109.86 deg/s).",
+    )
+    accel_uu_s2: float = Field(
+        default=2048.0, gt=0, le=1e6, description="[ut2004] AccelRate (uu/s², Pawn.uc)."
+    )
+    ground_friction: float = Field(
+        default=8.0,
+        gt=0,
+        le=1000,
+        description="[ut2004] GroundFriction (1/s, PhysicsVolume.uc): how fast the velocity"
+        " turns towards the acceleration.",
+    )
+    tick_hz: float = Field(
+        default=20.0, ge=1, le=1000, description="[ut2004] Engine ticks per second."
+    )
+    switch_distance_uu: float = Field(
+        default=80.0,
+        ge=0,
+        le=1e5,
+        description="[ut2004] Pogamut's switchingDistance: the next navpoint becomes the"
+        " target within this distance (uu) of the current one (Appendix B).",
+    )
+    reach_uu: float = Field(
+        default=25.0,
+        gt=0,
+        le=1e5,
+        description="[ut2004] The engine's move ends within this distance (uu) of its target"
+        " (xPawn CollisionRadius); the pawn brakes until the next navpoint is given.",
+    )
+    log_decimals: int = Field(
+        default=2, ge=0, le=6, description="[ut2004] Decimals (uu) of logged positions/velocities."
     )
 
 
@@ -220,6 +256,10 @@ def walk(
     if params.model == "constant":
         path = smooth_corners(p, params.smooth_radius_m / unit_m)
         return walk_constant(path, speed, dt_ms, jitter_ms, seed, params.yaw_rate_deg_s)
+    if params.model == "ut2004":
+        from service.ut2004_walker import walk_ut2004
+
+        return walk_ut2004(p, params, speed, unit_m, dt_ms, jitter_ms, seed)
     from service.walker import walk_human
 
     return walk_human(p, params, speed * unit_m, unit_m, dt_ms, jitter_ms, seed)

@@ -3,9 +3,10 @@
 
 Route pairs (start, destination) are drawn from the largest component, a distance window
 apart; IIA* with the tuned parameters of §6.2.2 plans `seeds` routes per pair and A* one;
-the routes are stored as runs (categories IIA and BOT), followed by the UT2004 bot (constant
-440 uu/s, a sample every 250 ms, the yaw turning at the pawn's rotation rate) and every run
-is assessed against the published bands. The result sets the reproduced band shares next to
+the routes are stored as runs (categories IIA and BOT), followed by the UT2004 bot (the
+`ut2004` locomotion model: the engine's acceleration, friction and 440 uu/s, the pawn's yaw
+rate, Pogamut's corner switching, a sample every 250 ms; `constant` is the earlier follower
+at a constant 440 uu/s) and every run is assessed against the published bands. The result sets the reproduced band shares next to
 the published ones (service/stats/published.py).
 """
 
@@ -63,6 +64,8 @@ class ReproduceOptions:
     no_candidate: str = "widen"
     yaw_rate_deg_s: float | None = BOT_YAW_RATE_DEG_S
     keep: bool = True
+    #: ut2004: the engine-and-Pogamut bot; constant: constant speed along the polyline
+    locomotion: str = "ut2004"
 
     def check(self) -> None:
         """Refuse sizes beyond the bounds and an empty or reversed window."""
@@ -81,6 +84,8 @@ class ReproduceOptions:
             raise InvalidInput(
                 "the distance window needs 0 <= min_distance < max_distance", field="min_distance"
             )
+        if self.locomotion not in ("ut2004", "constant"):
+            raise InvalidInput("locomotion is ut2004 or constant", field="locomotion")
         if self.no_candidate not in ("widen", "final"):
             raise InvalidInput("no_candidate is widen or final", field="no_candidate")
         if len(self.category_prefix) > 50:
@@ -262,7 +267,9 @@ def reproduce_ut2004(
         )
     pairs, created = store_configs(conn, tid, drawn, opts)
     loco = LocomotionParams(
-        model="constant", speed_m_s=BOT_SPEED_UU_S * unit_m, yaw_rate_deg_s=opts.yaw_rate_deg_s
+        model="ut2004" if opts.locomotion == "ut2004" else "constant",
+        speed_m_s=BOT_SPEED_UU_S * unit_m,
+        yaw_rate_deg_s=opts.yaw_rate_deg_s,
     )
     walker = RouteWalker(loco, None, dt_ms=250)
     factory = RunFactory(conn, terrain)

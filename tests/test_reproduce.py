@@ -85,7 +85,12 @@ def check_result(conn: psycopg.Connection, out: dict[str, Any], pairs: int, seed
     assert out["params"]["td"] == 4500 and out["params"]["fov_deg"] == 105
     assert out["params"]["rl"] == 1500 and out["params"]["inc"] == 400
     loco = out["follow"]["locomotion"]
-    assert loco["model"] == "constant" and math.isclose(loco["speed_m_s"], 440 * 0.01905)
+    assert loco["model"] == "ut2004" and math.isclose(loco["speed_m_s"], 440 * 0.01905)
+    assert (loco["accel_uu_s2"], loco["ground_friction"], loco["switch_distance_uu"]) == (
+        2048,
+        8,
+        80,
+    )
     assert out["follow"]["dt_ms"] == 250
     bands = published_bands()
     for cat, n in (("IIA", pairs * seeds), ("BOT", pairs)):
@@ -151,6 +156,8 @@ def test_errors(grid: str, conn: psycopg.Connection) -> None:
         reproduce_ut2004(conn, "repro-metres", ReproduceOptions(pairs=1, seeds=1))
     with pytest.raises(NotConnected, match="no connected pair 20,000 uu or more apart"):
         reproduce_ut2004(conn, grid, ReproduceOptions(min_distance=20000, max_distance=30000))
+    with pytest.raises(InvalidInput, match="locomotion is ut2004 or constant"):
+        reproduce_ut2004(conn, grid, ReproduceOptions(locomotion="human"))
     with pytest.raises(InvalidInput, match="at most 1000"):
         reproduce_ut2004(conn, grid, ReproduceOptions(pairs=50, seeds=100))
     res = runner.invoke(app, ["reproduce", "ut2004", "--terrain", grid, "--seeds", "500"])

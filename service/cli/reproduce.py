@@ -41,6 +41,12 @@ def ut2004_command(
         max=100000,
         help="The bot's yaw rate (deg/s); default: the pawn's 20000 rotation units/s (109.9).",
     ),
+    locomotion: str = typer.Option(
+        "ut2004",
+        "--locomotion",
+        help="ut2004 (the engine's physics and Pogamut's path following) or constant (a"
+        " constant 440 uu/s along the polyline, the earlier follower).",
+    ),
     discard: bool = typer.Option(False, "--discard", help="Delete the runs afterwards."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
@@ -63,6 +69,7 @@ def ut2004_command(
         no_candidate=no_candidate,
         yaw_rate_deg_s=BOT_YAW_RATE_DEG_S if yaw_rate is None else yaw_rate,
         keep=not discard,
+        locomotion=locomotion,
     )
     with cli_connection() as conn:
         result = reproduce_ut2004(conn, terrain, opts)
