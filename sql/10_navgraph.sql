@@ -1,7 +1,9 @@
 -- Navigation-graph views and functions (re-runnable).
 
 -- The edges as pgRouting wants them: cost = length x cost factor; a one-way reachspec has
--- no reverse direction (reverse_cost -1). x1..y2 feed pgr_aStar's heuristic.
+-- no reverse direction (reverse_cost -1). x1..y2 feed pgr_aStar's heuristic: the ends'
+-- coordinates stored with the reachspec (generated columns, migration 0022), not read from
+-- geom per row.
 CREATE OR REPLACE VIEW iia.routing_edge AS
 SELECT r.id,
        r.terrain_id,
@@ -9,10 +11,10 @@ SELECT r.id,
        r.target,
        r.length * r.cost_factor AS cost,
        CASE WHEN r.two_way THEN r.length * r.cost_factor ELSE -1 END AS reverse_cost,
-       ST_X(ST_StartPoint(r.geom)) AS x1,
-       ST_Y(ST_StartPoint(r.geom)) AS y1,
-       ST_X(ST_EndPoint(r.geom)) AS x2,
-       ST_Y(ST_EndPoint(r.geom)) AS y2,
+       r.x1,
+       r.y1,
+       r.x2,
+       r.y2,
        r.geom
 FROM iia.reachspec r;
 

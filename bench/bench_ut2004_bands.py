@@ -1,0 +1,192 @@
+"""Band shares of `iia reproduce ut2004` with the earlier follower (constant 440 uu/s along
+the polyline) and with the `ut2004` locomotion model, on the same routes in the same run.
+
+Terrains: generated navmesh grids at UT2004 scale (tests/navmesh_maps.py, cells of 750 uu;
+15 × 15 has about the navpoints of DM-UnrealVille) and the shipped UT2004-style example map
+(data/examples/mini-mout.navgraph.json). Per terrain the experiment's pairs are drawn as
+`iia reproduce ut2004` draws them (service/reproduce.py), IIA* plans `--seeds` routes per pair
+with the tuned parameters and A* one; each route is followed by both walkers (the plans are
+cached, so both walk the same polylines) and measured in memory with the SQL's metrics.
+Usage: .venv/bin/python bench/bench_ut2004_bands.py [--pairs 8] [--seeds 20] [--grids 15,30]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import psycopg
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from bench.benchlib import machine, throwaway_database, write_section  # noqa: E402
+from loaders.navgraph import load_navgraph  # noqa: E402
+from loaders.navmesh import load_navmesh  # noqa: E402
+from service.calibration.factory import Generator, RunFactory  # noqa: E402
+from service.calibration.inmemory import Measurer, RouteWalker  # noqa: E402
+from service.calibration.pairs import config_pairs  # noqa: E402
+from service.locomotion import LocomotionParams  # noqa: E402
+from service.planner.params import IIAParams  # noqa: E402
+from service.reproduce import (  # noqa: E402
+    ALL_FOUR,
+    BOT_SPEED_UU_S,
+    BOT_YAW_RATE_DEG_S,
+    TUNED,
+    ReproduceOptions,
+    band_counts,
+    clip_window,
+    draw_pairs,
+    largest_component,
+    store_configs,
+)
+from service.stats.published import PUBLISHED_SHARES  # noqa: E402
+from service.units import UT2004_UNIT_M  # noqa: E402
+from tests.navmesh_maps import grid_mesh, write_pogamut  # noqa: E402
+
+MARK = "ut2004_bands"
+KEYS = ("cd", "ccd", "nrd_r", "hrl", ALL_FOUR)
+LABEL = {"cd": "CD", "ccd": "CCD", "nrd_r": "NRD R", "hrl": "HRL", ALL_FOUR: "all four"}
+#: HRL ≤ 0.884 needs a path of at least 100 × 110 uu / 0.884 even when every sample starts a
+#: heading run (110 uu: 440 uu/s × 250 ms), so shorter routes cannot fall inside the band.
+HRL_MIN_PATH_UU = 100 * BOT_SPEED_UU_S * 0.25 / 0.884
+
+
+def walkers() -> dict[str, RouteWalker]:
+    speed, yaw = BOT_SPEED_UU_S * UT2004_UNIT_M, BOT_YAW_RATE_DEG_S
+    return {
+        model: RouteWalker(
+            LocomotionParams(model=model, speed_m_s=speed, yaw_rate_deg_s=yaw), None, 250
+        )
+        for model in ("constant", "ut2004")
+    }
+
+
+def load_terrains(conn: psycopg.Connection, grids: list[int], tmp: Path) -> list[str]:
+    names = []
+    for n in grids:
+        name = f"grid{n}"
+        load_navmesh(conn, name, write_pogamut(tmp / f"{name}.navmesh", grid_mesh(n)))
+        names.append(name)
+    load_navgraph(conn, "mini-mout", ROOT / "data/examples/mini-mout.navgraph.json")
+    names.append("mini-mout")
+    return names
+
+
+def measure_terrain(
+    conn: psycopg.Connection, terrain: str, pairs: int, seeds: int
+) -> dict[Any, Any]:
+    opts = ReproduceOptions(pairs=pairs, seeds=seeds)
+    tid = int(conn.execute("SELECT id FROM iia.terrain WHERE name = %s", (terrain,)).fetchone()[0])  # type: ignore[index]
+    ids, xy = largest_component(conn, tid)
+    conn.commit()
+    lo, hi = clip_window(xy, None, opts.max_distance)
+    configs, _ = store_configs(conn, tid, draw_pairs(ids, xy, pairs, 0, lo, hi), opts)
+    names = [c.name for c in configs]
+    factory = RunFactory(conn, terrain)
+    params = factory.resolve(IIAParams.model_validate({**TUNED, "no_candidate": "widen"}))
+    out: dict[Any, Any] = {"navpoints": len(ids), "window": (lo, hi), "seconds": {}}
+    measurer = Measurer()
+    for base, gen_params, runs in (("IIA", params, seeds), ("BOT", None, 1)):
+        todo = config_pairs(conn, factory.db, runs, names)
+        ends = [(p.start_xyz, p.dest_xyz) for p in todo]
+        for label, walker in walkers().items():
+            t0 = time.perf_counter()
+            traces = factory.traces(Generator(base, gen_params, walker), todo, 0)
+            rows = measurer.batch(traces, ends, factory.units.unit_m)
+            out["seconds"][(base, label)] = time.perf_counter() - t0
+            out[(base, label)] = band_counts(rows, base)
+            if base == "IIA":
+                long = [r for r in rows if float(r["path_length"]) >= HRL_MIN_PATH_UU]
+                out[("IIA-long", label)] = band_counts(long, base)
+    out["planning_s"] = factory.seconds["planning"]
+    factory.close()
+    return out
+
+
+def cell(c: dict[str, Any]) -> str:
+    total = c["inside"] + c["outside"]
+    return f"{c['inside']}/{total} ({100 * c['inside'] / total:.0f} %)" if total else "—"
+
+
+def report(results: dict[str, dict[Any, Any]], pairs: int, seeds: int) -> list[str]:
+    pub = PUBLISHED_SHARES["IIA"]
+    lines = [
+        "## UT2004 locomotion and the band shares (`bench/bench_ut2004_bands.py`)",
+        "",
+        f"Machine: {machine()}.",
+        f"`iia reproduce ut2004`'s experiment ({pairs} pairs × {seeds} IIA\\* seeds, tuned "
+        "parameters, A\\* once per pair, seed 0) on each terrain; every route followed by the "
+        "earlier follower (`constant`, 440 uu/s along the polyline, instant velocity turns) "
+        "and by the `ut2004` model, the same routes in the same run, measured with the "
+        "SQL's metrics in memory. Published: IIA\\* Tables 6.2–6.8 (37 runs).",
+        "",
+        "| terrain | navpoints | runs | follower | " + " | ".join(LABEL[k] for k in KEYS) + " |",
+        "|---|---|---|---|" + "---|" * len(KEYS),
+        "| dissertation | | 37 | the Pogamut bot | "
+        + " | ".join(
+            f"{pub[k].inside}/{pub[k].total} ({100 * pub[k].share:.0f} %)" if k in pub else "—"
+            for k in KEYS
+        )
+        + " |",
+    ]
+    for name, r in results.items():
+        for label in ("constant", "ut2004"):
+            c = r[("IIA", label)]
+            lines.append(
+                f"| {name} | {r['navpoints']:,} | {c['hrl']['runs']} | {label} | "
+                + " | ".join(cell(c[k]) for k in KEYS)
+                + " |"
+            )
+    lines += [
+        "",
+        f"Routes whose path is at least {HRL_MIN_PATH_UU:,.0f} uu (HRL ≤ 0.884 needs that even "
+        "when every 250 ms sample starts a heading run), HRL inside the band:",
+        "",
+        "| terrain | long routes | constant | ut2004 |",
+        "|---|---|---|---|",
+    ]
+    for name, r in results.items():
+        a, b = r[("IIA-long", "constant")]["hrl"], r[("IIA-long", "ut2004")]["hrl"]
+        lines.append(f"| {name} | {a['runs']} | {cell(a)} | {cell(b)} |")
+    lines += ["", "A\\* (BOT; published: HRL 0/6, CD 1/6, CCD 2/6, NRD R 1/6):", ""]
+    lines += ["| terrain | follower | " + " | ".join(LABEL[k] for k in KEYS) + " |"]
+    lines += ["|---|---|" + "---|" * len(KEYS)]
+    for name, r in results.items():
+        for label in ("constant", "ut2004"):
+            c = r[("BOT", label)]
+            lines.append(f"| {name} | {label} | " + " | ".join(cell(c[k]) for k in KEYS) + " |")
+    lines += ["", "Seconds (planning once, then following and measuring per follower):", ""]
+    for name, r in results.items():
+        s = r["seconds"]
+        lines.append(
+            f"- {name}: planning {r['planning_s']:.1f} s; IIA\\* constant "
+            f"{s[('IIA', 'constant')]:.1f} s (includes planning), ut2004 "
+            f"{s[('IIA', 'ut2004')]:.1f} s"
+        )
+    return lines
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--pairs", type=int, default=8)
+    parser.add_argument("--seeds", type=int, default=20)
+    parser.add_argument("--grids", default="15,30")
+    args = parser.parse_args()
+    grids = [int(g) for g in args.grids.split(",") if g]
+    with throwaway_database() as url, psycopg.connect(url, autocommit=True) as conn:
+        with tempfile.TemporaryDirectory() as tmp:
+            names = load_terrains(conn, grids, Path(tmp))
+        conn.autocommit = False
+        results = {n: measure_terrain(conn, n, args.pairs, args.seeds) for n in names}
+    lines = report(results, args.pairs, args.seeds)
+    write_section(MARK, lines)
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
