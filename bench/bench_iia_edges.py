@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import math
-import random
 import sys
 import tempfile
 import time
@@ -30,12 +28,13 @@ from psycopg import sql
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from bench.bench_navmesh_iia import pairs  # noqa: E402
 from bench.benchlib import machine, throwaway_database, write_section  # noqa: E402
 from loaders.navmesh import load_navmesh  # noqa: E402
 from service.planner import queries  # noqa: E402
 from service.planner.iia import plan_iia  # noqa: E402
 from service.planner.params import IIAParams, resolve  # noqa: E402
-from service.planner.queries import XYZ, PlannerDb  # noqa: E402
+from service.planner.queries import PlannerDb  # noqa: E402
 from tests.navmesh_maps import grid_mesh, write_pogamut  # noqa: E402
 
 MARK = "iia_edges"
@@ -77,21 +76,6 @@ def timed(db: PlannerDb, into: dict[str, float]) -> None:
                 into[_n] += time.perf_counter() - t0
 
         setattr(db, name, wrap)
-
-
-def pairs(conn: psycopg.Connection, tid: int, n: int) -> list[tuple[int, XYZ, int, XYZ]]:
-    rows = conn.execute(
-        "SELECT id, ST_X(geom), ST_Y(geom), ST_Z(geom) FROM iia.navpoint"
-        " WHERE terrain_id = %s AND ext_id LIKE 'poly/%%' ORDER BY id",
-        (tid,),
-    ).fetchall()
-    rng = random.Random(7)
-    out: list[tuple[int, XYZ, int, XYZ]] = []
-    while len(out) < n:
-        a, b = rng.sample(rows, 2)
-        if 12_000 <= math.dist(a[1:], b[1:]) <= 20_000:
-            out.append((int(a[0]), (a[1], a[2], a[3]), int(b[0]), (b[1], b[2], b[3])))
-    return out
 
 
 def run(url: str, n_pairs: int, grid: int) -> list[str]:
