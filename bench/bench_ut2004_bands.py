@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import psycopg
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -54,6 +55,7 @@ LABEL = {"cd": "CD", "ccd": "CCD", "nrd_r": "NRD R", "hrl": "HRL", ALL_FOUR: "al
 #: HRL ≤ 0.884 needs a path of at least 100 × 110 uu / 0.884 even when every sample starts a
 #: heading run (110 uu: 440 uu/s × 250 ms), so shorter routes cannot fall inside the band.
 HRL_MIN_PATH_UU = 100 * BOT_SPEED_UU_S * 0.25 / 0.884
+CD_BAND = (1.3, 5.9)
 
 
 def walkers() -> dict[str, RouteWalker]:
@@ -103,6 +105,12 @@ def measure_terrain(
             if base == "IIA":
                 long = [r for r in rows if float(r["path_length"]) >= HRL_MIN_PATH_UU]
                 out[("IIA-long", label)] = band_counts(long, base)
+                cd_in = [
+                    r for r in rows if r["cd"] is not None and CD_BAND[0] <= r["cd"] <= CD_BAND[1]
+                ]
+                out[("IIA-cd", label)] = band_counts(cd_in, base)
+                hrl = [float(r["hrl"]) for r in rows if r["hrl"] is not None]
+                out[("hrl", label)] = [float(q) for q in np.percentile(hrl, [10, 50, 90])]
     out["planning_s"] = factory.seconds["planning"]
     factory.close()
     return out
@@ -147,12 +155,21 @@ def report(results: dict[str, dict[Any, Any]], pairs: int, seeds: int) -> list[s
         f"Routes whose path is at least {HRL_MIN_PATH_UU:,.0f} uu (HRL ≤ 0.884 needs that even "
         "when every 250 ms sample starts a heading run), HRL inside the band:",
         "",
-        "| terrain | long routes | constant | ut2004 |",
+        "| terrain | routes | constant | ut2004 |",
         "|---|---|---|---|",
     ]
     for name, r in results.items():
         a, b = r[("IIA-long", "constant")]["hrl"], r[("IIA-long", "ut2004")]["hrl"]
         lines.append(f"| {name} | {a['runs']} | {cell(a)} | {cell(b)} |")
+    lines += ["", "Routes whose CD is inside its band (1.3–5.9), HRL inside the band:", ""]
+    lines += ["| terrain | routes | constant | ut2004 |", "|---|---|---|---|"]
+    for name, r in results.items():
+        a, b = r[("IIA-cd", "constant")]["hrl"], r[("IIA-cd", "ut2004")]["hrl"]
+        lines.append(f"| {name} | {a['runs']} | {cell(a)} | {cell(b)} |")
+    lines += ["", "IIA\\* HRL, 10th / 50th / 90th percentile (band 0.271–0.884):", ""]
+    for name, r in results.items():
+        q = {k: " / ".join(f"{v:.3f}" for v in r[("hrl", k)]) for k in ("constant", "ut2004")}
+        lines.append(f"- {name}: constant {q['constant']}; ut2004 {q['ut2004']}")
     lines += ["", "A\\* (BOT; published: HRL 0/6, CD 1/6, CCD 2/6, NRD R 1/6):", ""]
     lines += ["| terrain | follower | " + " | ".join(LABEL[k] for k in KEYS) + " |"]
     lines += ["|---|---|" + "---|" * len(KEYS)]
