@@ -25,7 +25,7 @@ Every number is the engine's or the dissertation's (docs/algorithm.md §6 gives 
   `log_decimals` (two in Table 5.1).
 
 Deterministic for a seed (the seed draws the sampling jitter); the cost is one loop step
-per engine tick, bounded by `MAX_TICKS`.
+per engine tick, bounded by `MAX_TICKS`, and the memory one state per logged sample.
 """
 
 from __future__ import annotations
@@ -96,8 +96,9 @@ def walk_ut2004(
     j, last = 1, len(pts) - 1
     yaw = math.atan2(pts[1, 1] - y, pts[1, 0] - x)
     braking = False
+    # the logged states: one per batch (batch 0 is the start), then the end
     states = [(x, y, z, 0.0, 0.0, 0.0, yaw)]
-    b = 1  # the next batch (batch 0 is the start)
+    b = 1  # the next batch
     tick = 0
     max_ticks = int(budget_s * p.tick_hz)
     while True:
@@ -143,14 +144,15 @@ def walk_ut2004(
             break
         if arrived:
             braking = True
-        states.append((x, y, z, vx, vy, (z - oz) / dt, yaw))
         while b < len(batch_tick) and batch_tick[b] <= tick:
             b += 1
+            states.append((x, y, z, vx, vy, (z - oz) / dt, yaw))
             near = math.hypot(float(pts[j, 0]) - x, float(pts[j, 1]) - y) < switch
             if j < last and (near or braking):
                 j += 1
                 braking = False
-    return _log(np.asarray(states), batch_tick, times, dt, k, p.log_decimals, unit_m)
+    end_ms = math.ceil(tick * dt * 1000.0)
+    return _log(np.asarray(states), times[: len(states) - 1], end_ms, k, p.log_decimals)
 
 
 def _z_on_leg(pts: np.ndarray, j: int, x: float, y: float) -> float:
@@ -162,24 +164,12 @@ def _z_on_leg(pts: np.ndarray, j: int, x: float, y: float) -> float:
     return float(a[2] + f * (c[2] - a[2]))
 
 
-def _log(
-    states: np.ndarray,
-    batch_tick: np.ndarray,
-    times: np.ndarray,
-    dt: float,
-    k: float,
-    decimals: int,
-    unit_m: float,
-) -> Trace:
-    """The logged samples: the state at every batch up to the end, and the end."""
-    end = len(states) - 1
-    keep = batch_tick < end
-    ticks = np.append(batch_tick[keep], end)
-    t_ms = np.append(np.round(times[keep]), math.ceil(end * dt * 1000.0))
-    t_ms = np.maximum.accumulate(t_ms)
-    t_ms[1:] = np.maximum(t_ms[1:], t_ms[:-1] + 1)
-    s = states[ticks]
+def _log(states: np.ndarray, times: np.ndarray, end_ms: int, k: float, decimals: int) -> Trace:
+    """The logged samples: the state at every batch (`times`), then the end at `end_ms`."""
+    t_ms = np.append(np.round(times), float(end_ms))
+    for i in range(1, len(t_ms)):  # strictly increasing, as the log's time stamps are
+        t_ms[i] = max(t_ms[i], t_ms[i - 1] + 1)
     # rounded in uu as the engine's messages print them
-    pos = np.round(s[:, 0:3] / k, decimals) * k
-    vel = np.round(s[:, 3:6] / k, decimals) * k
-    return Trace(t_ms.astype(np.int64), pos, vel, yaw_units(s[:, 6]))
+    pos = np.round(states[:, 0:3] / k, decimals) * k
+    vel = np.round(states[:, 3:6] / k, decimals) * k
+    return Trace(t_ms.astype(np.int64), pos, vel, yaw_units(states[:, 6]))
