@@ -23,6 +23,13 @@ Every number is the engine's or the dissertation's (docs/algorithm.md §6 gives 
 * **The log** (§5.2, Table 5.1): a sample at every batch, every `dt_ms` ± the given jitter,
   holding the state of the last engine tick before it, positions and velocities rounded to
   `log_decimals` (two in Table 5.1).
+* **The logged velocity** is the engine's: physWalking ends every tick with "make velocity
+  reflect actual move", ``Velocity = (Location − OldLocation) / dt`` and ``Velocity.Z = 0``,
+  and Location is single precision, so the logged heading is off the ideal by the rounding
+  of the position (up to about 0.003° at 8,000 uu from the origin and 20 Hz). With ticks of
+  equal length the move settles on a fixed point on a straight; the wobble of Table 5.1's
+  consecutive velocities ((364.52, −246.42), (364.53, −246.41): 0.0025°) needs ticks of
+  varying length, which the model does not draw.
 
 Deterministic for a seed (the seed draws the sampling jitter); the cost is one loop step
 per engine tick, bounded by `MAX_TICKS`, and the memory one state per logged sample.
@@ -91,7 +98,7 @@ def walk_ut2004(
     # a batch (a Pogamut check and a log sample) at the first tick at or after each sample time
     batch_tick = np.ceil(times / 1000.0 * p.tick_hz - 1e-9).astype(np.int64)
 
-    x, y, z = (float(v) for v in pts[0])
+    x, y, z = (float(np.float32(v / k)) * k for v in pts[0])
     vx = vy = 0.0
     j, last = 1, len(pts) - 1
     yaw = math.atan2(pts[1, 1] - y, pts[1, 0] - x)
@@ -126,13 +133,16 @@ def walk_ut2004(
             vs = math.hypot(vx, vy)
             if vs > speed:
                 vx, vy = vx / vs * speed, vy / vs * speed
-        nx, ny = x + vx * dt, y + vy * dt
+        # the engine's Location is single precision (in uu) ...
+        nx = float(np.float32((x + vx * dt) / k)) * k
+        ny = float(np.float32((y + vy * dt) / k)) * k
         # the target is reached when this tick's move passes within `reach` of it
         sx, sy = nx - x, ny - y
         seg2 = sx * sx + sy * sy
         f = 0.0 if seg2 == 0 else min(1.0, max(0.0, (dx * sx + dy * sy) / seg2))
         arrived = not braking and math.hypot(x + f * sx - tx, y + f * sy - ty) <= reach
-        oz = z
+        # ... and physWalking makes the velocity reflect the actual move (Velocity.Z = 0)
+        vx, vy = (nx - x) / dt, (ny - y) / dt
         x, y = nx, ny
         z = _z_on_leg(pts, j, x, y)
         want = math.atan2(ty - y, tx - x) if dist > 0 else yaw
@@ -140,13 +150,13 @@ def walk_ut2004(
         yaw += max(-rate * dt, min(rate * dt, turn))
         if arrived and j == last:
             x, y, z = tx, ty, float(pts[j, 2])
-            states.append((x, y, z, vx, vy, (z - oz) / dt, yaw))
+            states.append((x, y, z, vx, vy, 0.0, yaw))
             break
         if arrived:
             braking = True
         while b < len(batch_tick) and batch_tick[b] <= tick:
             b += 1
-            states.append((x, y, z, vx, vy, (z - oz) / dt, yaw))
+            states.append((x, y, z, vx, vy, 0.0, yaw))
             near = math.hypot(float(pts[j, 0]) - x, float(pts[j, 1]) - y) < switch
             if j < last and (near or braking):
                 j += 1

@@ -47,11 +47,12 @@ def test_straight_accelerates_at_accel_rate_to_ground_speed() -> None:
     tr, speed = follow([[0, 0, 0], [5000, 0, 0]])
     assert np.array_equal(np.diff(tr.t_ms[:8]), [50] * 7)  # a sample every tick
     expected = [min(440.0, 2048.0 * TICK * k) for k in range(8)]  # 102.4 uu/s a tick
-    assert np.allclose(speed[:8], expected, atol=0.01)
-    assert np.allclose(speed[5:-1], 440.0, atol=0.01)
+    # the logged velocity is the move of a single-precision Location over the tick
+    assert np.allclose(speed[:8], expected, atol=0.03)
+    assert np.allclose(speed[5:-1], 440.0, atol=0.03)
     assert np.allclose(tr.v[:, 1], 0.0) and np.allclose(tr.xyz[:, 1], 0.0)
     # the distance covered is the integral of that speed, tick by tick
-    assert math.isclose(tr.xyz[6, 0], TICK * sum(expected[1:7]), abs_tol=0.01)
+    assert math.isclose(tr.xyz[6, 0], TICK * sum(expected[1:7]), abs_tol=0.02)
     assert np.allclose(tr.xyz[-1], [5000, 0, 0], atol=0.01)
 
 
@@ -74,8 +75,8 @@ def test_corner_turned_at_no_more_than_the_yaw_rate() -> None:
     # the velocity changes by no more than calcVelocity allows in a tick:
     # friction·dt·|V − â|V|| <= 2·friction·dt·|V|, plus AccelRate·dt
     dv = np.linalg.norm(np.diff(tr.v[:, :2], axis=0), axis=1)
-    assert (dv <= 2 * 8.0 * TICK * 440.0 + 2048.0 * TICK + 0.02).all()
-    assert speed.max() <= 440.0 + 0.01
+    assert (dv <= 2 * 8.0 * TICK * 440.0 + 2048.0 * TICK + 0.1).all()
+    assert speed.max() <= 440.0 + 0.05
 
 
 def test_trace_stays_within_the_switching_distance_of_the_route() -> None:
@@ -127,3 +128,15 @@ def test_units_follow_the_terrain() -> None:
 def test_cost_is_bounded() -> None:
     with pytest.raises(InvalidInput, match="engine ticks"):
         follow([[0, 0, 0], [1e9, 0, 0]])
+
+
+def test_logged_velocity_is_the_single_precision_move() -> None:
+    # a straight 8,000-12,000 uu from the origin: Location's spacing is 2^-10 uu there
+    tr, _ = follow([[9000, 9000, 0], [12000, 11000, 0]], dt_ms=250)
+    heading = np.degrees(np.arctan2(tr.v[2:-1, 1], tr.v[2:-1, 0]))
+    true = math.degrees(math.atan2(2000, 3000))
+    ulp = 2.0**-10
+    # per component at most one spacing over the tick, plus the log's 0.005 rounding
+    bound = math.degrees((math.sqrt(2) * ulp / TICK + 0.005 * math.sqrt(2)) / 440.0)
+    assert np.abs(heading - true).max() <= bound
+    assert np.allclose(tr.v[:, 2], 0.0)  # physWalking: Velocity.Z = 0
