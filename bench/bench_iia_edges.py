@@ -1,12 +1,14 @@
-"""IIA* on a large navmesh: where the time of a route goes, and the segment A*'s edge query
-with the reachspec ends stored (migration 0022) against the view that read them from the
-geometry per row (the baseline, recreated in the same database), in the same run.
+"""IIA* on a large navmesh: where the time of a route goes, and the two fixes against the
+baseline in the same run: the segment A*'s edges with the reachspec ends stored (migration
+0022) instead of the view that read them from the geometry per row (recreated here), and
+the candidate pool read as an array of ids with the rows of the drawn candidates only,
+instead of a row per candidate.
 
 A generated 93 × 93 navmesh (UT2004 units, cells of 750 uu, 12 % holes; tests/navmesh_maps.py:
 10,000+ polygons, 50,000+ navpoints) is loaded with `load_navmesh`; start–destination pairs
 are polygon navpoints 12,000–20,000 uu apart, the tuned parameters, seed 3. Both variants plan
-the same pairs in alternating order and must return the same routes (the edges and their
-order are the same; only where x1..y2 come from differs).
+the same pairs in rotating order and must return the same routes (the same edges in the same
+order, the same pool in the same order, the same values).
 Usage: .venv/bin/python bench/bench_iia_edges.py [--pairs N] [--grid 93]
 """
 
@@ -34,7 +36,7 @@ from loaders.navmesh import load_navmesh  # noqa: E402
 from service.planner import queries  # noqa: E402
 from service.planner.iia import plan_iia  # noqa: E402
 from service.planner.params import IIAParams, resolve  # noqa: E402
-from service.planner.queries import PlannerDb  # noqa: E402
+from service.planner.queries import CandidatePool, PlannerDb  # noqa: E402
 from tests.navmesh_maps import grid_mesh, write_pogamut  # noqa: E402
 
 MARK = "iia_edges"
@@ -46,21 +48,28 @@ SELECT r.id, r.terrain_id, r.source, r.target, r.length * r.cost_factor AS cost,
        ST_X(ST_EndPoint(r.geom)) AS x2, ST_Y(ST_EndPoint(r.geom)) AS y2, r.geom
 FROM iia.reachspec r
 """
-TIMED = ("astar", "candidates", "visible", "connected", "position")
+TIMED = ("astar", "candidate_pool", "visible", "connected", "position")
+
+
+VARIANTS = {"baseline": (True, True), "stored ends": (False, True), "both": (False, False)}
 
 
 @contextmanager
-def legacy(on: bool) -> Iterator[None]:
-    """The segment A* reading the legacy view (x1..y2 from the geometry per row)."""
-    box, whole = queries._EDGES_BOX, queries._EDGES_ALL
-    if on:
+def legacy(edges: bool, rows: bool) -> Iterator[None]:
+    """`edges`: the segment A* reads the legacy view (x1..y2 from the geometry per row);
+    `rows`: the candidate pool is read a row per candidate."""
+    box, whole, pool = queries._EDGES_BOX, queries._EDGES_ALL, PlannerDb.candidate_pool
+    if edges:
         view = "FROM iia.routing_edge_legacy"
         queries._EDGES_BOX = sql.SQL(box.as_string().replace("FROM iia.routing_edge", view))
         queries._EDGES_ALL = sql.SQL(whole.as_string().replace("FROM iia.routing_edge", view))
+    if rows:
+        PlannerDb.candidate_pool = lambda db, *a: CandidatePool.of(db.candidates(*a))  # type: ignore[method-assign]
     try:
         yield
     finally:
         queries._EDGES_BOX, queries._EDGES_ALL = box, whole
+        PlannerDb.candidate_pool = pool  # type: ignore[method-assign]
 
 
 def timed(db: PlannerDb, into: dict[str, float]) -> None:
@@ -85,53 +94,59 @@ def run(url: str, n_pairs: int, grid: int) -> list[str]:
         conn.execute(LEGACY_VIEW)
         tid = int(conn.execute("SELECT id FROM iia.terrain WHERE name = 'big'").fetchone()[0])  # type: ignore[index]
         params = resolve(IIAParams(), 0.01905)
-        secs: dict[str, dict[str, float]] = {
-            v: collections.defaultdict(float) for v in ("legacy", "stored")
+        names = list(VARIANTS)
+        secs: dict[str, collections.defaultdict[str, float]] = {
+            v: collections.defaultdict(float) for v in names
         }
-        totals = {"legacy": 0.0, "stored": 0.0}
-        queries_n = {"legacy": 0, "stored": 0}
+        totals = dict.fromkeys(names, 0.0)
         segments = 0
         for i, (s, s_xyz, d, d_xyz) in enumerate(pairs(conn, tid, n_pairs)):
             routes = {}
-            order = ("legacy", "stored") if i % 2 == 0 else ("stored", "legacy")
-            for name in order:
-                db = PlannerDb(conn, tid)
-                timed(db, secs[name])
-                with legacy(name == "legacy"):
+            for name in names[i % 3 :] + names[: i % 3]:
+                with legacy(*VARIANTS[name]):
+                    db = PlannerDb(conn, tid)
+                    timed(db, secs[name])  # wraps the methods as patched
                     t0 = time.perf_counter()
                     plan = plan_iia(db, s, d, s_xyz, d_xyz, params, seed=3)
                     totals[name] += time.perf_counter() - t0
-                queries_n[name] += db.queries
                 routes[name] = plan.navpoints
-            assert routes["legacy"] == routes["stored"], "the two variants planned other routes"
+            assert len({tuple(r) for r in routes.values()}) == 1, (
+                "the variants planned other routes"
+            )
             segments += len(plan.segments)
-    old, new = totals["legacy"], totals["stored"]
-    share = {k: v / new for k, v in secs["stored"].items()}
-    old_a, new_a = secs["legacy"]["astar"], secs["stored"]["astar"]
-    return [
-        "## IIA* on a large navmesh: the edge box stored (`bench/bench_iia_edges.py`)",
+    base = totals["baseline"]
+    share = {k: v / totals["baseline"] for k, v in secs["baseline"].items()}
+    rows = [
+        ("baseline: x1..y2 read per row (view), a row per candidate", "baseline"),
+        ("x1..y2 stored with the reachspec (migration 0022)", "stored ends"),
+        ("and the pool as an array of ids, rows of the drawn only", "both"),
+    ]
+    lines = [
+        "## IIA* on a large navmesh: edge ends stored, candidate ids (`bench/bench_iia_edges.py`)",
         "",
         f"Machine: {machine()}.",
         f"Generated {grid} × {grid} navmesh: {counts['polygons']:,} polygons, "
         f"{counts['navpoints']:,} navpoints, {counts['reachspecs']:,} reachspecs, "
         f"{counts['obstacles']} `outside_walkable` pieces. {n_pairs} pairs 12,000–20,000 uu "
-        f"apart, seed 3, the tuned parameters: {segments} segments in all; both variants plan "
-        "the same routes (checked), in alternating order, in the same run.",
+        f"apart, seed 3, the tuned parameters: {segments} segments in all; every variant plans "
+        "the same routes (checked), in rotating order, in the same run.",
         "",
-        "Where a route's time goes (stored ends): "
+        "Where the baseline's time goes: "
         + ", ".join(f"{k} {100 * v:.0f} %" for k, v in sorted(share.items(), key=lambda kv: -kv[1]))
-        + ". The reach grows by INC every segment, so a long route's late segments see boxes "
-        "of most of the map: their candidate query and segment A* read tens of thousands of "
-        "rows.",
+        + " (`astar`: the segment A\\*; `candidate_pool`: the candidate query). The reach grows by INC "
+        "every segment, so a long route's late segments see boxes of most of the map: their "
+        "pool and their segment A\\* read tens of thousands of rows.",
         "",
-        "| edges of the segment A* | s in all | s in segment A* | ms a segment |",
-        "|---|---|---|---|",
-        f"| baseline: x1..y2 read from the geometry per row (view) | {old:.1f} | {old_a:.1f} | "
-        f"{1000 * old / segments:.0f} |",
-        f"| x1..y2 stored with the reachspec (migration 0022) | {new:.1f} | {new_a:.1f} | "
-        f"{1000 * new / segments:.0f} |",
-        f"| ratio baseline / stored | **{old / new:.2f}x** | **{old_a / new_a:.2f}x** | |",
+        "| variant | s in all | s in segment A\\* | s in the pool query | ms a segment | baseline / variant |",
+        "|---|---|---|---|---|---|",
     ]
+    for label, name in rows:
+        t, sec = totals[name], secs[name]
+        lines.append(
+            f"| {label} | {t:.1f} | {sec['astar']:.1f} | {sec['candidate_pool']:.1f} | "
+            f"{1000 * t / segments:.0f} | **{base / t:.2f}x** |"
+        )
+    return lines
 
 
 def main() -> None:

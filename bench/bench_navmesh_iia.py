@@ -31,7 +31,7 @@ from loaders.navmesh import NavmeshOptions, load_navmesh  # noqa: E402
 from service.planner import iia, queries  # noqa: E402
 from service.planner.iia import plan_iia  # noqa: E402
 from service.planner.params import IIAParams, resolve  # noqa: E402
-from service.planner.queries import XYZ, Candidate, PlannerDb  # noqa: E402
+from service.planner.queries import XYZ, Candidate, CandidatePool, PlannerDb  # noqa: E402
 from tests.navmesh_maps import grid_mesh, write_pogamut  # noqa: E402
 
 MARK = "navmesh_iia"
@@ -57,10 +57,10 @@ ORDER BY id
 
 
 def filter_first(
-    db: PlannerDb, rng: random.Random, pool: Sequence[Candidate], xyz: XYZ
+    db: PlannerDb, rng: random.Random, pool: CandidatePool | Sequence[Candidate], xyz: XYZ
 ) -> Iterator[Candidate]:
     """The previous draw: a sight line to every candidate, then draws among the visible."""
-    left = list(pool)
+    left = pool.details(list(pool.ids)) if isinstance(pool, CandidatePool) else list(pool)
     if db.frame.has_obstacles:
         seen = db.visible(xyz, [(c.id, c.xyz) for c in left])
         left = [c for c in left if c.id in seen]
@@ -72,13 +72,16 @@ def filter_first(
 def legacy() -> Iterator[None]:
     """Run the planner as it was: filter-first draw, unfenced candidate query."""
     draw, cand = vars(iia)["drawn_order"], queries._CANDIDATES
+    pool = PlannerDb.candidate_pool
     vars(iia)["drawn_order"] = filter_first
     queries._CANDIDATES = LEGACY_CANDIDATES
+    PlannerDb.candidate_pool = lambda db, *a: CandidatePool.of(db.candidates(*a))  # type: ignore[method-assign]
     try:
         yield
     finally:
         vars(iia)["drawn_order"] = draw
         queries._CANDIDATES = cand
+        PlannerDb.candidate_pool = pool  # type: ignore[method-assign]
 
 
 def pairs(conn: psycopg.Connection, tid: int, n: int) -> list[tuple[int, XYZ, int, XYZ]]:

@@ -65,6 +65,7 @@ class CachedPlannerDb(PlannerDb):
             "SELECT count(*) FROM iia.navpoint WHERE terrain_id = %s", (terrain_id,)
         ).fetchone()
         self.cached = row is not None and int(row[0]) <= MAX_CACHED_NAVPOINTS
+        self.pools_in_memory = self.cached  # candidate pools from `candidates` below
         if not self.cached:
             return
         with conn.cursor(binary=True) as cur:

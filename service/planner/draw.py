@@ -14,7 +14,7 @@ from __future__ import annotations
 import random
 from collections.abc import Iterator, Sequence
 
-from service.planner.queries import XYZ, Candidate, PlannerDb
+from service.planner.queries import XYZ, Candidate, CandidatePool, PlannerDb
 
 FIRST_BATCH = 1
 BATCH_GROWTH = 4
@@ -22,22 +22,26 @@ MAX_BATCH = 256
 
 
 def drawn_order(
-    db: PlannerDb, rng: random.Random, pool: Sequence[Candidate], xyz: XYZ
+    db: PlannerDb, rng: random.Random, pool: CandidatePool | Sequence[Candidate], xyz: XYZ
 ) -> Iterator[Candidate]:
     """The visible candidates of `pool`, seen from xyz, in the order `rng` draws them.
 
     Each draw is `pool.pop(rng.randrange(len(pool)))`; on a terrain without obstacles that is
     the whole stream, draw by draw. With obstacles a batch is drawn before its sight lines are
-    tested, so a route's random stream depends on the batch sizes (fixed here) as well.
+    tested, so a route's random stream depends on the batch sizes (fixed here) as well. The
+    draws are of ids; a pool's rows are read for the drawn ids only.
     """
-    left = list(pool)
+    if not isinstance(pool, CandidatePool):
+        pool = CandidatePool.of(pool)
+    left = list(pool.ids)
     if not db.frame.has_obstacles:
         while left:
-            yield left.pop(rng.randrange(len(left)))
+            yield from pool.details([left.pop(rng.randrange(len(left)))])
         return
     batch = FIRST_BATCH
     while left:
-        drawn = [left.pop(rng.randrange(len(left))) for _ in range(min(batch, len(left)))]
+        picked = [left.pop(rng.randrange(len(left))) for _ in range(min(batch, len(left)))]
+        drawn = pool.details(picked)
         seen = db.visible(xyz, [(c.id, c.xyz) for c in drawn])
         yield from (c for c in drawn if c.id in seen)
         batch = min(batch * BATCH_GROWTH, MAX_BATCH)

@@ -151,7 +151,7 @@ def _choose(
     for window_reach, tmin, tmax, labels in stages:
         outer = p.rl + window_reach
         box = square(cur_xyz, outer)
-        pool = db.candidates(cur, cur_xyz, box, (p.rl, outer), heading, (tmin, tmax))
+        pool = db.candidate_pool(cur, cur_xyz, box, (p.rl, outer), heading, (tmin, tmax))
         count = len(pool)  # before the sight-line test, which only drawn candidates get
         stage_rejected = 0
         for target in drawn_order(db, rng, pool, cur_xyz):

@@ -9,7 +9,7 @@ string formatting.
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -91,13 +91,14 @@ LEFT JOIN LATERAL (SELECT length FROM iia.reachspec WHERE id = a.edge OFFSET 0) 
 ORDER BY a.path_seq
 """
 
+
 # Candidate box: the primary filter is the GiST index alone (`&&`, the SDO_FILTER step); the
 # distance window and the turn limit are the secondary filter. The turn is the bearing minus
 # the heading wrapped by atan2(sin, cos) to (-180, 180], absolute. Ordered by id: no dependence
 # on row order. The `OFFSET 0` fences keep PostgreSQL from inlining the subqueries, which
 # would evaluate ST_X/ST_Y/ST_Z and the distance and turn once per use in the filter (seven
 # geometry reads a row instead of one: 1.5x slower on a 6,500-navpoint box; bench:navmesh_iia).
-_CANDIDATES = """
+_CANDIDATE_SELECT = sql.SQL("""
 SELECT id, x, y, z, dist, turn FROM (
     SELECT id, x, y, z, sqrt(dx * dx + dy * dy + dz * dz) AS dist,
            abs(degrees(atan2(sin(atan2(dy, dx) - radians(%(heading)s)),
@@ -107,17 +108,59 @@ SELECT id, x, y, z, dist, turn FROM (
         FROM (
             SELECT n.id, ST_X(n.geom) AS x, ST_Y(n.geom) AS y, ST_Z(n.geom) AS z
             FROM iia.navpoint n
-            WHERE n.terrain_id + 0 = %(tid)s
-              AND n.geom && ST_MakeEnvelope(%(x0)s, %(y0)s, %(x1)s, %(y1)s, %(srid)s)
-              AND n.id <> %(cur)s
+            WHERE {where}
             OFFSET 0
         ) box
     ) d
     OFFSET 0
 ) q
-WHERE dist > %(inner)s AND dist < %(outer)s AND turn >= %(tmin)s AND turn <= %(tmax)s
-ORDER BY id
-"""
+{then}""")
+_IN_BOX = sql.SQL(
+    "n.terrain_id + 0 = %(tid)s"
+    " AND n.geom && ST_MakeEnvelope(%(x0)s, %(y0)s, %(x1)s, %(y1)s, %(srid)s)"
+    " AND n.id <> %(cur)s"
+)
+_IN_WINDOW = sql.SQL(
+    "WHERE dist > %(inner)s AND dist < %(outer)s AND turn >= %(tmin)s AND turn <= %(tmax)s"
+)
+_CANDIDATES = _CANDIDATE_SELECT.format(
+    where=_IN_BOX, then=sql.SQL("{} ORDER BY id").format(_IN_WINDOW)
+).as_string()
+# The pool of a segment as one array of ids (a row per candidate costs 4x as much to send
+# and build when a late segment's box holds most of a large map; bench:iia_edges), and the
+# rows of the drawn ones, computed by the same expressions.
+_CANDIDATE_IDS = (
+    sql.SQL("SELECT coalesce(array_agg(id ORDER BY id), '{{}}') FROM ({}) pool")
+    .format(_CANDIDATE_SELECT.format(where=_IN_BOX, then=_IN_WINDOW))
+    .as_string()
+)
+_CANDIDATE_ROWS = _CANDIDATE_SELECT.format(
+    where=sql.SQL("n.terrain_id + 0 = %(tid)s AND n.id = ANY(%(ids)s::bigint[])"),
+    then=sql.SQL("ORDER BY id"),
+).as_string()
+
+
+@dataclass(frozen=True)
+class CandidatePool:
+    """A segment's candidates: their ids in id order, and their rows on demand (`details`)."""
+
+    ids: list[int]
+    fetch: Callable[[list[int]], list[Candidate]]
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def details(self, ids: list[int]) -> list[Candidate]:
+        """The candidates `ids` (drawn from this pool), in that order."""
+        by_id = {c.id: c for c in self.fetch(ids)} if ids else {}
+        return [by_id[i] for i in ids if i in by_id]
+
+    @classmethod
+    def of(cls, candidates: Sequence[Candidate]) -> CandidatePool:
+        """A pool of candidates already read."""
+        by_id = {c.id: c for c in candidates}
+        return cls([c.id for c in candidates], lambda ids: [by_id[i] for i in ids])
+
 
 # Line of sight: a sight line is blocked when it intersects an obstacle (GiST on obstacle).
 _VISIBLE = """
@@ -153,6 +196,8 @@ class PlannerDb:
         self.writer = writer or conn  # the primary's, for the component cache (conn: a replica's)
         self.query_ms = 0.0
         self.queries = 0
+        #: a subclass that answers `candidates` without a round trip sets this
+        self.pools_in_memory = False
         with self._timed():
             row = conn.execute(_FRAME, (terrain_id,)).fetchone()
         if row is None:
@@ -206,7 +251,7 @@ class PlannerDb:
             agg_cost=[float(r[5]) for r in rows],
         )
 
-    def candidates(
+    def _candidate_params(
         self,
         cur: int,
         xyz: XYZ,
@@ -214,10 +259,8 @@ class PlannerDb:
         window: tuple[float, float],
         heading: float,
         turns: tuple[float, float],
-    ) -> list[Candidate]:
-        """Navpoints p in the box with window[0] < dist(cur, p) < window[1] and a turn from
-        `heading` to the bearing cur → p within `turns` (degrees), ordered by id."""
-        params = {
+    ) -> dict[str, object]:
+        return {
             "tid": self.frame.id,
             "cur": cur,
             "cx": xyz[0],
@@ -234,9 +277,47 @@ class PlannerDb:
             "tmin": turns[0],
             "tmax": turns[1],
         }
+
+    def candidates(
+        self,
+        cur: int,
+        xyz: XYZ,
+        box: Box,
+        window: tuple[float, float],
+        heading: float,
+        turns: tuple[float, float],
+    ) -> list[Candidate]:
+        """Navpoints p in the box with window[0] < dist(cur, p) < window[1] and a turn from
+        `heading` to the bearing cur → p within `turns` (degrees), ordered by id."""
+        params = self._candidate_params(cur, xyz, box, window, heading, turns)
         with self._timed():
             rows = self.conn.execute(_CANDIDATES, params).fetchall()
             return [Candidate(r[0], (r[1], r[2], r[3]), r[4], r[5]) for r in rows]
+
+    def candidate_pool(
+        self,
+        cur: int,
+        xyz: XYZ,
+        box: Box,
+        window: tuple[float, float],
+        heading: float,
+        turns: tuple[float, float],
+    ) -> CandidatePool:
+        """The candidates of `candidates` as a pool: their ids now, the rows of the drawn ones
+        when drawn (the same values); all of `candidates` at once where `pools_in_memory`."""
+        if self.pools_in_memory:
+            return CandidatePool.of(self.candidates(cur, xyz, box, window, heading, turns))
+        params = self._candidate_params(cur, xyz, box, window, heading, turns)
+        with self._timed():
+            row = self.conn.execute(_CANDIDATE_IDS, params).fetchone()
+        ids = [int(i) for i in (row[0] if row is not None else [])]
+
+        def fetch(drawn: list[int]) -> list[Candidate]:
+            with self._timed():
+                rows = self.conn.execute(_CANDIDATE_ROWS, {**params, "ids": drawn}).fetchall()
+            return [Candidate(r[0], (r[1], r[2], r[3]), r[4], r[5]) for r in rows]
+
+        return CandidatePool(ids, fetch)
 
     def visible(self, xyz: XYZ, points: Sequence[tuple[int, XYZ]]) -> set[int]:
         """The ids among `points` whose sight line from xyz crosses no obstacle."""
