@@ -102,6 +102,26 @@ def test_inline_locomotion_and_sensor(grids: tuple[Grid, Grid], conn: psycopg.Co
         follow_run(conn, rid, smooth_radius=5.0)
 
 
+def test_the_ut2004_bot_as_inline_locomotion(
+    grids: tuple[Grid, Grid], conn: psycopg.Connection
+) -> None:
+    rid = planned(conn, GAME)
+    loco = LocomotionParams(model="ut2004", speed_m_s=440 * 0.01905)
+    stats = follow_run(conn, rid, locomotion=loco, seed=4)
+    tr = load_traces(conn, [rid])[rid]
+    assert stats.model == "ut2004" and stats.observations == len(tr)
+    speed = np.hypot(tr.v[:, 0], tr.v[:, 1])
+    assert speed[0] == 0.0 and speed.max() <= 440.05 and np.median(speed) > 430
+    dest = conn.execute(
+        "SELECT ST_X(n.geom), ST_Y(n.geom) FROM iia.navpoint n JOIN iia.terrain t"
+        " ON t.id = n.terrain_id WHERE t.name = %s AND n.ext_id = %s",
+        (GAME, B),
+    ).fetchone()
+    assert dest is not None and np.allclose(tr.xyz[-1, :2], dest, atol=0.01)
+    rec = followed_with(conn, rid)
+    assert rec["locomotion"]["model"] == "ut2004" and rec["locomotion"]["tick_hz"] == 20
+
+
 def test_a_profiles_walk_is_used_by_runs_planned_with_it_and_by_follows_naming_it(
     grids: tuple[Grid, Grid], conn: psycopg.Connection
 ) -> None:
