@@ -377,6 +377,7 @@ def report_lines(result: Mapping[str, Any]) -> list[str]:
         f" {result['seeds_per_pair']} IIA* seeds per pair, A* once per pair; seed {result['seed']}.",
         f"Runs: {iia['runs']} {iia['category']}, {bot['runs']} {bot['category']}"
         + ("" if result["kept"] else " (discarded)")
+        + f"; followed by the {result['follow']['locomotion']['model']} walker"
         + "; bands: published (Hanold 2013, §5.4).",
         "",
     ]

@@ -127,6 +127,12 @@ def test_reproduce_end_to_end(grid: str, conn: psycopg.Connection) -> None:
     for cat in ("IIA", "BOT"):
         assert again["categories"][cat]["bands"] == out["categories"][cat]["bands"]
         assert again["categories"][cat]["run_ids"] == []
+    earlier = reproduce_ut2004(
+        conn, grid, ReproduceOptions(pairs=2, seeds=3, seed=5, keep=False, locomotion="constant")
+    )
+    assert earlier["follow"]["locomotion"]["model"] == "constant"
+    assert earlier["pairs"] == out["pairs"]  # the same routes, followed the earlier way
+    assert earlier["categories"]["IIA"]["bands"]["cd"]["runs"] == 6
 
 
 def test_cli_text_and_json(grid: str, conn: psycopg.Connection) -> None:
@@ -134,6 +140,7 @@ def test_cli_text_and_json(grid: str, conn: psycopg.Connection) -> None:
             "--seed", "7", "--category-prefix", "R7-", "--discard"]  # fmt: skip
     text = runner.invoke(app, args)
     assert text.exit_code == 0, text.output
+    assert "followed by the ut2004 walker" in text.output
     for label in ("CD", "CCD", "MCDD", "NRD R", "HRL", "all four"):
         assert any(line.startswith(label + " ") for line in text.output.splitlines()), label
     for published in ("31/37 (84 %)", "30/37 (81 %)", "26/37 (70 %)", "1/6 (17 %)", "0/6 (0 %)"):
