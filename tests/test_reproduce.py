@@ -85,7 +85,12 @@ def check_result(conn: psycopg.Connection, out: dict[str, Any], pairs: int, seed
     assert out["params"]["td"] == 4500 and out["params"]["fov_deg"] == 105
     assert out["params"]["rl"] == 1500 and out["params"]["inc"] == 400
     loco = out["follow"]["locomotion"]
-    assert loco["model"] == "constant" and math.isclose(loco["speed_m_s"], 440 * 0.01905)
+    assert loco["model"] == "ut2004" and math.isclose(loco["speed_m_s"], 440 * 0.01905)
+    assert (loco["accel_uu_s2"], loco["ground_friction"], loco["switch_distance_uu"]) == (
+        2048,
+        8,
+        80,
+    )
     assert out["follow"]["dt_ms"] == 250
     bands = published_bands()
     for cat, n in (("IIA", pairs * seeds), ("BOT", pairs)):
@@ -122,6 +127,12 @@ def test_reproduce_end_to_end(grid: str, conn: psycopg.Connection) -> None:
     for cat in ("IIA", "BOT"):
         assert again["categories"][cat]["bands"] == out["categories"][cat]["bands"]
         assert again["categories"][cat]["run_ids"] == []
+    earlier = reproduce_ut2004(
+        conn, grid, ReproduceOptions(pairs=2, seeds=3, seed=5, keep=False, locomotion="constant")
+    )
+    assert earlier["follow"]["locomotion"]["model"] == "constant"
+    assert earlier["pairs"] == out["pairs"]  # the same routes, followed the earlier way
+    assert earlier["categories"]["IIA"]["bands"]["cd"]["runs"] == 6
 
 
 def test_cli_text_and_json(grid: str, conn: psycopg.Connection) -> None:
@@ -129,6 +140,7 @@ def test_cli_text_and_json(grid: str, conn: psycopg.Connection) -> None:
             "--seed", "7", "--category-prefix", "R7-", "--discard"]  # fmt: skip
     text = runner.invoke(app, args)
     assert text.exit_code == 0, text.output
+    assert "followed by the ut2004 walker" in text.output
     for label in ("CD", "CCD", "MCDD", "NRD R", "HRL", "all four"):
         assert any(line.startswith(label + " ") for line in text.output.splitlines()), label
     for published in ("31/37 (84 %)", "30/37 (81 %)", "26/37 (70 %)", "1/6 (17 %)", "0/6 (0 %)"):
@@ -151,6 +163,8 @@ def test_errors(grid: str, conn: psycopg.Connection) -> None:
         reproduce_ut2004(conn, "repro-metres", ReproduceOptions(pairs=1, seeds=1))
     with pytest.raises(NotConnected, match="no connected pair 20,000 uu or more apart"):
         reproduce_ut2004(conn, grid, ReproduceOptions(min_distance=20000, max_distance=30000))
+    with pytest.raises(InvalidInput, match="locomotion is ut2004 or constant"):
+        reproduce_ut2004(conn, grid, ReproduceOptions(locomotion="human"))
     with pytest.raises(InvalidInput, match="at most 1000"):
         reproduce_ut2004(conn, grid, ReproduceOptions(pairs=50, seeds=100))
     res = runner.invoke(app, ["reproduce", "ut2004", "--terrain", grid, "--seeds", "500"])
