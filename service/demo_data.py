@@ -12,9 +12,9 @@ from typing import Any
 
 import psycopg
 
-from service import PROJECT_DIR
+from service.resources import shipped
 
-DATA_DIR = PROJECT_DIR / "data"
+DATA_DIR = shipped("data")
 ATTRIBUTION = "© OpenStreetMap contributors, ODbL 1.0"
 
 

@@ -111,7 +111,10 @@ class LocalCluster:
         self.env_file = self.state_dir / "db.env"
         self.pgdata = self.state_dir / "pgdata"
         if self.env_file.exists() and (where := self._config().get("PGDATA")):
-            self.pgdata = Path(where)
+            # a state folder moved as a whole (e.g. a checkout's .iia/ into the user data
+            # directory) records its old place: its own pgdata/ wins over a missing one
+            if Path(where).exists() or not self.pgdata.exists():
+                self.pgdata = Path(where)
         self.log_file = self.pgdata.parent / "postgres.log"
 
     # -- configuration ----------------------------------------------------------------------

@@ -15,10 +15,10 @@ from pathlib import Path
 
 import psycopg
 
-from service import PROJECT_DIR
+from service.resources import shipped
 
-MIGRATIONS_DIR = PROJECT_DIR / "migrations"
-SQL_DIR = PROJECT_DIR / "sql"
+MIGRATIONS_DIR = shipped("migrations")
+SQL_DIR = shipped("sql")
 _NAME = re.compile(r"^(\d{4})_[a-z0-9_]+\.sql$")
 # Any constant works; it keeps two concurrent `iia migrate` runs from interleaving.
 _LOCK_KEY = 0x11A_2013

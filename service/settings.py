@@ -8,7 +8,7 @@ from typing import Annotated, Any
 from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
-from service import PROJECT_DIR
+from service.resources import default_state_dir
 
 
 class Settings(BaseSettings):
@@ -39,8 +39,9 @@ class Settings(BaseSettings):
         description="How often a replica out of rotation (down or lagging) is tried again.",
     )
     state_dir: Path = Field(
-        default=PROJECT_DIR / ".iia",
-        description="Where the local cluster keeps its data directory, port and password.",
+        default_factory=default_state_dir,
+        description="Where the local cluster keeps its data directory, port and password"
+        " (default: ~/.local/share/iia, or a checkout's .iia/ that already holds one).",
     )
     host: str = Field(default="127.0.0.1", description="Address `iia serve` binds to.")
     port: int = Field(default=8000, ge=1, le=65535, description="Port `iia serve` listens on.")

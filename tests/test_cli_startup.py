@@ -8,13 +8,15 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
-from service import PROJECT_DIR
 from service.db import make_pool, translate_errors
 from service.errors import Unavailable
 from service.settings import Settings
+
+ROOT = Path(__file__).resolve().parent.parent
 
 #: Imported by the commands that need them, never at start-up.
 HEAVY = {
@@ -35,10 +37,10 @@ print(json.dumps(sorted(sys.modules)), file=sys.__stderr__)
 
 def modules_after(setup: str, *args: str) -> set[str]:
     """The modules a fresh interpreter holds after running `setup`."""
-    env = dict(os.environ, PYTHONPATH=str(PROJECT_DIR))
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
     done = subprocess.run(
         [sys.executable, "-c", PROBE.format(setup=setup), *args],
-        env=env, cwd=PROJECT_DIR, capture_output=True, text=True, timeout=120,
+        env=env, cwd=ROOT, capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr[-2000:]
     return set(json.loads(done.stderr.strip().splitlines()[-1]))

@@ -19,10 +19,10 @@ import psycopg
 import pytest
 
 from bench.benchlib import live_service
-from service import PROJECT_DIR
 from tests.conftest import fresh_database
 
-GUIDE = PROJECT_DIR / "docs" / "guide.md"
+ROOT = Path(__file__).resolve().parent.parent
+GUIDE = ROOT / "docs" / "guide.md"
 DOC_URL = "http://127.0.0.1:8000"
 ASSIGN = re.compile(r"^([A-Z_][A-Z0-9_]*)=\$\(")
 #: Observation count and the sum of sample times, per run: what following would change.
@@ -62,7 +62,7 @@ def run_guide(base: str, env: dict[str, str], tmp: Path) -> list[Step]:
         )
     done = subprocess.run(
         ["bash", "-c", "\n".join(lines)],
-        env=env, cwd=PROJECT_DIR, capture_output=True, text=True, timeout=1200,
+        env=env, cwd=ROOT, capture_output=True, text=True, timeout=1200,
     )  # fmt: skip
     assert done.returncode == 0, f"a guide command failed:\n{done.stderr[-3000:]}"
     steps = []
@@ -84,7 +84,7 @@ def _use(url: str) -> None:
     planned, followed runs on them (so the guide's runs get other ids than on a fresh one)."""
     env = _env(url)
     up = subprocess.run(["iia", "up", "--no-serve"], env=env, capture_output=True, text=True,
-                        timeout=600, cwd=PROJECT_DIR)  # fmt: skip
+                        timeout=600, cwd=ROOT)  # fmt: skip
     assert up.returncode == 0, up.stderr[-2000:]
     for seed in (1, 2, 3):
         routed = subprocess.run(

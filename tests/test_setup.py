@@ -9,19 +9,20 @@ from pathlib import Path
 
 import pytest
 
-from service import PROJECT_DIR
 from service.localdb import APT_LOCK_TIMEOUT_S, ClusterError, apt_commands, run_apt
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_every_apt_get_waits_for_the_lock() -> None:
     for step in apt_commands(["postgresql-15-postgis-3"]):
         assert step[:3] == ["apt-get", "-o", f"DPkg::Lock::Timeout={APT_LOCK_TIMEOUT_S}"], step
     assert APT_LOCK_TIMEOUT_S >= 600
-    for script in sorted((PROJECT_DIR / "scripts").glob("*.sh")):
+    for script in sorted((ROOT / "scripts").glob("*.sh")):
         for line in script.read_text().splitlines():
             if re.search(r"^\s*(DEBIAN_FRONTEND=\S+ )?apt-get\b", line):
                 assert '"${APT_WAIT[@]}"' in line, (script.name, line)
-    setup = (PROJECT_DIR / "scripts" / "setup.sh").read_text()
+    setup = (ROOT / "scripts" / "setup.sh").read_text()
     assert "APT_WAIT=(-o DPkg::Lock::Timeout=600)" in setup
 
 
@@ -55,7 +56,7 @@ def test_apt_retries_while_a_lock_is_held_and_fails_otherwise(tmp_path: Path) ->
 
 def test_the_licence_is_an_spdx_expression_with_a_setuptools_that_takes_it() -> None:
     """The table form `{ text = "MIT" }` made setuptools warn three times per build."""
-    meta = tomllib.loads((PROJECT_DIR / "pyproject.toml").read_text())
+    meta = tomllib.loads((ROOT / "pyproject.toml").read_text())
     assert meta["project"]["license"] == "MIT"
     [setuptools] = [r for r in meta["build-system"]["requires"] if r.startswith("setuptools")]
     assert setuptools == "setuptools>=77"

@@ -22,18 +22,18 @@ from fastapi.openapi.docs import (
 from fastapi.responses import FileResponse, HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
-from service import PROJECT_DIR, __version__
+from service import __version__
 from service.db import translate_errors
 from service.errors import DomainError, NotFound
+from service.resources import shipped
 
 ASSETS = "/static/docs"
 #: The start page: links to the API docs, the terrains, the runs and the project's docs (the
 #: route viewer is at `/`).
 START = "/start"
-#: The project's own pages (the user's guide, formats, statistics), when the service runs
-#: from a checkout.
+#: The project's own pages (the user's guide, formats, statistics), shipped with the package.
 GUIDES = "/guide"
-DOCS_DIR = PROJECT_DIR / "docs"
+DOCS_DIR = shipped("docs")
 #: Terrains listed on the landing page, the newest first (GET /terrains has them all).
 LIST_TERRAINS = 50
 

@@ -3,7 +3,6 @@ proj4), a terrain's frame and vector tiles, a run's track and IIA* segments."""
 
 from __future__ import annotations
 
-from pathlib import Path as FsPath
 from typing import Any
 
 from fastapi import APIRouter, FastAPI, Path, Query, Response
@@ -11,11 +10,12 @@ from fastapi.responses import FileResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 
 from service.api.deps import ReadConn
+from service.resources import viewer_dir
 from service.terrains import terrain_id
 from service.viewer.geometry import MAX_TRACK_POINTS, run_segments, run_track, terrain_view
 from service.viewer.tiles import MAX_ZOOM, TileGrid, render_tile
 
-STATIC_DIR = FsPath(__file__).resolve().parent.parent / "static" / "viewer"
+STATIC_DIR = viewer_dir()
 MVT_MEDIA_TYPE = "application/vnd.mapbox-vector-tile"
 
 router = APIRouter(tags=["viewer"])

@@ -1,0 +1,205 @@
+"""The package installs: `pip install .` (not editable) into a fresh virtualenv, then
+`iia migrate` and `iia up` from a folder outside the checkout work, reading the migrations,
+SQL, demo data, docs and viewer from the installed package; and where the local cluster's
+state goes (docs/guide.md, "Installing").
+
+The virtualenv borrows the test interpreter's site-packages for the dependencies (a `.pth`
+line) and builds without build isolation from no index, so the test needs no network."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import site
+import subprocess
+import sys
+import sysconfig
+import time
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager, suppress
+from pathlib import Path
+
+import httpx
+import psycopg
+import pytest
+from psycopg import sql
+
+from service import resources
+from service.localdb import free_port
+from service.settings import Settings
+from tests.conftest import _admin_url, _with_db
+
+ROOT = Path(__file__).resolve().parent.parent
+#: What a build reads: the package metadata and the folders installed into it.
+SOURCES = ("pyproject.toml", "README.md", "service", "loaders", "migrations", "sql", "data",
+           "docs")  # fmt: skip
+BUILD_LITTER = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info", "build")
+
+
+def test_the_shipped_folders_are_the_checkouts_when_run_from_it() -> None:
+    assert resources.source_checkout() == ROOT
+    for name in ("migrations", "sql", "data", "docs"):
+        assert resources.shipped(name) == ROOT / name
+    assert (resources.viewer_dir() / "index.html").is_file()
+
+
+def test_the_state_goes_to_the_user_data_directory(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path / "xdg"))
+    assert resources.user_data_dir() == tmp_path / "xdg" / "iia"
+    monkeypatch.setenv("XDG_DATA_HOME", "relative/ignored")  # the XDG spec: absolute only
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert resources.user_data_dir() == tmp_path / "home" / ".local" / "share" / "iia"
+    monkeypatch.setenv("IIA_STATE_DIR", str(tmp_path / "mine"))
+    assert Settings().state_dir == tmp_path / "mine"
+
+
+def test_a_checkout_with_a_cluster_in_dot_iia_keeps_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The state of a cluster made before the move stays where it is, and is found there."""
+    checkout = tmp_path / "checkout"
+    (checkout / "service").mkdir(parents=True)
+    (checkout / "migrations").mkdir()
+    monkeypatch.setattr(resources, "_package_dir", lambda: checkout / "service")
+    monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path / "xdg"))
+    assert resources.default_state_dir() == tmp_path / "xdg" / "iia"
+    (checkout / ".iia").mkdir()
+    (checkout / ".iia" / "db.env").write_text("PORT=5999\nPASSWORD=x\n")
+    assert resources.default_state_dir() == checkout / ".iia"
+    monkeypatch.setattr(resources, "_package_dir", lambda: tmp_path / "site" / "service")
+    assert resources.source_checkout() is None  # an installed package has no checkout
+
+
+def test_a_moved_state_folder_finds_its_own_data_directory(tmp_path: Path) -> None:
+    """db.env records the data directory's absolute path; moved with its folder, the
+    recorded one is gone and the folder's own `pgdata/` is used."""
+    from service.localdb import LocalCluster
+
+    state = tmp_path / "moved"
+    (state / "pgdata").mkdir(parents=True)
+    (state / "db.env").write_text(f"PORT=5999\nPASSWORD=x\nPGDATA={tmp_path / 'old' / 'pgdata'}\n")
+    assert LocalCluster(state).pgdata == state / "pgdata"
+    (tmp_path / "elsewhere" / "pgdata").mkdir(parents=True)  # placed apart (/var/tmp) and there
+    (state / "db.env").write_text(
+        f"PORT=1\nPASSWORD=x\nPGDATA={tmp_path / 'elsewhere' / 'pgdata'}\n"
+    )
+    assert LocalCluster(state).pgdata == tmp_path / "elsewhere" / "pgdata"
+
+
+@contextmanager
+def empty_database() -> Iterator[str]:
+    """A new database without the schema (for `iia migrate`), dropped afterwards."""
+    admin = _admin_url()
+    name = f"iia_install_{uuid.uuid4().hex[:12]}"
+    with psycopg.connect(admin, autocommit=True) as conn:
+        conn.execute(sql.SQL("CREATE DATABASE {}").format(sql.Identifier(name)))
+    try:
+        yield _with_db(admin, name)
+    finally:
+        with psycopg.connect(admin, autocommit=True) as conn:
+            conn.execute(
+                sql.SQL("DROP DATABASE IF EXISTS {} WITH (FORCE)").format(sql.Identifier(name))
+            )
+
+
+def make_venv(where: Path) -> Path:
+    """A virtualenv whose dependencies are this interpreter's (no pip, no downloads); its
+    python."""
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(where)], check=True)
+    python = where / "bin" / "python"
+    purelib = subprocess.run(
+        [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+        check=True, capture_output=True, text=True,
+    ).stdout.strip()  # fmt: skip
+    # plain path lines: the borrowed folder's own .pth files (an editable install) do not run
+    borrowed = [*site.getsitepackages(), sysconfig.get_paths()["purelib"]]
+    Path(purelib, "borrowed.pth").write_text("\n".join(dict.fromkeys(borrowed)) + "\n")
+    return python
+
+
+def _env(home: Path, url: str) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "IIA_"))}
+    return dict(env, HOME=str(home), IIA_DATABASE_URL=url)
+
+
+@pytest.mark.slow
+def test_pip_install_then_migrate_and_up_outside_the_checkout(tmp_path: Path) -> None:
+    source = tmp_path / "source"
+    source.mkdir()
+    for name in SOURCES:
+        if (ROOT / name).is_dir():
+            shutil.copytree(ROOT / name, source / name, ignore=BUILD_LITTER)
+        else:
+            shutil.copy2(ROOT / name, source / name)
+    python = make_venv(tmp_path / "venv")
+    pip = [str(python), "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
+           "--no-index", "--ignore-installed", str(source)]  # fmt: skip
+    done = subprocess.run(pip, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    shutil.rmtree(source)  # nothing may read the sources from here on
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    iia = str(tmp_path / "venv" / "bin" / "iia")
+    with empty_database() as url:
+        env = _env(tmp_path / "home", url)
+        where = subprocess.run(
+            [str(python), "-c", "import service.resources as r; print(r.shipped('sql'))"],
+            env=env, cwd=elsewhere, capture_output=True, text=True, check=True,
+        ).stdout.strip()  # fmt: skip
+        assert Path(where).is_relative_to(tmp_path / "venv"), where
+        migrated = subprocess.run([iia, "migrate"], env=env, cwd=elsewhere, capture_output=True,
+                                  text=True, timeout=300)  # fmt: skip
+        assert migrated.returncode == 0, migrated.stderr[-3000:]
+        with psycopg.connect(url) as conn:
+            versions = conn.execute("SELECT count(*) FROM iia_meta.schema_migration").fetchone()
+        assert versions == (len(list((ROOT / "migrations").glob("*.sql"))),)
+        port = free_port()
+        with _running([iia, "up", "--host", "127.0.0.1", "--port", str(port)], env, elsewhere):
+            base = f"http://127.0.0.1:{port}"
+            _wait_ready(base, timeout_s=600)
+            assert "<html" in httpx.get(base + "/", follow_redirects=True).text.lower()
+            guide = httpx.get(base + "/guide/guide.md")
+            assert guide.status_code == 200 and guide.text.startswith("#")
+            altona = httpx.get(base + "/terrains/altona").json()
+            assert altona["route_configs"] == 8
+            profile = httpx.get(base + "/profiles/realistic-walker")
+            assert profile.status_code == 200
+        with psycopg.connect(url) as conn:
+            walks = conn.execute(
+                "SELECT count(*) FROM iia.terrain WHERE name LIKE 'walk-%%'"
+            ).fetchone()
+        assert walks == (3,)
+    assert not (tmp_path / "home").exists()  # IIA_DATABASE_URL set: no local cluster made
+
+
+@contextmanager
+def _running(cmd: list[str], env: dict[str, str], cwd: Path) -> Iterator[None]:
+    """`cmd` in the background, stopped on exit; its stderr shown when the body fails."""
+    log = cwd / "stderr.log"
+    with log.open("w") as err:
+        proc = subprocess.Popen(cmd, env=env, cwd=cwd, stdout=subprocess.DEVNULL, stderr=err)
+    try:
+        yield
+    except BaseException:
+        print(log.read_text()[-3000:], file=sys.stderr)
+        raise
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10)
+
+
+def _wait_ready(base: str, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with suppress(httpx.TransportError):
+            if httpx.get(base + "/ready", timeout=2).status_code == 200:
+                return
+        time.sleep(0.5)
+    raise AssertionError(f"{base}/ready did not answer 200 within {timeout_s} s")
