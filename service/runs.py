@@ -264,20 +264,39 @@ def list_runs(
 ) -> list[dict[str, Any]]:
     """Run summaries, newest first, optionally of one terrain, category and/or route
     configuration (by name); `observations` says whether the run has samples."""
-    with conn.cursor(row_factory=dict_row) as cur:
-        rows = cur.execute(
-            "SELECT r.id AS run_id, t.name AS terrain, r.category, r.source, r.seed, r.length,"
-            " cardinality(r.navpoints) AS navpoint_count, c.name AS route_config, r.subject,"
-            " EXISTS (SELECT 1 FROM iia.observation o WHERE o.run_id = r.id) AS observations,"
-            " r.created_at"
-            " FROM iia.run r JOIN iia.terrain t ON t.id = r.terrain_id"
-            " LEFT JOIN iia.route_config c ON c.id = r.route_config_id"
-            " WHERE (%(tid)s::int IS NULL OR r.terrain_id = %(tid)s)"
-            "   AND (%(cat)s::text IS NULL OR r.category = %(cat)s)"
-            "   AND (%(cfg)s::text IS NULL OR c.name = %(cfg)s)"
-            " ORDER BY r.id DESC LIMIT %(limit)s OFFSET %(offset)s",
-            {"tid": terrain_id, "cat": category, "cfg": config, "limit": limit, "offset": offset},
-        ).fetchall()
+    # SQLAlchemy Core (service/models.py) builds only the filters asked for; imported here,
+    # not at the top, so that the CLI's commands that store runs do not load it
+    from sqlalchemy import exists, func, select
+
+    from service.models import fetch_dicts, observation, route_config, run, terrain
+
+    query = (
+        select(
+            run.c.id.label("run_id"),
+            terrain.c.name.label("terrain"),
+            run.c.category,
+            run.c.source,
+            run.c.seed,
+            run.c.length,
+            func.cardinality(run.c.navpoints).label("navpoint_count"),
+            route_config.c.name.label("route_config"),
+            run.c.subject,
+            exists().where(observation.c.run_id == run.c.id).label("observations"),
+            run.c.created_at,
+        )
+        .join_from(run, terrain)
+        .outerjoin(route_config, route_config.c.id == run.c.route_config_id)
+        .order_by(run.c.id.desc())
+        .limit(limit)
+        .offset(offset)
+    )
+    if terrain_id is not None:
+        query = query.where(run.c.terrain_id == terrain_id)
+    if category is not None:
+        query = query.where(run.c.category == category)
+    if config is not None:
+        query = query.where(route_config.c.name == config)
+    rows = fetch_dicts(conn, query)
     for r in rows:
         r["created_at"] = r["created_at"].isoformat()
     return rows

@@ -31,9 +31,6 @@ from service.settings import Settings
 from tests.conftest import _admin_url, _with_db
 
 ROOT = Path(__file__).resolve().parent.parent
-#: What a build reads: the package metadata and the folders installed into it.
-SOURCES = ("pyproject.toml", "README.md", "service", "loaders", "migrations", "sql", "data",
-           "docs")  # fmt: skip
 BUILD_LITTER = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info", "build")
 
 
@@ -105,6 +102,29 @@ def empty_database() -> Iterator[str]:
             )
 
 
+def dockerfile_sources() -> list[str]:
+    """What the Dockerfile's build stage copies: all a build of the package reads."""
+    sources: list[str] = []
+    for line in (ROOT / "Dockerfile").read_text().splitlines():
+        if line.startswith("FROM") and sources:
+            break  # the build stage's copies only
+        if line.startswith("COPY ") and "--from" not in line:
+            sources += line.split()[1:-1]
+    return sources
+
+
+def test_compose_runs_the_built_image_and_installs_nothing_at_start() -> None:
+    import yaml
+
+    compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+    service = compose["services"]["service"]
+    assert service["build"] == "." and "volumes" not in service
+    assert "pip" not in str(service.get("command", ""))
+    assert dockerfile_sources() == ["pyproject.toml", "README.md", "service", "loaders",
+                                    "migrations", "sql", "data", "docs"]  # fmt: skip
+    assert '"iia", "up"' in (ROOT / "Dockerfile").read_text()
+
+
 def make_venv(where: Path) -> Path:
     """A virtualenv whose dependencies are this interpreter's (no pip, no downloads); its
     python."""
@@ -129,16 +149,18 @@ def _env(home: Path, url: str) -> dict[str, str]:
 def test_pip_install_then_migrate_and_up_outside_the_checkout(tmp_path: Path) -> None:
     source = tmp_path / "source"
     source.mkdir()
-    for name in SOURCES:
+    for name in dockerfile_sources():
         if (ROOT / name).is_dir():
             shutil.copytree(ROOT / name, source / name, ignore=BUILD_LITTER)
         else:
             shutil.copy2(ROOT / name, source / name)
     python = make_venv(tmp_path / "venv")
-    pip = [str(python), "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
-           "--no-index", "--ignore-installed", str(source)]  # fmt: skip
-    done = subprocess.run(pip, capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr[-3000:]
+    # the Dockerfile's two steps: build a wheel, install it
+    offline = ["--no-deps", "--no-build-isolation", "--no-index"]
+    wheels = tmp_path / "wheels"
+    _pip(python, "wheel", *offline, "--wheel-dir", str(wheels), str(source))
+    [wheel] = wheels.glob("*.whl")
+    _pip(python, "install", *offline, "--ignore-installed", str(wheel))
     shutil.rmtree(source)  # nothing may read the sources from here on
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
@@ -173,6 +195,12 @@ def test_pip_install_then_migrate_and_up_outside_the_checkout(tmp_path: Path) ->
             ).fetchone()
         assert walks == (3,)
     assert not (tmp_path / "home").exists()  # IIA_DATABASE_URL set: no local cluster made
+
+
+def _pip(python: Path, *args: str) -> None:
+    done = subprocess.run([str(python), "-m", "pip", "-q", *args], capture_output=True,
+                          text=True, timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
 
 
 @contextmanager

@@ -6,6 +6,7 @@ from typing import Any
 
 from fastapi import APIRouter, Path, Query
 
+import service.models  # noqa: F401  (GET /runs reads through it: loaded at start, not by a request)
 from service.api.deps import Conn, ReadConn, WriteAccess
 from service.runs import delete_runs, get_run, list_runs
 from service.terrains import terrain_id

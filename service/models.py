@@ -1,0 +1,275 @@
+"""SQLAlchemy Core tables of the `iia` schema, with GeoAlchemy2 geometry columns, for a
+user's own analysis: `select()` from them, join them, hand them to `pandas.read_sql`,
+instead of writing SQL strings (docs/guide.md, "SQL from Python").
+
+The schema itself belongs to `migrations/` and `sql/`: these tables only describe it
+(never `metadata.create_all`); tests/test_models.py reflects a migrated database and fails
+when a table here and the schema differ. Foreign keys are those of the database (the
+views, which have none, carry the ones their columns mean, so that joins find their ON
+clause; `observation` has none). Geometry columns carry no SRID of their own: a
+terrain's coordinates are in its `srid` (0 for a game's planar frame).
+
+    from sqlalchemy import select
+    from service.models import make_engine, run, run_metrics, terrain
+
+    q = (select(terrain.c.name, run_metrics.c.category, run_metrics.c.cd)
+         .join_from(run_metrics, terrain, run_metrics.c.terrain_id == terrain.c.id))
+    with make_engine().connect() as conn:
+        rows = conn.execute(q).all()
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import psycopg
+from geoalchemy2 import Geometry
+from psycopg.conninfo import conninfo_to_dict
+from psycopg.rows import dict_row
+from sqlalchemy import (
+    BigInteger,
+    Boolean,
+    Column,
+    Engine,
+    ForeignKey,
+    ForeignKeyConstraint,
+    Integer,
+    MetaData,
+    Table,
+    Text,
+    create_engine,
+)
+from sqlalchemy.dialects.postgresql import ARRAY, DOUBLE_PRECISION, JSONB, TIMESTAMP
+from sqlalchemy.dialects.postgresql import psycopg as psycopg_dialect
+from sqlalchemy.sql.expression import ClauseElement
+
+SCHEMA = "iia"
+metadata = MetaData(schema=SCHEMA)
+
+Float = DOUBLE_PRECISION
+Timestamp = TIMESTAMP(timezone=True)
+
+
+def _geometry(kind: str, dimension: int = 2) -> Geometry:
+    """A geometry column of one type and any SRID (the migrations own its indexes)."""
+    return Geometry(kind, dimension=dimension, spatial_index=False)
+
+
+terrain = Table(
+    "terrain",
+    metadata,
+    Column("id", Integer, primary_key=True),
+    Column("name", Text, nullable=False, unique=True),
+    Column("srid", Integer, nullable=False, comment="0: a game's own planar frame"),
+    Column("unit_m", Float, nullable=False, comment="metres per terrain unit"),
+    Column("walk_speed", Float, nullable=False, comment="terrain units per second"),
+    Column("description", Text),
+    Column("source", Text),
+    Column("created_at", Timestamp, nullable=False),
+)
+
+navpoint = Table(
+    "navpoint",
+    metadata,
+    Column("id", BigInteger, primary_key=True),
+    Column("terrain_id", Integer, ForeignKey(terrain.c.id), nullable=False),
+    Column("ext_id", Text, nullable=False),
+    Column("kind", Text, nullable=False),
+    Column("flags", ARRAY(Text), nullable=False),
+    Column("geom", _geometry("POINTZ", 3), nullable=False),
+)
+
+
+def _navpoint_key(column: str) -> ForeignKeyConstraint:
+    """`(terrain_id, column)` references a navpoint of the same terrain."""
+    return ForeignKeyConstraint(["terrain_id", column], [navpoint.c.terrain_id, navpoint.c.id])
+
+
+reachspec = Table(
+    "reachspec",
+    metadata,
+    Column("id", BigInteger, primary_key=True),
+    Column("terrain_id", Integer, nullable=False),
+    Column("source", BigInteger, nullable=False),
+    Column("target", BigInteger, nullable=False),
+    Column("length", Float, nullable=False),
+    Column("cost_factor", Float, nullable=False),
+    Column("collision_radius", Float),
+    Column("flags", ARRAY(Text), nullable=False),
+    Column("two_way", Boolean, nullable=False),
+    Column("geom", _geometry("LINESTRINGZ", 3), nullable=False),
+    _navpoint_key("source"),
+    _navpoint_key("target"),
+)
+
+obstacle = Table(
+    "obstacle",
+    metadata,
+    Column("id", BigInteger, primary_key=True),
+    Column("terrain_id", Integer, ForeignKey(terrain.c.id), nullable=False),
+    Column("ext_id", Text),
+    Column("kind", Text, nullable=False),
+    Column("geom", _geometry("MULTIPOLYGON"), nullable=False),
+)
+
+route_config = Table(
+    "route_config",
+    metadata,
+    Column("id", Integer, primary_key=True),
+    Column("terrain_id", Integer, ForeignKey(terrain.c.id), nullable=False),
+    Column("name", Text, nullable=False),
+    Column("start_id", BigInteger, nullable=False),
+    Column("dest_id", BigInteger, nullable=False),
+    _navpoint_key("start_id"),
+    _navpoint_key("dest_id"),
+)
+
+run = Table(
+    "run",
+    metadata,
+    Column("id", BigInteger, primary_key=True),
+    Column("terrain_id", Integer, ForeignKey(terrain.c.id), nullable=False),
+    Column("route_config_id", Integer),
+    Column("category", Text, nullable=False),
+    Column("subject", Text),
+    Column("source", Text, nullable=False, comment="human, iia, astar or imported"),
+    Column("ext_key", Text, comment="the run key of a loaded log"),
+    Column("content_sha256", Text),
+    Column("params", JSONB, nullable=False),
+    Column("seed", BigInteger),
+    Column("start_id", BigInteger),
+    Column("dest_id", BigInteger),
+    Column("navpoints", ARRAY(BigInteger), comment="the walked navpoint sequence"),
+    Column("geom", _geometry("LINESTRINGZ", 3), comment="the planned path"),
+    Column("length", Float),
+    Column("notes", Text),
+    Column("created_at", Timestamp, nullable=False),
+    Column("cost", Float),
+    ForeignKeyConstraint(
+        ["terrain_id", "route_config_id"], [route_config.c.terrain_id, route_config.c.id]
+    ),
+    _navpoint_key("start_id"),
+    _navpoint_key("dest_id"),
+)
+
+observation = Table(
+    "observation",
+    metadata,
+    Column("run_id", BigInteger, primary_key=True),
+    Column("seq", Integer, primary_key=True, comment="orders a run's samples in time"),
+    Column("t_ms", BigInteger, nullable=False),
+    Column("geom", _geometry("POINTZ", 3), nullable=False),
+    Column("vx", Float, nullable=False),
+    Column("vy", Float, nullable=False),
+    Column("vz", Float),
+    Column("yaw", Float, comment="UT2004 rotation units, 65536 per 360 degrees"),
+    comment="no foreign key to run (bulk COPY): join on run_id; a deleted run's samples go",
+)
+
+
+def _run_metric_columns(keys: bool) -> list[Column[Any]]:
+    """The columns of a run's metrics (docs/metrics.md) after `run_id`; `keys`: the keys and
+    counts are NOT NULL (the table's; a view's columns are all nullable)."""
+    nullable = not keys
+    return [
+        Column("terrain_id", Integer, nullable=nullable),
+        Column("category", Text, nullable=nullable),
+        Column("subject", Text),
+        Column("route_config_id", Integer),
+        Column("source", Text, nullable=nullable),
+        Column("n_observations", BigInteger, nullable=nullable),
+        Column("n_moving", BigInteger, nullable=nullable),
+        Column("elapsed_ms", BigInteger),
+        Column("moving_ms", BigInteger),
+        Column("idle_ms", BigInteger),
+        Column("path_length", Float),
+        Column("straight_line_distance", Float),
+        Column("h_sl_deg", Float),
+        Column("sl_from", Text),
+        Column("cd", Float),
+        Column("ccd", Float),
+        Column("mcdd", Float),
+        Column("nrd_n", BigInteger),
+        Column("nrd_mean", Float),
+        Column("nrd_r", Float),
+        Column("nrd_circular_variance", Float),
+        Column("nrd_angular_deviation", Float),
+        Column("nrd_skew", Float),
+        Column("nrd_kurtosis", Float),
+        Column("hrl", Float),
+        Column("fcd", Float),
+        Column("heading_runs", BigInteger),
+    ]
+
+
+#: The stored metrics of each run with observations (kept current by triggers).
+run_metric = Table(
+    "run_metric",
+    metadata,
+    Column("run_id", BigInteger, ForeignKey(run.c.id), primary_key=True),
+    *_run_metric_columns(keys=True),
+    Column("computed_at", Timestamp, nullable=False),
+)
+
+#: The view of them that queries should read (the table's columns without computed_at).
+run_metrics = Table(
+    "run_metrics",
+    metadata,
+    Column("run_id", BigInteger, ForeignKey(run.c.id)),
+    *_run_metric_columns(keys=False),
+    info={"view": True},
+)
+
+#: The metrics in long form, one row per run and metric with a value (a view).
+run_metric_value = Table(
+    "run_metric_value",
+    metadata,
+    Column("run_id", BigInteger, ForeignKey(run.c.id)),
+    Column("terrain_id", Integer, ForeignKey(terrain.c.id)),
+    Column("category", Text),
+    Column("metric", Text),
+    Column("value", Float),
+    info={"view": True},
+)
+
+#: N, mean, median, SD (ddof 1), SE of the mean, min and max per terrain, category and
+#: metric (the dissertation's Table 5.5; a view, docs/statistics.md).
+category_stats = Table(
+    "category_stats",
+    metadata,
+    Column("terrain_id", Integer, ForeignKey(terrain.c.id)),
+    Column("category", Text),
+    Column("metric", Text),
+    Column("n", Integer),
+    Column("mean", Float),
+    Column("median", Float),
+    Column("sd", Float),
+    Column("se_mean", Float),
+    Column("min", Float),
+    Column("max", Float),
+    info={"view": True},
+)
+
+
+def make_engine(url: str | None = None, **kwargs: Any) -> Engine:
+    """A SQLAlchemy engine (psycopg 3) on `url`, a libpq URL or `key=value` string as
+    IIA_DATABASE_URL takes; by default the database every `iia` command uses
+    (IIA_DATABASE_URL, else the local cluster)."""
+    if url is None:
+        from service.settings import Settings
+
+        url = Settings().resolved_database_url()
+    connect_args = {**conninfo_to_dict(url), **kwargs.pop("connect_args", {})}
+    return create_engine("postgresql+psycopg://", connect_args=connect_args, **kwargs)
+
+
+_DIALECT = psycopg_dialect.dialect()  # type: ignore[no-untyped-call]
+
+
+def fetch_dicts(conn: psycopg.Connection, statement: ClauseElement) -> list[dict[str, Any]]:
+    """Run a Core statement on one of the service's psycopg connections (compiled for
+    psycopg, values bound as parameters); its rows as dicts. No SQLAlchemy result
+    processing: select geometries as text or GeoJSON, not as columns."""
+    compiled = statement.compile(dialect=_DIALECT)
+    with conn.cursor(row_factory=dict_row) as cur:
+        return cur.execute(str(compiled), compiled.params).fetchall()
