@@ -20,6 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from bench.benchlib import ROOT, machine, throwaway_database, write_section
 from loaders.hexgrid import build_hexgrid
 from loaders.osm import load_osm
+from service.attribution import OSM_ATTRIBUTION
 
 MARK = "hexgrid"
 HELSINKI = ROOT / "data" / "osm" / "helsinki-centre.osm.pbf"
@@ -74,7 +75,7 @@ def write(r: dict[str, Any]) -> None:
         "## Hex grid (bench/bench_hexgrid.py)",
         "",
         f"{machine()}; PostgreSQL 15 + PostGIS 3, local cluster shared with other work; "
-        "throwaway database. `helsinki-centre.osm.pbf` (© OpenStreetMap contributors, ODbL).",
+        f"throwaway database. `helsinki-centre.osm.pbf` ({OSM_ATTRIBUTION}).",
         "",
         "| step | seconds | result |",
         "|---|---|---|",

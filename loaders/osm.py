@@ -32,6 +32,7 @@ from loaders.graph import (
 )
 from loaders.osm_read import OsmData, read_overpass, read_pbf
 from loaders.terrain import HUMAN_WALK_SPEED_M_S, TerrainMeta, create_terrain
+from service.attribution import OSM_ATTRIBUTION
 from service.errors import LoadError
 
 CAR_ONLY = {"motorway", "trunk", "motorway_link", "trunk_link"}
@@ -199,7 +200,7 @@ def load_osm(
         unit_m=1.0,
         walk_speed=HUMAN_WALK_SPEED_M_S,
         description=f"OpenStreetMap extract {path.name}, EPSG:{epsg}",
-        source=f"osm:{path.name} (© OpenStreetMap contributors, ODbL 1.0)",
+        source=f"osm:{path.name} ({OSM_ATTRIBUTION})",
     )
     with bulk_transaction(conn):
         tid, messages = create_terrain(conn, terrain, meta, replace=replace)

@@ -13,6 +13,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
+from service.attribution import OSM_ATTRIBUTION
 from service.db import connect
 from service.planner.params import IIAParams
 from service.routing import RouteRequest, plan_and_store
@@ -63,7 +64,7 @@ def main(out: Path) -> None:
         axes.flat[0].legend(loc="lower left", fontsize=8)
         fig.suptitle(
             "Routes for route configuration altona-3 (3 seeds per IIA* setting)\n"
-            "Map data © OpenStreetMap contributors, ODbL 1.0",
+            f"Map data {OSM_ATTRIBUTION}",
             fontsize=11,
         )
         fig.tight_layout()

@@ -12,10 +12,10 @@ from typing import Any
 
 import psycopg
 
+from service.attribution import OSM_ATTRIBUTION
 from service.resources import shipped
 
 DATA_DIR = shipped("data")
-ATTRIBUTION = "© OpenStreetMap contributors, ODbL 1.0"
 
 
 @dataclass(frozen=True)
@@ -54,7 +54,7 @@ def ensure_demo_terrains(
         msg = (
             f"loaded terrain {demo.name!r} from {demo.osm.name}: {counts.get('navpoints')} "
             f"navpoints, {counts.get('reachspecs')} reachspecs, {counts.get('obstacles')} "
-            f"obstacles ({ATTRIBUTION})"
+            f"obstacles ({OSM_ATTRIBUTION})"
         )
         if demo.configs is not None:
             load_configs(conn, demo.name, demo.configs)

@@ -9,9 +9,10 @@ from typing import TYPE_CHECKING, Any
 
 import psycopg
 
+from service.attribution import OSM_ATTRIBUTION
 from service.calibration.inmemory import Measurer, constant_walker
 from service.calibration.walks import Walk
-from service.demo_data import ATTRIBUTION, LEG_CATEGORY, LEG_M
+from service.demo_data import LEG_CATEGORY, LEG_M
 from service.measure.profiles import BUILTIN
 from service.realism import FEATURE_NAMES, compare_generators, realism_markdown
 from service.stats.assess import classification_table
@@ -193,7 +194,7 @@ def write_summary(
     lines = [
         f"# A*, the dissertation's IIA* and the realistic walker on {opts.terrain}",
         "",
-        f"Terrain: the Altona OpenStreetMap extract ({ATTRIBUTION}); {len(configs)} route"
+        f"Terrain: the Altona OpenStreetMap extract ({OSM_ATTRIBUTION}); {len(configs)} route"
         f" configurations; per configuration one A* run (category BOT),"
         f" {opts.dissertation_seeds} runs of the dissertation's IIA* (category IIA, its default"
         " parameters converted to metres, patience off, walked at constant speed as the"

@@ -12,6 +12,7 @@ import psycopg
 import pytest
 from typer.testing import CliRunner
 
+from service.attribution import OSM_ATTRIBUTION
 from service.cli.main import app
 from service.errors import InvalidInput
 from service.report import figures, write_report
@@ -110,14 +111,14 @@ def test_report_tables_hold_the_stored_statistics(osm_terrain: World, report: Re
     bot = cls[("cd", "BOT")]
     assert int(bot["assessed_human"]) + int(bot["assessed_non_human"]) == 4
     md = (tmp_path / "report.md").read_text()
-    assert figures.OSM_ATTRIBUTION in md and "![intervals_cd](intervals_cd.png)" in md
+    assert OSM_ATTRIBUTION in md and "![intervals_cd](intervals_cd.png)" in md
     assert "| metric | category |" in (tmp_path / "summary.md").read_text()
 
 
 def test_osm_detection() -> None:
-    assert figures.is_osm({"srid": 32632, "source": None})
-    assert figures.is_osm({"srid": 0, "source": "OpenStreetMap extract"})
-    assert not figures.is_osm({"srid": 0, "source": "UT2004 McKenna"})
+    assert figures.terrain_is_osm({"srid": 32632, "source": None})
+    assert figures.terrain_is_osm({"srid": 0, "source": "OpenStreetMap extract"})
+    assert not figures.terrain_is_osm({"srid": 0, "source": "UT2004 McKenna"})
     assert figures.unit_label(0.01905) == "uu" and figures.unit_label(1.0) == "m"
 
 
@@ -141,7 +142,7 @@ def test_cli_report_on_a_game_terrain(database_url: str, tmp_path: Path) -> None
             r = CliRunner().invoke(app, ["report", "--terrain", t.name, "--out", str(out)])
             assert r.exit_code == 0, r.output
             assert str(out / "intervals_hrl.png") in r.stdout
-            assert figures.OSM_ATTRIBUTION not in (out / "report.md").read_text()
+            assert OSM_ATTRIBUTION not in (out / "report.md").read_text()
         finally:
             drop_terrain(conn, t)
     r = CliRunner().invoke(app, ["report", "--terrain", "missing", "--out", str(tmp_path)])

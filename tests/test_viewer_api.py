@@ -12,6 +12,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from service.app import create_app
+from service.attribution import OSM_ATTRIBUTION, OSM_ATTRIBUTION_HTML, OSM_COPYRIGHT_URL
 from service.settings import Settings
 from service.viewer.tiles import TileCaps, TileGrid, render_tile
 from tests.graphs import Grid, ensure_grid
@@ -64,7 +65,7 @@ def test_view_describes_the_terrain_and_its_tile_grid(client: TestClient, grid: 
     assert r.status_code == 200, r.text
     v = r.json()
     assert v["srid"] == 0 and v["proj4"] is None and v["osm"] is False
-    assert v["attribution"] is None
+    assert v["attribution"] is None and v["backdrop_attribution"] is None
     assert v["extent"] == [0.0, 0.0, 11 * SPACING, 9 * SPACING]
     assert v["origin"] == [0.0, 0.0]
     x0, y0, size = v["tiles"]["grid"]
@@ -93,7 +94,9 @@ def test_view_of_a_georeferenced_terrain_has_its_projection(
     v = client.get(f"/terrains/{g.name}/view").json()
     assert v["georeferenced"] is True and v["osm"] is True
     assert "+proj=utm" in v["proj4"] and "+zone=32" in v["proj4"]
-    assert "OpenStreetMap" in v["attribution"]
+    assert v["attribution"] == OSM_ATTRIBUTION
+    assert v["backdrop_attribution"] == OSM_ATTRIBUTION_HTML  # the backdrop's tiles
+    assert f'<a href="{OSM_COPYRIGHT_URL}">OpenStreetMap</a> contributors' in OSM_ATTRIBUTION_HTML
 
 
 def test_level0_tile_holds_every_edge_navpoint_and_obstacle(

@@ -16,6 +16,7 @@ from pathlib import Path
 import psycopg
 from psycopg.rows import dict_row
 
+from service.attribution import OSM_ATTRIBUTION
 from service.errors import InvalidInput
 from service.report import figures, tables
 from service.stats.bands import BAND_METRICS, VALIDATED_METRICS, published_profile
@@ -82,8 +83,8 @@ def _index(info: dict[str, object], table_list: list[tables.Table], figs: list[P
     """report.md: overview, basic statistics, figures, the other tables, the appendices."""
     by_name = {t.name: t for t in table_list if t.rows}
     parts = [f"# Route realism report – {info['name']}", ""]
-    if figures.is_osm(info):
-        parts += [f"Terrain data {figures.OSM_ATTRIBUTION}.", ""]
+    if figures.terrain_is_osm(info):
+        parts += [f"Terrain data {OSM_ATTRIBUTION}.", ""]
     runs = by_name.get("runs")
     if runs is not None:
         per: dict[str, int] = {}

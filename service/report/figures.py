@@ -19,10 +19,10 @@ import numpy as np
 import psycopg
 from matplotlib.figure import Figure
 
+from service.attribution import OSM_ATTRIBUTION, is_osm
 from service.stats.bands import BandProfile
 from service.stats.descriptive import category_sort_key
 
-OSM_ATTRIBUTION = "© OpenStreetMap contributors, ODbL"
 UNIT_LABEL = {0.01905: "uu", 1.0: "m"}
 METRIC_LABEL = {
     "cd": "CD (path length / straight-line distance)",
@@ -48,10 +48,9 @@ def unit_label(unit_m: float) -> str:
     return f"units of {unit_m:g} m"
 
 
-def is_osm(terrain: dict[str, Any]) -> bool:
-    """A terrain imported from OpenStreetMap (its source says so, or it is georeferenced)."""
-    src = (terrain.get("source") or "").lower()
-    return int(terrain.get("srid") or 0) != 0 or "osm" in src or "openstreetmap" in src
+def terrain_is_osm(terrain: dict[str, Any]) -> bool:
+    """A terrain (a row of iia.terrain) whose data carries the OSM notice."""
+    return is_osm(terrain.get("source"), int(terrain.get("srid") or 0))
 
 
 def _color(cat: str) -> str:
@@ -59,7 +58,7 @@ def _color(cat: str) -> str:
 
 
 def _save(fig: Figure, path: Path, terrain: dict[str, Any]) -> Path:
-    if is_osm(terrain):
+    if terrain_is_osm(terrain):
         fig.text(0.99, 0.005, OSM_ATTRIBUTION, ha="right", va="bottom", fontsize=7, color="dimgray")
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)

@@ -10,6 +10,7 @@ from typing import Any
 import psycopg
 from psycopg.rows import dict_row
 
+from service.attribution import OSM_ATTRIBUTION, OSM_ATTRIBUTION_HTML, is_osm
 from service.errors import NotFound
 from service.terrains import terrain_id, terrain_info
 from service.viewer.tiles import DETAIL_EXTENT, MAX_ZOOM, TileCaps, TileGrid
@@ -19,7 +20,6 @@ MAX_CONFIGS = 2000
 #: Vertices of a track, at most (a longer trace is thinned evenly).
 MAX_TRACK_POINTS = 20_000
 TILE_PX = 512
-OSM_ATTRIBUTION = "© OpenStreetMap contributors, ODbL"
 
 _CONFIGS = """
 SELECT c.name, s.ext_id AS start, ST_X(s.geom) AS sx, ST_Y(s.geom) AS sy,
@@ -29,12 +29,6 @@ JOIN iia.navpoint s ON s.id = c.start_id
 JOIN iia.navpoint d ON d.id = c.dest_id
 WHERE c.terrain_id = %s ORDER BY c.name LIMIT %s
 """
-
-
-def is_osm(source: str | None, srid: int) -> bool:
-    """Terrain data from OpenStreetMap (its source says so, or it is georeferenced)."""
-    src = (source or "").lower()
-    return srid != 0 or "osm" in src or "openstreetmap" in src
 
 
 def terrain_view(conn: psycopg.Connection, name: str) -> dict[str, Any]:
@@ -67,6 +61,8 @@ def terrain_view(conn: psycopg.Connection, name: str) -> dict[str, Any]:
         "proj4": proj4,
         "osm": osm,
         "attribution": OSM_ATTRIBUTION if osm else None,
+        # OpenStreetMap's raster tiles behind a georeferenced terrain (the viewer's backdrop)
+        "backdrop_attribution": OSM_ATTRIBUTION_HTML if proj4 else None,
         "origin": None if extent is None else [extent[0], extent[1]],
         "tiles": {
             "url": f"/terrains/{{name}}/tiles/{{z}}/{{x}}/{{y}}.mvt?grid={grid.as_param()}",

@@ -148,7 +148,7 @@ const IIA = (() => {
     if (!view.srid || !view.proj4) return null;
     return new ol.layer.Tile({
       source: new ol.source.OSM({
-        attributions: ['© <a href="https://www.openstreetmap.org/copyright">OpenStreetMap</a> contributors'],
+        attributions: view.backdrop_attribution ? [view.backdrop_attribution] : undefined,
       }),
       visible: false,
       opacity: 0.75,
