@@ -31,6 +31,10 @@ from service.settings import Settings
 from tests.conftest import _admin_url, _with_db
 
 ROOT = Path(__file__).resolve().parent.parent
+#: `IIA_TEST_INSTALL_FROM_INDEX=1` (.ci/run sets it): a virtualenv of its own, with the build
+#: backend and every dependency from the package index, as a user's `pip install .` gets
+#: them; it finds a dependency pyproject.toml does not declare (and needs the network).
+FROM_INDEX = os.environ.get("IIA_TEST_INSTALL_FROM_INDEX") == "1"
 BUILD_LITTER = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info", "build")
 
 
@@ -126,10 +130,13 @@ def test_compose_runs_the_built_image_and_installs_nothing_at_start() -> None:
 
 
 def make_venv(where: Path) -> Path:
-    """A virtualenv whose dependencies are this interpreter's (no pip, no downloads); its
-    python."""
-    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(where)], check=True)
+    """A virtualenv whose dependencies are this interpreter's (no pip, no downloads), or
+    with FROM_INDEX an empty one with pip; its python."""
+    pip = [] if FROM_INDEX else ["--without-pip"]
+    subprocess.run([sys.executable, "-m", "venv", *pip, str(where)], check=True)
     python = where / "bin" / "python"
+    if FROM_INDEX:
+        return python
     purelib = subprocess.run(
         [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
         check=True, capture_output=True, text=True,
@@ -156,11 +163,12 @@ def test_pip_install_then_migrate_and_up_outside_the_checkout(tmp_path: Path) ->
             shutil.copy2(ROOT / name, source / name)
     python = make_venv(tmp_path / "venv")
     # the Dockerfile's two steps: build a wheel, install it
-    offline = ["--no-deps", "--no-build-isolation", "--no-index"]
+    offline = [] if FROM_INDEX else ["--no-build-isolation", "--no-index"]
     wheels = tmp_path / "wheels"
-    _pip(python, "wheel", *offline, "--wheel-dir", str(wheels), str(source))
+    _pip(python, "wheel", "--no-deps", *offline, "--wheel-dir", str(wheels), str(source))
     [wheel] = wheels.glob("*.whl")
-    _pip(python, "install", *offline, "--ignore-installed", str(wheel))
+    deps = [] if FROM_INDEX else ["--no-deps", "--ignore-installed"]
+    _pip(python, "install", *deps, *offline, str(wheel))
     shutil.rmtree(source)  # nothing may read the sources from here on
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
@@ -173,7 +181,7 @@ def test_pip_install_then_migrate_and_up_outside_the_checkout(tmp_path: Path) ->
         ).stdout.strip()  # fmt: skip
         assert Path(where).is_relative_to(tmp_path / "venv"), where
         migrated = subprocess.run([iia, "migrate"], env=env, cwd=elsewhere, capture_output=True,
-                                  text=True, timeout=300)  # fmt: skip
+                                  text=True, timeout=1800)  # fmt: skip
         assert migrated.returncode == 0, migrated.stderr[-3000:]
         with psycopg.connect(url) as conn:
             versions = conn.execute("SELECT count(*) FROM iia_meta.schema_migration").fetchone()
