@@ -1,8 +1,9 @@
 """A project-owned PostgreSQL 15 cluster with PostGIS and pgRouting, for machines without Docker.
 
-The cluster lives in a git-ignored state directory, listens on 127.0.0.1 only (no Unix
-socket), on a free port chosen at first start, with a generated password. As root it is run
-as the `postgres` OS user, since `initdb` refuses to run as root.
+The cluster lives in the state directory (IIA_STATE_DIR, by default `~/.local/share/iia`;
+service/resources.py), listens on 127.0.0.1 only (no Unix socket), on a free port chosen
+at first start, with a generated password. As root it is run as the `postgres` OS user,
+since `initdb` refuses to run as root.
 """
 
 from __future__ import annotations
