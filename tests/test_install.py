@@ -45,6 +45,22 @@ def test_the_shipped_folders_are_the_checkouts_when_run_from_it() -> None:
     assert (resources.viewer_dir() / "index.html").is_file()
 
 
+def test_every_python_package_is_listed_in_pyproject() -> None:
+    """pyproject.toml lists the packages (the shipped folders are mapped into `service`, so
+    setuptools cannot find them): a new subpackage must be added there, or a wheel lacks it."""
+    import tomllib
+
+    setuptools = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    mapped = set(setuptools["package-dir"])
+    on_disk = {
+        ".".join(p.parent.relative_to(ROOT).parts)
+        for top in ("service", "loaders")
+        for p in (ROOT / top).rglob("__init__.py")
+    }
+    assert set(setuptools["packages"]) - mapped == on_disk
+    assert {setuptools["package-dir"][m] for m in mapped} == {"migrations", "sql", "data", "docs"}
+
+
 def test_the_state_goes_to_the_user_data_directory(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
