@@ -1,6 +1,6 @@
 """IIA* on a large navmesh: where the time of a route goes, and the two fixes against the
 baseline in the same run: the segment A*'s edges with the reachspec ends stored (migration
-0022) instead of the view that read them from the geometry per row (recreated here), and
+0023) instead of the view that read them from the geometry per row (recreated here), and
 the candidate pool read as an array of ids with the rows of the drawn candidates only,
 instead of a row per candidate.
 
@@ -118,7 +118,7 @@ def run(url: str, n_pairs: int, grid: int) -> list[str]:
     share = {k: v / totals["baseline"] for k, v in secs["baseline"].items()}
     rows = [
         ("baseline: x1..y2 read per row (view), a row per candidate", "baseline"),
-        ("x1..y2 stored with the reachspec (migration 0022)", "stored ends"),
+        ("x1..y2 stored with the reachspec (migration 0023)", "stored ends"),
         ("and the pool as an array of ids, rows of the drawn only", "both"),
     ]
     lines = [

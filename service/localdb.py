@@ -1,8 +1,9 @@
 """A project-owned PostgreSQL 15 cluster with PostGIS and pgRouting, for machines without Docker.
 
-The cluster lives in a git-ignored state directory, listens on 127.0.0.1 only (no Unix
-socket), on a free port chosen at first start, with a generated password. As root it is run
-as the `postgres` OS user, since `initdb` refuses to run as root.
+The cluster lives in the state directory (IIA_STATE_DIR, by default `~/.local/share/iia`;
+service/resources.py), listens on 127.0.0.1 only (no Unix socket), on a free port chosen
+at first start, with a generated password. As root it is run as the `postgres` OS user,
+since `initdb` refuses to run as root.
 """
 
 from __future__ import annotations
@@ -111,7 +112,10 @@ class LocalCluster:
         self.env_file = self.state_dir / "db.env"
         self.pgdata = self.state_dir / "pgdata"
         if self.env_file.exists() and (where := self._config().get("PGDATA")):
-            self.pgdata = Path(where)
+            # a state folder moved as a whole (e.g. a checkout's .iia/ into the user data
+            # directory) records its old place: its own pgdata/ wins over a missing one
+            if Path(where).exists() or not self.pgdata.exists():
+                self.pgdata = Path(where)
         self.log_file = self.pgdata.parent / "postgres.log"
 
     # -- configuration ----------------------------------------------------------------------

@@ -2,7 +2,7 @@
 
 -- The edges as pgRouting wants them: cost = length x cost factor; a one-way reachspec has
 -- no reverse direction (reverse_cost -1). x1..y2 feed pgr_aStar's heuristic: the ends'
--- coordinates stored with the reachspec (generated columns, migration 0022), not read from
+-- coordinates stored with the reachspec (generated columns, migration 0023), not read from
 -- geom per row.
 CREATE OR REPLACE VIEW iia.routing_edge AS
 SELECT r.id,

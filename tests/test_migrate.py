@@ -52,7 +52,7 @@ def test_constraints_guard_the_graph(conn: psycopg.Connection) -> None:
 
 
 def test_routing_edge_ends_follow_the_geometry(conn: psycopg.Connection) -> None:
-    """The stored ends (migration 0022) are the geometry's, on insert and on update."""
+    """The stored ends (migration 0023) are the geometry's, on insert and on update."""
     tid = conn.execute(
         "INSERT INTO iia.terrain (name, unit_m, walk_speed) VALUES ('e', 1, 1.4) RETURNING id"
     ).fetchone()[0]  # type: ignore[index]
