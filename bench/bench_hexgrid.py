@@ -29,11 +29,11 @@ _AREA = (
     "SELECT ST_SetSRID(ST_Extent(geom)::geometry, 32635) FROM iia.navpoint WHERE terrain_id = %s"
 )
 _PREPARED = """
-SELECT count(*) FROM iia.hexgrid_nodes(%(area)s::geometry,
-    iia.hexgrid_blocked(%(tid)s, %(area)s::geometry, 0), %(s)s, 0)
+SELECT count(*) FROM iia_api.hexgrid_nodes(%(area)s::geometry,
+    iia_api.hexgrid_blocked(%(tid)s, %(area)s::geometry, 0), %(s)s, 0)
 """
 _PROBE = """
-SELECT count(*) FROM iia.hexgrid_lattice(%(area)s::geometry, %(s)s, 0) l
+SELECT count(*) FROM iia_api.hexgrid_lattice(%(area)s::geometry, %(s)s, 0) l
 WHERE NOT EXISTS (SELECT 1 FROM iia.obstacle o
                   WHERE o.terrain_id = %(tid)s AND ST_Intersects(o.geom, l.geom))
 """

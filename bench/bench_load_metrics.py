@@ -53,7 +53,7 @@ def load_once(conn: psycopg.Connection, log: Path, name: str, in_memory: bool, r
 
 def metrics_of(conn: psycopg.Connection, name: str) -> list[tuple[Any, ...]]:
     query = sql.SQL(
-        "SELECT r.ext_key, {} FROM iia.run_metric m JOIN iia.run r ON r.id = m.run_id"
+        "SELECT r.ext_key, {} FROM iia.run_metric_store m JOIN iia.run r ON r.id = m.run_id"
         " JOIN iia.terrain t ON t.id = r.terrain_id WHERE t.name = %s ORDER BY r.ext_key"
     ).format(sql.SQL(", ").join(sql.Identifier("m", k) for k in METRIC_KEYS))
     return conn.execute(query, (name,)).fetchall()

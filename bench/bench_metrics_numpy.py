@@ -1,5 +1,5 @@
 """The in-memory metrics (`service.measure.metrics`, numpy) against the SQL computation
-(`iia.compute_run_metrics`) on the same runs, in the same run of the benchmark.
+(`iia_api.compute_run_metrics`) on the same runs, in the same run of the benchmark.
 
 A synthetic multi-run log (bench_observations' generator: random walks with heading noise
 and pauses, 4 samples/s) is loaded into a throwaway database on a UT2004 terrain. Then, on
@@ -38,7 +38,7 @@ from service.measure.metrics import METRIC_KEYS, batch_metrics
 from service.measure.profiles import BUILTIN
 from service.measure.store import measure_traces, run_contexts
 from service.measure.trace import Trace, load_traces
-from service.metrics import V_MIN
+from service.metric_catalogue import V_MIN
 from service.terrains import UT2004_UNIT_M
 
 MARK = "metrics_numpy"
@@ -93,7 +93,9 @@ def main() -> None:
 
             def sql_all() -> list[dict[str, Any]]:
                 with conn.cursor(row_factory=dict_row) as cur:
-                    cur.execute("SELECT * FROM iia.compute_run_metrics(%s) ORDER BY run_id", (ids,))
+                    cur.execute(
+                        "SELECT * FROM iia_api.compute_run_metrics(%s) ORDER BY run_id", (ids,)
+                    )
                     return cur.fetchall()
 
             def load_all() -> list[Trace]:
@@ -132,11 +134,11 @@ def write(r: dict[str, Any], args: argparse.Namespace) -> None:
         f"{machine()}; local cluster; throwaway database. {n:,} synthetic observations in "
         f"{r['runs']:,} runs (bench_observations' random walks, UT2004 terrain, default "
         f"thresholds); best of {args.repeat} calls each, same runs, same process. Baseline: "
-        "`iia.compute_run_metrics` of every run, rows fetched.",
+        "`iia_api.compute_run_metrics` of every run, rows fetched.",
         "",
         "| computation | s | samples/s | vs SQL |",
         "|---|---|---|---|",
-        f"| SQL `iia.compute_run_metrics` (baseline) | {r['sql_s']:.2f} | {rate(r['sql_s'])} "
+        f"| SQL `iia_api.compute_run_metrics` (baseline) | {r['sql_s']:.2f} | {rate(r['sql_s'])} "
         "| 1.0x |",
         f"| numpy `batch_metrics`, samples in memory | {r['numpy_s']:.2f} | "
         f"{rate(r['numpy_s'])} | {r['sql_s'] / r['numpy_s']:.1f}x |",

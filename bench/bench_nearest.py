@@ -1,4 +1,4 @@
-"""Snapping a coordinate to the nearest navpoint (`iia.nearest_navpoint`, used by the route
+"""Snapping a coordinate to the nearest navpoint (`iia_api.nearest_navpoint`, used by the route
 configurations given by coordinates and by the routes API), against the form it had before:
 one KNN walk by `geom <-> point`, whose exact recheck ran before the terrain filter and so
 failed with mixed SRIDs as soon as the walk met another terrain's navpoints. The function
@@ -37,7 +37,7 @@ from loaders.navgraph import load_navgraph
 
 MARK = "nearest"
 
-NEW = "SELECT navpoint_id FROM iia.nearest_navpoint(%(tid)s, %(x)s, %(y)s)"
+NEW = "SELECT navpoint_id FROM iia_api.nearest_navpoint(%(tid)s, %(x)s, %(y)s)"
 # The function's body before this change, verbatim but for the names.
 OLD = """
 SELECT n.id FROM iia.navpoint n WHERE n.terrain_id = %(tid)s
@@ -48,7 +48,7 @@ LIMIT 1
 """
 BATCH_NEW = """
 SELECT count(a.navpoint_id) FROM unnest(%(xs)s::float8[], %(ys)s::float8[]) AS s(x, y)
-LEFT JOIN LATERAL iia.nearest_navpoint(%(tid)s, s.x, s.y) a ON true
+LEFT JOIN LATERAL iia_api.nearest_navpoint(%(tid)s, s.x, s.y) a ON true
 """
 BATCH_OLD = """
 SELECT count(a.id) FROM unnest(%(xs)s::float8[], %(ys)s::float8[]) AS s(x, y)
@@ -142,7 +142,7 @@ def write(r: dict[str, Any], points: int) -> None:
         "| form | per call ms (median / p90) | batch of all points in one LATERAL query s | "
         "far points, per call ms (median / p90) |",
         "|---|---|---|---|",
-        f"| `iia.nearest_navpoint` (`<#>` KNN walk to 16 candidates, the exact nearest of them) | "
+        f"| `iia_api.nearest_navpoint` (`<#>` KNN walk to 16 candidates, the exact nearest of them) | "
         f"{new['median']:.2f} / {new['p90']:.2f} | {r['batch_new']:.3f} | "
         f"{r['far_new']['median']:.2f} / {r['far_new']['p90']:.2f} |",
         f"| previous form (`geom <-> point` KNN walk) | {old['median']:.2f} / "

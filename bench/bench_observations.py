@@ -232,9 +232,9 @@ def run(url: str, args: argparse.Namespace) -> dict[str, float | dict[str, float
         cols = "count(*), sum(cd), sum(ccd), sum(mcdd), sum(nrd_r), sum(nrd_skew), sum(hrl)"
         t0 = time.perf_counter()
         row = conn.execute(
-            sql.SQL("SELECT {} FROM iia.compute_run_metrics(ARRAY(SELECT id FROM iia.run))").format(
-                sql.SQL(cols)
-            )
+            sql.SQL(
+                "SELECT {} FROM iia_api.compute_run_metrics(ARRAY(SELECT id FROM iia.run))"
+            ).format(sql.SQL(cols))
         ).fetchone()
         res["metrics_all_s"] = time.perf_counter() - t0
         assert row is not None and row[0] == args.runs
@@ -245,23 +245,23 @@ def run(url: str, args: argparse.Namespace) -> dict[str, float | dict[str, float
         assert refreshed == args.runs, refreshed
         t0 = time.perf_counter()
         stored = conn.execute(
-            sql.SQL("SELECT {} FROM iia.run_metrics").format(sql.SQL(cols))  # cols: a constant
+            sql.SQL("SELECT {} FROM iia_api.run_metrics").format(sql.SQL(cols))  # cols: a constant
         ).fetchone()
         res["metrics_read_s"] = time.perf_counter() - t0
         assert stored is not None and stored[0] == row[0]
         assert all(abs(a - b) <= 1e-9 * max(1.0, abs(b)) for a, b in zip(stored, row, strict=True))
-        # report-style read: every metric value of the terrain (iia.terrain_metric_values),
+        # report-style read: every metric value of the terrain (iia_api.terrain_metric_values),
         # from the table against recomputing the same runs
         t0 = time.perf_counter()
         nv = conn.execute(
-            "SELECT count(*) FROM iia.terrain_metric_values(ARRAY[%s])", (t.id,)
+            "SELECT count(*) FROM iia_api.terrain_metric_values(ARRAY[%s])", (t.id,)
         ).fetchone()
         res["report_read_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         nr = conn.execute(
-            "SELECT count(*) FROM iia.compute_run_metrics("
+            "SELECT count(*) FROM iia_api.compute_run_metrics("
             " ARRAY(SELECT id FROM iia.run WHERE terrain_id = %s)) m"
-            " CROSS JOIN LATERAL iia.metric_pairs(m::iia.run_metrics) p",
+            " CROSS JOIN LATERAL iia_api.metric_pairs(m::iia_api.run_metrics) p",
             (t.id,),
         ).fetchone()
         res["report_recompute_s"] = time.perf_counter() - t0
@@ -277,7 +277,7 @@ def run(url: str, args: argparse.Namespace) -> dict[str, float | dict[str, float
             r = load_jobs(conn, t, [Job(one_k, RunMeta("H2"))])
             t0 = time.perf_counter()
             m = conn.execute(
-                "SELECT cd, hrl FROM iia.run_metrics WHERE run_id = %s", (r.runs[0].run_id,)
+                "SELECT cd, hrl FROM iia_api.run_metrics WHERE run_id = %s", (r.runs[0].run_id,)
             ).fetchone()
             lat.append(time.perf_counter() - t0)
             conn.rollback()
@@ -335,14 +335,14 @@ def write_section(res: dict[str, float | dict[str, float]], args: argparse.Names
         f"| the same loader on {jobs['n']:,.0f} observations ({args.jobs_runs:,} runs): "
         f"1 process / 2 processes (`--jobs 1` / `--jobs 2`), best of 2 each | "
         f"{jobs['1']:.1f} s / {jobs['2']:.1f} s: **{jobs['1'] / jobs['2']:.2f}x** |",
-        f"| metrics of all runs, computed (`iia.compute_run_metrics`, all runs at once) | "
+        f"| metrics of all runs, computed (`iia_api.compute_run_metrics`, all runs at once) | "
         f"{mall:.1f} s, {n / mall:,.0f} obs/s (aim >= 1,000,000) |",
         f"| the same, `iia metrics --refresh --jobs 2` (chunks of 500 runs on 2 connections) | "
         f"{mpar:.1f} s, {n / mpar:,.0f} obs/s; {mall / mpar:.2f}x one statement |",
-        f"| metrics of all runs, read from the stored table (`iia.run_metrics`) | "
+        f"| metrics of all runs, read from the stored table (`iia_api.run_metrics`) | "
         f"{num['metrics_read_s']:.3f} s |",
         f"| report-style read: every metric value of the terrain "
-        f"(`iia.terrain_metric_values`) from the table | {rread:.3f} s |",
+        f"(`iia_api.terrain_metric_values`) from the table | {rread:.3f} s |",
         f"| the same values recomputed from the observations | {rrec:.1f} s |",
         f"| ratio recompute / table read | **{rrec / rread:,.0f}x** |",
         f"| metrics of one newly loaded run (500 obs), median of 5 | "

@@ -7,7 +7,7 @@ osm2pgrouting reads .osm XML only, so the extract is converted with `osmium cat`
 its own; `loaders.osm.load_osm` reads the .pbf into another (migrated) one. For 100 random
 pairs of OSM nodes that are vertices of both graphs (osm2pgrouting keeps only the nodes
 where ways meet or end), the shortest path lengths are compared: ours by pgr_dijkstra over
-iia.routing_edge (UTM metres), theirs by pgr_dijkstra over `ways` with `length_m` both ways
+iia_api.routing_edge (UTM metres), theirs by pgr_dijkstra over `ways` with `length_m` both ways
 (their `oneway` is the car's; walkers may go both ways unless a foot restriction says
 otherwise, as ours do). Needs the Debian packages osm2pgrouting and osmium-tool.
 Usage: .venv/bin/python bench/bench_osm2pgrouting.py
@@ -38,7 +38,7 @@ PAIRS = 100
 
 _OURS = """
 SELECT coalesce(max(agg_cost), -1) FROM pgr_dijkstra(
-    'SELECT id, source, target, cost, reverse_cost FROM iia.routing_edge WHERE terrain_id = '
+    'SELECT id, source, target, cost, reverse_cost FROM iia_api.routing_edge WHERE terrain_id = '
     || %s::int, %s::bigint, %s::bigint, directed => true) WHERE edge = -1
 """
 _THEIRS = """

@@ -1,5 +1,5 @@
-"""The per-sample view `iia.observation_step` filtered to one run, against the form it had
-before: `iia.trace_steps(ARRAY(SELECT id FROM iia.run), 1.0)`, whose sub-select argument
+"""The per-sample view `iia_api.observation_step` filtered to one run, against the form it had
+before: `iia_api.trace_steps(ARRAY(SELECT id FROM iia.run), 1.0)`, whose sub-select argument
 keeps the planner from inlining the function, so a `WHERE run_id = …` filtered the steps of
 every run after computing them (the report's heading histograms queried it that way).
 
@@ -31,9 +31,9 @@ from loaders.observations import RunMeta
 
 MARK = "step_view"
 NEW = """SELECT count(*), sum(step_length), sum(heading_rad) FILTER (WHERE moving)
-FROM iia.observation_step WHERE run_id = %s"""
+FROM iia_api.observation_step WHERE run_id = %s"""
 OLD = """SELECT count(*), sum(step_length), sum(heading_rad) FILTER (WHERE moving)
-FROM iia.trace_steps(ARRAY(SELECT r.id FROM iia.run r), 1.0) WHERE run_id = %s"""
+FROM iia_api.trace_steps(ARRAY(SELECT r.id FROM iia.run r), 1.0) WHERE run_id = %s"""
 
 
 def timed(conn: psycopg.Connection, query: str, runs: list[int]) -> tuple[list[float], list[Any]]:
@@ -79,14 +79,14 @@ def write(r: dict[str, Any], args: argparse.Namespace) -> None:
         "",
         f"{machine()}; local cluster; throwaway database. {r['n']:,} synthetic observations "
         f"in {args.runs:,} runs (one multi-run CSV, loaded with 2 processes); the count, "
-        "the path length and a heading sum of one run from `iia.observation_step` filtered "
+        "the path length and a heading sum of one run from `iia_api.observation_step` filtered "
         f"by run_id, for {args.sample} runs spread over the table, median ms. Baseline, "
-        "same run: the view's previous body, `iia.trace_steps` called with the array of "
+        "same run: the view's previous body, `iia_api.trace_steps` called with the array of "
         "every run id (a sub-select), with the same condition.",
         "",
         "| form | median ms |",
         "|---|---|",
-        f"| `iia.observation_step` (inlined; the run_id condition reaches the scan) | {new:.2f} |",
+        f"| `iia_api.observation_step` (inlined; the run_id condition reaches the scan) | {new:.2f} |",
         f"| previous form (every run computed, then filtered) | {old:.1f} |",
         "",
         f"Ratio previous / now: **{old / new:,.0f}×**; the same values both ways: "

@@ -3,8 +3,8 @@
 Two layouts, told apart by the header:
 - `name,start,destination`: navpoint external ids;
 - `name,start_x,start_y,dest_x,dest_y`: positions in the terrain's units, snapped to the
-  nearest navpoint (`iia.nearest_navpoint`); the snap distances are reported, and a snap
-  beyond the limit (`max_snap_distance`, default `iia.snap_limit`) is an error.
+  nearest navpoint (`iia_api.nearest_navpoint`); the snap distances are reported, and a snap
+  beyond the limit (`max_snap_distance`, default `iia_api.snap_limit`) is an error.
 An existing name is an error unless `replace` (then its start and destination are updated
 in place, so runs that refer to it keep the reference).
 """
@@ -43,8 +43,8 @@ ORDER BY s.line
 _RESOLVE_XY = """
 SELECT s.line, s.name, a.navpoint_id, b.navpoint_id, a.ext_id, b.ext_id, a.distance, b.distance
 FROM stage_route_config s
-LEFT JOIN LATERAL iia.nearest_navpoint(%(tid)s, s.sx, s.sy) a ON true
-LEFT JOIN LATERAL iia.nearest_navpoint(%(tid)s, s.dx, s.dy) b ON true
+LEFT JOIN LATERAL iia_api.nearest_navpoint(%(tid)s, s.sx, s.sy) a ON true
+LEFT JOIN LATERAL iia_api.nearest_navpoint(%(tid)s, s.dx, s.dy) b ON true
 ORDER BY s.line
 """
 

@@ -35,7 +35,7 @@ SELECT ST_SetSRID(ST_Extent(g)::geometry, %(srid)s) FROM (
 
 _BLOCKED = """
 CREATE TEMP TABLE hex_blocked ON COMMIT DROP AS
-SELECT iia.hexgrid_blocked(%(tid)s, %(area)s::geometry, %(clearance)s) AS g
+SELECT iia_api.hexgrid_blocked(%(tid)s, %(area)s::geometry, %(clearance)s) AS g
 """
 
 # Navpoint ids are drawn from the table's identity sequence up front, so the reachspecs can
@@ -45,7 +45,7 @@ CREATE TEMP TABLE hex_node ON COMMIT DROP AS
 SELECT nextval(pg_get_serial_sequence('iia.navpoint', 'id')) AS id, n.i, n.j,
        ST_Force3D(n.geom) AS geom
 FROM hex_blocked b,
-     iia.hexgrid_nodes(%(area)s::geometry, b.g, %(spacing)s, %(rotation)s) n
+     iia_api.hexgrid_nodes(%(area)s::geometry, b.g, %(spacing)s, %(rotation)s) n
 """
 
 _EDGES = """

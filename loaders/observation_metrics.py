@@ -2,15 +2,15 @@
 
 A batch of short runs is validated in memory before it is written (loaders.observation_batches),
 so its samples are at hand as arrays: `store_loaded_metrics` computes their metrics with
-`service.measure.metrics.batch_metrics` (the numpy implementation of `iia.compute_run_metrics`
+`service.measure.metrics.batch_metrics` (the numpy implementation of `iia_api.compute_run_metrics`
 at the stored defaults: v_min 0.01905 m/s, CCD jitter 0°, HRL jitter 0.005°), inserts the
-`iia.run_metric` rows and deletes the runs' marks from `iia.run_metric_dirty`, so the deferred
+`iia.run_metric_store` rows and deletes the runs' marks from `iia.run_metric_dirty`, so the deferred
 trigger (migrations/0005) does not recompute them with the SQL pipeline at COMMIT. Runs whose
 mark is set again later in the transaction (another write to them) are recomputed by the SQL
 as before. Long, streamed runs are not held in memory and keep the SQL at COMMIT.
 
 Equality with the SQL: `tests/test_load_metrics.py` compares the stored rows of loaded runs
-with `iia.compute_run_metrics` on the same runs (docs/observations.md, Performance).
+with `iia_api.compute_run_metrics` on the same runs (docs/observations.md, Performance).
 """
 
 from __future__ import annotations
@@ -26,15 +26,11 @@ from loaders.observations import Record
 from service.measure.metrics import INT_KEYS, METRIC_KEYS, batch_metrics
 from service.measure.store import run_contexts
 from service.measure.trace import Trace
-
-#: The defaults of iia.refresh_run_metrics (sql/30_metrics.sql): v_min in m/s, jitters in °.
-V_MIN_MPS = 0.01905
-CCD_JITTER_DEG = 0.0
-HRL_JITTER_DEG = 0.005
+from service.metric_catalogue import CCD_JITTER_DEG, HRL_JITTER_DEG, V_MIN
 
 _TYPES = ["int8[]", "text[]"] + [f"{'int8' if k in INT_KEYS else 'float8'}[]" for k in METRIC_KEYS]
 _INSERT = sql.SQL(
-    "INSERT INTO iia.run_metric (run_id, terrain_id, category, subject, route_config_id,"
+    "INSERT INTO iia.run_metric_store (run_id, terrain_id, category, subject, route_config_id,"
     " source, sl_from, {cols}) SELECT m.run_id, r.terrain_id, r.category, r.subject,"
     " r.route_config_id, r.source, m.sl_from, {mcols} FROM unnest({args})"
     " AS m (run_id, sl_from, {cols}) JOIN iia.run r ON r.id = m.run_id"
@@ -62,7 +58,7 @@ def store_loaded_metrics(
     cols = batch_metrics(
         [_trace(recs) for _, recs in runs],
         sl_from=[ctx[r].sl_points for r in ids],
-        v_min=np.array([V_MIN_MPS / ctx[r].unit_m for r in ids]),
+        v_min=np.array([V_MIN / ctx[r].unit_m for r in ids]),
         ccd_jitter_deg=CCD_JITTER_DEG,
         hrl_jitter_deg=HRL_JITTER_DEG,
     )

@@ -13,16 +13,17 @@ from service.calibration.inmemory import Measurer, constant_walker
 from service.calibration.walks import Walk
 from service.demo_data import ATTRIBUTION, LEG_CATEGORY, LEG_M
 from service.measure.profiles import BUILTIN
+from service.metric_catalogue import label
 from service.realism import FEATURE_NAMES, compare_generators, realism_markdown
 from service.stats.assess import classification_table
 from service.stats.bands import VALIDATED_METRICS, published_profile
-from service.stats.descriptive import Group, category_statistics
+from service.stats.descriptive import category_statistics
+from service.stats.groups import Group
 from service.terrains import terrain_id
 
 if TYPE_CHECKING:
     from service.demo import DemoOptions, Measured
 
-METRIC_NAMES = {"cd": "CD", "ccd": "CCD", "nrd_r": "NRD R", "hrl": "HRL", "mcdd": "MCDD"}
 #: (category, label) of the demo's generators, in the order of the tables.
 GENERATORS = (("BOT", "A*"), ("IIA", "IIA* (dissertation)"), ("REALISTIC", "realistic profile"))
 
@@ -55,7 +56,7 @@ def metric_table(conn: psycopg.Connection, tid: int) -> list[str]:
         for c in cats:
             r = by.get((c, m), {})
             cells.append(f"{_fmt(r.get('mean'))} [{_interval(r)}]" if r else "–")
-        lines.append(f"| {METRIC_NAMES[m]} | " + " | ".join(cells) + " |")
+        lines.append(f"| {label(m)} | " + " | ".join(cells) + " |")
     return lines
 
 

@@ -97,7 +97,7 @@ WHERE o.i BETWEEN %(a)s AND %(b)s
 
 
 def _snap(conn: psycopg.Connection, tid: int, x: float, y: float, limit: float) -> int | None:
-    row = conn.execute("SELECT * FROM iia.nearest_navpoint(%s, %s, %s)", (tid, x, y)).fetchone()
+    row = conn.execute("SELECT * FROM iia_api.nearest_navpoint(%s, %s, %s)", (tid, x, y)).fetchone()
     if row is None or float(row[2]) > limit:
         return None
     return int(row[0])

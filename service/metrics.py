@@ -1,7 +1,7 @@
 """Realism metrics of runs (docs/metrics.md): thin look-ups of the SQL in `sql/30_metrics.sql`.
 
-The formulas live in SQL only (`iia.compute_run_metrics`). At the defaults of docs/metrics.md the
-metrics are read from the stored table (`iia.run_metrics`, kept current by triggers in the
+The formulas live in SQL only (`iia_api.compute_run_metrics`). At the defaults of docs/metrics.md the
+metrics are read from the stored table (`iia_api.run_metrics`, kept current by triggers in the
 writing transaction); other parameters are computed on the fly. This module binds the
 parameters and shapes the rows for the CLI and the HTTP API.
 """
@@ -16,10 +16,8 @@ import psycopg
 from psycopg.rows import dict_row
 
 from service.errors import InvalidInput, NotFound
+from service.metric_catalogue import CCD_JITTER_DEG, HRL_JITTER_DEG, V_MIN
 from service.terrains import terrain_id
-from service.units import CCD_JITTER_DEG as CCD_JITTER_DEG  # the defaults, re-exported
-from service.units import HRL_JITTER_DEG as HRL_JITTER_DEG
-from service.units import V_MIN as V_MIN
 
 
 @dataclass(frozen=True)
@@ -42,7 +40,7 @@ class MetricParams:
 
     @property
     def stored(self) -> bool:
-        """Whether these are the defaults, whose values the table `iia.run_metric` holds."""
+        """Whether these are the defaults, whose values the table `iia.run_metric_store` holds."""
         return self.as_tuple() == (V_MIN, CCD_JITTER_DEG, HRL_JITTER_DEG)
 
 
@@ -57,10 +55,10 @@ def metrics_of_run(
     p = (params or MetricParams()).check()
     with conn.cursor(row_factory=dict_row) as cur:
         if p.stored:
-            cur.execute("SELECT * FROM iia.run_metrics WHERE run_id = %s", (run_id,))
+            cur.execute("SELECT * FROM iia_api.run_metrics WHERE run_id = %s", (run_id,))
         else:
             cur.execute(
-                "SELECT * FROM iia.compute_run_metrics(ARRAY[%s]::bigint[], %s, %s, %s)",
+                "SELECT * FROM iia_api.compute_run_metrics(ARRAY[%s]::bigint[], %s, %s, %s)",
                 (run_id, *p.as_tuple()),
             )
         row = cur.fetchone()
@@ -83,11 +81,11 @@ def metrics_of_terrain(
     with conn.cursor(row_factory=dict_row) as cur:
         if p.stored:
             cur.execute(
-                "SELECT * FROM iia.run_metrics WHERE terrain_id = %s ORDER BY run_id", (tid,)
+                "SELECT * FROM iia_api.run_metrics WHERE terrain_id = %s ORDER BY run_id", (tid,)
             )
         else:
             cur.execute(
-                "SELECT * FROM iia.compute_run_metrics("
+                "SELECT * FROM iia_api.compute_run_metrics("
                 " ARRAY(SELECT id FROM iia.run WHERE terrain_id = %s), %s, %s, %s)"
                 " ORDER BY run_id",
                 (tid, *p.as_tuple()),
@@ -100,11 +98,11 @@ def refresh_metrics(conn: psycopg.Connection, terrain: str | None = None) -> int
     the table existed; one transaction. Returns the number of runs with metrics."""
     if terrain is None:
         row = conn.execute(
-            "SELECT iia.refresh_run_metrics(ARRAY(SELECT id FROM iia.run))"
+            "SELECT iia_api.refresh_run_metrics(ARRAY(SELECT id FROM iia.run))"
         ).fetchone()
     else:
         row = conn.execute(
-            "SELECT iia.refresh_run_metrics(ARRAY(SELECT id FROM iia.run WHERE terrain_id = %s))",
+            "SELECT iia_api.refresh_run_metrics(ARRAY(SELECT id FROM iia.run WHERE terrain_id = %s))",
             (terrain_id(conn, terrain),),
         ).fetchone()
     conn.commit()
@@ -141,7 +139,7 @@ def refresh_metrics_parallel(
         with psycopg.connect(url) as c:
             c.execute("SET statement_timeout = 0")
             for ch in part:
-                row = c.execute("SELECT iia.refresh_run_metrics(%s)", (ch,)).fetchone()
+                row = c.execute("SELECT iia_api.refresh_run_metrics(%s)", (ch,)).fetchone()
                 c.commit()
                 done += int(row[0]) if row else 0
         return done

@@ -2,8 +2,12 @@
 
 Each migration runs once, in its own transaction, and is recorded in
 `iia_meta.schema_migration` with its checksum; an applied migration whose file changed is an
-error. The files in `sql/` (views and functions) are applied in name order after the
-migrations whenever any of them changed, so a second `iia migrate` changes nothing.
+error. The files in `sql/` (views and functions) and the SQL generated from the metric
+catalogue (`service.metric_sql`) are applied in name order after the migrations whenever any
+of them changed, so a second `iia migrate` changes nothing. They define everything in one
+schema, `API_SCHEMA`, which is dropped and created again whole before they run: no file needs
+to drop what an earlier version defined. A role that may use the schema `iia` may use the new
+`API_SCHEMA` too (its grants are given again after the schema is recreated).
 """
 
 from __future__ import annotations
@@ -14,14 +18,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import psycopg
+from psycopg import sql
 
 from service import PROJECT_DIR
+from service.metric_sql import generated_sql
 
 MIGRATIONS_DIR = PROJECT_DIR / "migrations"
 SQL_DIR = PROJECT_DIR / "sql"
 _NAME = re.compile(r"^(\d{4})_[a-z0-9_]+\.sql$")
 # Any constant works; it keeps two concurrent `iia migrate` runs from interleaving.
 _LOCK_KEY = 0x11A_2013
+#: The schema of the re-runnable views and functions.
+API_SCHEMA = "iia_api"
 
 META = """
 CREATE SCHEMA IF NOT EXISTS iia_meta;
@@ -74,6 +82,14 @@ def sql_files() -> list[Path]:
     return sorted(SQL_DIR.glob("*.sql"))
 
 
+def sql_sources() -> list[tuple[str, str]]:
+    """(name, text) of the re-runnable SQL in the order it is applied: the files of `sql/` and
+    the generated parts, by name."""
+    sources = [(p.name, p.read_text()) for p in sql_files()]
+    sources += list(generated_sql().items())
+    return sorted(sources)
+
+
 def current_version(conn: psycopg.Connection) -> int:
     row = conn.execute("SELECT coalesce(max(version), 0) FROM iia_meta.schema_migration").fetchone()
     return int(row[0]) if row else 0
@@ -117,19 +133,38 @@ def migrate(url: str) -> MigrationReport:
 
 
 def _apply_sql(conn: psycopg.Connection, force: bool) -> bool:
-    files = sql_files()
-    wanted = {p.name: _checksum(p) for p in files}
+    sources = sql_sources()
+    wanted = {name: hashlib.sha256(text.encode()).hexdigest() for name, text in sources}
     have: dict[str, str] = dict(
         conn.execute("SELECT name, checksum FROM iia_meta.sql_file").fetchall()
     )
     if not force and wanted == have:
         return False
+    schema = sql.Identifier(API_SCHEMA)
     with conn.transaction():
-        for path in files:
-            conn.execute(path.read_text())  # a project file, not user text
+        conn.execute(sql.SQL("DROP SCHEMA IF EXISTS {} CASCADE").format(schema))
+        conn.execute(sql.SQL("CREATE SCHEMA {}").format(schema))
+        for _, text in sources:
+            conn.execute(text)  # project files and generated SQL, not user text
+        _grant_like_iia(conn)
         conn.execute("DELETE FROM iia_meta.sql_file")
         for name, checksum in wanted.items():
             conn.execute(
                 "INSERT INTO iia_meta.sql_file (name, checksum) VALUES (%s, %s)", (name, checksum)
             )
     return True
+
+
+def _grant_like_iia(conn: psycopg.Connection) -> None:
+    """Give every role with USAGE on `iia` (the read-only role of service/roles.py, a user's
+    own) USAGE on the recreated `API_SCHEMA` and SELECT on its views."""
+    roles = conn.execute(
+        "SELECT DISTINCT a.grantee, pg_get_userbyid(a.grantee) FROM pg_namespace n,"
+        " aclexplode(n.nspacl) a"
+        " WHERE n.nspname = 'iia' AND a.privilege_type = 'USAGE' AND a.grantee <> n.nspowner"
+    ).fetchall()
+    schema = sql.Identifier(API_SCHEMA)
+    for oid, role in roles:
+        r = sql.SQL("PUBLIC") if oid == 0 else sql.Identifier(role)
+        conn.execute(sql.SQL("GRANT USAGE ON SCHEMA {} TO {}").format(schema, r))
+        conn.execute(sql.SQL("GRANT SELECT ON ALL TABLES IN SCHEMA {} TO {}").format(schema, r))

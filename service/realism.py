@@ -28,6 +28,7 @@ from service.calibration.objective import comparable
 from service.calibration.pairs import Pair, pairs_for
 from service.calibration.walks import Walk, load_walks, recording_interval, usable
 from service.errors import InvalidInput
+from service.metric_catalogue import label as metric_label
 from service.planner.params import IIAParams
 from service.profiles import get_profile
 from service.realism_stats import FEATURES, compare, human_ceiling, inside_shares, matrix
@@ -220,7 +221,7 @@ def stored_samples(
     assert unit is not None
     with conn.cursor(row_factory=dict_row) as cur:
         rows = cur.execute(
-            "SELECT m.*, r.params->>'profile' AS profile FROM iia.run_metrics m"
+            "SELECT m.*, r.params->>'profile' AS profile FROM iia_api.run_metrics m"
             " JOIN iia.run r ON r.id = m.run_id WHERE m.terrain_id = %s ORDER BY m.run_id",
             (tid,),
         ).fetchall()
@@ -310,7 +311,7 @@ def realism_section(conn: psycopg.Connection, tid: int, out_dir: Path) -> tuple[
 
 
 #: Short names of the compared metrics (tables).
-FEATURE_NAMES = {"cd": "CD", "ccd_per_sl": "CCD/SL", "nrd_r": "NRD R", "hrl": "HRL"}
+FEATURE_NAMES = {m: metric_label(m) for m in FEATURES}
 
 
 def realism_markdown(found: Mapping[str, Any]) -> list[str]:

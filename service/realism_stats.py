@@ -26,17 +26,12 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import stats
 
+from service.metric_catalogue import REALISM_FEATURES
+
 #: The metrics compared across terrains and route lengths: CD, CCD per unit of
 #: straight-line distance, NRD R and HRL (all free of the sampling rate and of the route's
 #: length; CCD / SL is per terrain unit, i.e. per metre on real-world terrains).
-FEATURES: tuple[str, ...] = ("cd", "ccd_per_sl", "nrd_r", "hrl")
-#: Human-readable names and units of the compared metrics (figures, tables).
-LABELS: dict[str, str] = {
-    "cd": "CD (path length / straight line)",
-    "ccd_per_sl": "CCD / SL (radians per unit of straight line)",
-    "nrd_r": "NRD R (mean resultant length)",
-    "hrl": "HRL (100 × mean heading run / path)",
-}
+FEATURES = REALISM_FEATURES
 
 Matrix = NDArray[np.float64]
 

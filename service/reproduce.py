@@ -24,6 +24,7 @@ from service.calibration.inmemory import RouteWalker
 from service.calibration.pairs import config_pairs
 from service.errors import Conflict, InvalidInput, NotConnected
 from service.locomotion import YAW_UNITS_PER_DEG, LocomotionParams
+from service.metric_catalogue import BY_NAME, label
 from service.planner.params import IIAParams
 from service.stats.assess import assess_values
 from service.stats.bands import BAND_METRICS, VALIDATED_METRICS, published_profile
@@ -117,7 +118,7 @@ def ut2004_terrain(conn: psycopg.Connection, terrain: str) -> tuple[int, float]:
 def largest_component(conn: psycopg.Connection, tid: int) -> tuple[np.ndarray, np.ndarray]:
     """Ids and x, y of the navpoints of the terrain's largest component (ties: lowest id)."""
     rows = conn.execute(
-        "WITH c AS (SELECT * FROM iia.terrain_components(%s)),"
+        "WITH c AS (SELECT * FROM iia_api.terrain_components(%s)),"
         " big AS (SELECT component FROM c GROUP BY component"
         "         ORDER BY count(*) DESC, component LIMIT 1)"
         " SELECT n.id, ST_X(n.geom), ST_Y(n.geom) FROM c JOIN big USING (component)"
@@ -339,18 +340,15 @@ def reproduce_ut2004(
 
 
 def _metric_rows(conn: psycopg.Connection, run_ids: Sequence[int]) -> dict[int, dict[str, Any]]:
-    """The stored metric rows of `run_ids` (iia.run_metrics), by run id."""
+    """The stored metric rows of `run_ids` (iia_api.run_metrics), by run id."""
     from psycopg.rows import dict_row
 
     with conn.cursor(row_factory=dict_row) as cur:
         rows = cur.execute(
-            "SELECT * FROM iia.run_metrics WHERE run_id = ANY(%s)", (list(run_ids),)
+            "SELECT * FROM iia_api.run_metrics WHERE run_id = ANY(%s)", (list(run_ids),)
         ).fetchall()
     conn.commit()
     return {int(r["run_id"]): r for r in rows}
-
-
-LABELS = {"cd": "CD", "ccd": "CCD", "mcdd": "MCDD", "nrd_r": "NRD R", "hrl": "HRL"}
 
 
 def _cell(inside: int | None, total: int | None) -> str:
@@ -378,7 +376,7 @@ def report_lines(result: Mapping[str, Any]) -> list[str]:
     table: list[tuple[str, ...]] = [header]
     bands = {b["metric"]: b for b in result["bands"]}
     for key in (*BAND_METRICS, ALL_FOUR):
-        row = [LABELS.get(key, "all four"), ""]
+        row = [label(key) if key in BY_NAME else "all four", ""]
         if key in bands:
             row[1] = f"{bands[key]['lower']:g}-{bands[key]['upper']:g}"
         for cat in (iia, bot):

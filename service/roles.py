@@ -1,8 +1,8 @@
 """A read-only database role for a service that only answers GET requests.
 
-The role may connect, read every table and view of the `iia` and `iia_meta` schemas (also
-tables created later by migrations: default privileges), run the functions, and nothing
-else; its transactions are read-only by default. Writes through it fail with 403
+The role may connect, read every table and view of the `iia`, `iia_api` and `iia_meta`
+schemas (also tables created later by migrations: default privileges; `iia migrate` gives its
+grants on the recreated `iia_api` again), run the functions, and nothing else; its transactions are read-only by default. Writes through it fail with 403
 (`forbidden`), never with a database message.
 """
 
@@ -11,7 +11,7 @@ from __future__ import annotations
 import psycopg
 from psycopg import sql
 
-SCHEMAS = ("iia", "iia_meta")
+SCHEMAS = ("iia", "iia_api", "iia_meta")
 
 
 def readonly_role_sql(role: str, password: str, database: str) -> list[sql.Composed]:

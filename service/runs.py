@@ -309,7 +309,7 @@ def delete_runs(conn: psycopg.Connection, run_ids: list[int]) -> dict[str, int]:
         for key, table in (
             ("observations", "observation"),
             ("segments", "run_segment"),
-            ("metrics", "run_metric"),
+            ("metrics", "run_metric_store"),
         ):
             row = conn.execute(
                 sql.SQL("SELECT count(*) FROM {} WHERE run_id = ANY(%s)").format(
@@ -318,7 +318,7 @@ def delete_runs(conn: psycopg.Connection, run_ids: list[int]) -> dict[str, int]:
                 (ids,),
             ).fetchone()
             counts[key] = int(row[0]) if row else 0
-        # run_segment and run_metric go by ON DELETE CASCADE, the observations by the
+        # run_segment and run_metric_store go by ON DELETE CASCADE, the observations by the
         # statement trigger of iia.run (migration 0003).
         conn.execute("DELETE FROM iia.run WHERE id = ANY(%s)", (ids,))
     return counts

@@ -1,10 +1,10 @@
 """Snapping coordinates to a terrain's nearest navpoint, within a distance limit.
 
-`iia.nearest_navpoint` finds the terrain's nearest navpoint (only that terrain's, whatever
+`iia_api.nearest_navpoint` finds the terrain's nearest navpoint (only that terrain's, whatever
 else shares the coordinate frame). A snap farther than the limit is refused with a 422 that
 says how far the nearest navpoint is: most often the coordinates are in another frame
 (longitude/latitude sent to a UTM terrain). The limit is the caller's `max_snap_distance`
-(terrain units) or the terrain's default, `iia.snap_limit`: 10 % of the diagonal of its
+(terrain units) or the terrain's default, `iia_api.snap_limit`: 10 % of the diagonal of its
 navpoints' extent, at least 100 m (docs/navgraph-format.md, "Snapping").
 """
 
@@ -51,7 +51,7 @@ class SnapLimit:
         if self.given is not None:
             return self.given
         if self._default is None:
-            row = self.conn.execute("SELECT iia.snap_limit(%s)", (self.terrain_id,)).fetchone()
+            row = self.conn.execute("SELECT iia_api.snap_limit(%s)", (self.terrain_id,)).fetchone()
             assert row is not None
             self._default = float(row[0])
         return self._default
@@ -76,7 +76,7 @@ class SnapLimit:
 def nearest(conn: psycopg.Connection, terrain_id: int, x: float, y: float) -> Snap | None:
     """The terrain's navpoint nearest to (x, y) in the plane; None for a terrain without any."""
     row = conn.execute(
-        "SELECT navpoint_id, ext_id, distance FROM iia.nearest_navpoint(%s, %s, %s)",
+        "SELECT navpoint_id, ext_id, distance FROM iia_api.nearest_navpoint(%s, %s, %s)",
         (terrain_id, x, y),
     ).fetchone()
     return None if row is None else Snap(int(row[0]), str(row[1]), float(row[2]))

@@ -32,7 +32,7 @@ def list_terrains(conn: psycopg.Connection) -> list[dict[str, Any]]:
     with conn.cursor(row_factory=dict_row) as cur:
         cur.execute(
             "SELECT name, srid, unit_m, walk_speed, description, source, navpoints, reachspecs,"
-            " obstacles, route_configs FROM iia.terrain_summary ORDER BY name"
+            " obstacles, route_configs FROM iia_api.terrain_summary ORDER BY name"
         )
         return list(cur.fetchall())
 
@@ -44,7 +44,7 @@ def terrain_info(conn: psycopg.Connection, name: str, *, components: bool = True
         cur.execute(
             "SELECT name, srid, unit_m, walk_speed, description, source, created_at, navpoints,"
             " reachspecs, obstacles, route_configs, ST_XMin(extent) AS xmin, ST_YMin(extent) AS ymin,"
-            " ST_XMax(extent) AS xmax, ST_YMax(extent) AS ymax FROM iia.terrain_summary WHERE id = %s",
+            " ST_XMax(extent) AS xmax, ST_YMax(extent) AS ymax FROM iia_api.terrain_summary WHERE id = %s",
             (tid,),
         )
         row = cur.fetchone()
@@ -71,7 +71,7 @@ def terrain_info(conn: psycopg.Connection, name: str, *, components: bool = True
     )
     if components:
         sizes = conn.execute(
-            "SELECT count(*) AS n FROM iia.terrain_components(%s) GROUP BY component"
+            "SELECT count(*) AS n FROM iia_api.terrain_components(%s) GROUP BY component"
             " ORDER BY n DESC",
             (tid,),
         ).fetchall()

@@ -2,7 +2,7 @@
 
 -- The edges as pgRouting wants them: cost = length x cost factor; a one-way reachspec has
 -- no reverse direction (reverse_cost -1). x1..y2 feed pgr_aStar's heuristic.
-CREATE OR REPLACE VIEW iia.routing_edge AS
+CREATE VIEW iia_api.routing_edge AS
 SELECT r.id,
        r.terrain_id,
        r.source,
@@ -18,7 +18,7 @@ FROM iia.reachspec r;
 
 -- Connected components of a terrain's graph (edges taken as undirected); a navpoint
 -- without reachspecs is a component of its own.
-CREATE OR REPLACE FUNCTION iia.terrain_components(p_terrain_id integer)
+CREATE FUNCTION iia_api.terrain_components(p_terrain_id integer)
 RETURNS TABLE (navpoint_id bigint, component bigint)
 LANGUAGE plpgsql STABLE AS $$
 BEGIN
@@ -35,10 +35,10 @@ BEGIN
 END $$;
 
 -- The exact nearest of a terrain's navpoints within the box of radius p_d around (x, y): the
--- fallback of iia.nearest_navpoint below. PL/pgSQL, so that it is planned when it runs and
+-- fallback of iia_api.nearest_navpoint below. PL/pgSQL, so that it is planned when it runs and
 -- weighs little on the plans of its callers (a batch of snaps would otherwise cost enough
 -- to be JIT-compiled).
-CREATE OR REPLACE FUNCTION iia.nearest_navpoint_in_box(p_terrain_id integer, p_x float8,
+CREATE FUNCTION iia_api.nearest_navpoint_in_box(p_terrain_id integer, p_x float8,
                                                        p_y float8, p_d float8)
 RETURNS TABLE (navpoint_id bigint, ext_id text, distance float8)
 LANGUAGE plpgsql STABLE ROWS 1 AS $$
@@ -69,8 +69,8 @@ END $$;
 --   least their largest box distance away, and when that exceeds d (all but always: the
 --   candidates' box distances span the 16 nearest) d is the least of all;
 -- - otherwise (16 navpoints in a ring as wide as the float4 rounding, or equidistant)
---   iia.nearest_navpoint_in_box with radius d decides.
-CREATE OR REPLACE FUNCTION iia.nearest_navpoint(p_terrain_id integer, p_x float8, p_y float8)
+--   iia_api.nearest_navpoint_in_box with radius d decides.
+CREATE FUNCTION iia_api.nearest_navpoint(p_terrain_id integer, p_x float8, p_y float8)
 RETURNS TABLE (navpoint_id bigint, ext_id text, distance float8)
 LANGUAGE sql STABLE AS $$
     WITH c AS MATERIALIZED (
@@ -94,14 +94,14 @@ LANGUAGE sql STABLE AS $$
     SELECT b.id, b.ext_id, b.d FROM best b WHERE b.exact
     UNION ALL
     SELECT r.navpoint_id, r.ext_id, r.distance
-    FROM best b, iia.nearest_navpoint_in_box(p_terrain_id, p_x, p_y, b.d) r
+    FROM best b, iia_api.nearest_navpoint_in_box(p_terrain_id, p_x, p_y, b.d) r
     WHERE NOT b.exact
 $$;
 
 -- The default largest snap distance of a terrain, in its units: 10 % of the diagonal of its
 -- navpoints' extent, and at least 100 m (docs/navgraph-format.md, "Snapping"). It reads the
 -- terrain's navpoints, so callers ask for it only when a snap is longer than 100 m.
-CREATE OR REPLACE FUNCTION iia.snap_limit(p_terrain_id integer)
+CREATE FUNCTION iia_api.snap_limit(p_terrain_id integer)
 RETURNS float8
 LANGUAGE sql STABLE AS $$
     SELECT greatest(100.0 / t.unit_m,
@@ -113,7 +113,7 @@ LANGUAGE sql STABLE AS $$
 $$;
 
 -- Per-terrain summary used by `iia terrain show` and GET /terrains/{name}.
-CREATE OR REPLACE VIEW iia.terrain_summary AS
+CREATE VIEW iia_api.terrain_summary AS
 SELECT t.id, t.name, t.srid, t.unit_m, t.walk_speed, t.description, t.source, t.created_at,
        (SELECT count(*) FROM iia.navpoint n WHERE n.terrain_id = t.id) AS navpoints,
        (SELECT count(*) FROM iia.reachspec r WHERE r.terrain_id = t.id) AS reachspecs,

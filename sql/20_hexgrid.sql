@@ -5,16 +5,13 @@
 -- u = (i + j/2)·s, v = j·s·√3/2, rotated by `rotation_deg`. Each point has six neighbours at
 -- distance s, the corners of a hexagon around it: (i±1, j), (i, j±1), (i−1, j+1), (i+1, j−1).
 
-DROP FUNCTION IF EXISTS iia.hexgrid_clear(integer, geometry, float8);
-DROP FUNCTION IF EXISTS iia.hexgrid_nodes(integer, geometry, float8, float8, float8);
-
 -- What a navpoint or reachspec must not touch: the union of the terrain's obstacles near
 -- `area`, grown by `clearance`. The buffer's arcs are polygons whose edges lie inside the true
 -- circle; growing the radius by 1/cos(pi/32) (8 segments per quarter circle) puts them
 -- outside, so "does not intersect" implies "keeps at least `clearance`". NULL: no obstacles.
 -- One geometry for the whole grid lets PostGIS prepare it once (its prepared-geometry cache)
 -- instead of probing the obstacles' index per point and segment.
-CREATE OR REPLACE FUNCTION iia.hexgrid_blocked(
+CREATE FUNCTION iia_api.hexgrid_blocked(
     p_terrain_id integer, area geometry, clearance float8)
 RETURNS geometry
 LANGUAGE sql STABLE AS $$
@@ -26,7 +23,7 @@ LANGUAGE sql STABLE AS $$
 $$;
 
 -- The lattice points inside `area`.
-CREATE OR REPLACE FUNCTION iia.hexgrid_lattice(area geometry, spacing float8, rotation_deg float8)
+CREATE FUNCTION iia_api.hexgrid_lattice(area geometry, spacing float8, rotation_deg float8)
 RETURNS TABLE (i integer, j integer, geom geometry)
 LANGUAGE sql IMMUTABLE PARALLEL SAFE AS $$
     WITH frame AS (
@@ -51,13 +48,13 @@ LANGUAGE sql IMMUTABLE PARALLEL SAFE AS $$
     WHERE ST_Intersects(area, p.geom)
 $$;
 
--- The lattice points inside `area` that do not touch `blocked` (see iia.hexgrid_blocked).
-CREATE OR REPLACE FUNCTION iia.hexgrid_nodes(
+-- The lattice points inside `area` that do not touch `blocked` (see iia_api.hexgrid_blocked).
+CREATE FUNCTION iia_api.hexgrid_nodes(
     area geometry, blocked geometry, spacing float8, rotation_deg float8 DEFAULT 0)
 RETURNS TABLE (i integer, j integer, geom geometry)
 -- The SET clause keeps the function from being inlined, so an argument expression (e.g. a call
--- of iia.hexgrid_blocked) is evaluated once, not once per lattice point; JIT only costs here.
+-- of iia_api.hexgrid_blocked) is evaluated once, not once per lattice point; JIT only costs here.
 LANGUAGE sql IMMUTABLE SET jit = off AS $$
-    SELECT l.i, l.j, l.geom FROM iia.hexgrid_lattice(area, spacing, rotation_deg) l
+    SELECT l.i, l.j, l.geom FROM iia_api.hexgrid_lattice(area, spacing, rotation_deg) l
     WHERE blocked IS NULL OR NOT ST_Intersects(blocked, l.geom)
 $$;

@@ -1,11 +1,14 @@
 -- Realism metrics of runs (docs/metrics.md, dissertation §5.4), computed from iia.observation.
 --
--- Each formula is written once, in iia.trace_steps_all (per sample; iia.trace_steps and the
--- view iia.observation_step filter it by run) and iia.compute_run_metrics (per run, for an
--- array of run ids that filters the observation scan). The contract view
--- iia.run_metrics reads iia.run_metric (migrations/0005), which triggers keep current at
--- the defaults through iia.refresh_run_metrics; other parameters are computed on the fly
--- (iia.run_metrics_for, iia.run_metrics_all).
+-- Each formula is written once, in iia_api.trace_steps_all (per sample; iia_api.trace_steps
+-- and the view iia_api.observation_step filter it by run) and iia_api.compute_run_metrics
+-- (per run, for an array of run ids that filters the observation scan). Its result columns
+-- are the run's identity and then the metric catalogue's columns in catalogue order
+-- (service/metric_catalogue.py); everything else that lists them is generated from the
+-- catalogue (service/metric_sql.py): the contract view iia_api.run_metrics over the table
+-- iia.run_metric_store, which triggers keep current at the defaults through
+-- iia_api.refresh_run_metrics, and the on-the-fly look-ups iia_api.run_metrics_for and
+-- iia_api.run_metrics_all. The thresholds' defaults are iia_api.threshold_default(name).
 --
 -- Units: v_min is given in metres per second and compared, per run, with the speed in
 -- the run's terrain units: speed >= v_min / unit_m (iia.terrain.unit_m, metres per unit).
@@ -32,31 +35,15 @@
 --   moving_ms: sum of the intervals that follow a sample with speed >= v_min / unit_m;
 --   idle_ms = elapsed_ms - moving_ms.
 
-DROP VIEW IF EXISTS iia.run_metrics CASCADE;
-DROP FUNCTION IF EXISTS iia.refresh_run_metrics(bigint[]) CASCADE;
-DROP FUNCTION IF EXISTS iia.compute_run_metrics(bigint[], float8, float8, float8) CASCADE;
-DROP FUNCTION IF EXISTS iia.trace_steps(bigint[], float8) CASCADE;
-DROP FUNCTION IF EXISTS iia.trace_steps_all(float8) CASCADE;
-DROP TYPE IF EXISTS iia.trace_step CASCADE;
-DROP VIEW IF EXISTS iia.observation_step CASCADE;
-DROP FUNCTION IF EXISTS iia.run_metrics_for(bigint, float8, float8, float8) CASCADE;
-DROP FUNCTION IF EXISTS iia.run_metrics_all(float8, float8, float8) CASCADE;
-DROP FUNCTION IF EXISTS iia.trace_steps(float8) CASCADE;
-DROP AGGREGATE IF EXISTS iia.heading_runs(float8, float8, float8, float8, float8) CASCADE;
-DROP AGGREGATE IF EXISTS iia.heading_runs(float8, float8, float8, float8, float8, integer) CASCADE;
-DROP FUNCTION IF EXISTS iia.heading_runs_step(float8[], float8, float8, float8, float8, float8);
-DROP FUNCTION IF EXISTS iia.heading_runs_final(float8[]);
-DROP FUNCTION IF EXISTS iia.heading_runs_step(float8[], float8, float8, float8, float8, float8,
-                                              integer);
-
--- The absolute difference of two angles in radians, wrapped to [0, pi].
-CREATE OR REPLACE FUNCTION iia.turn_rad(a float8, b float8) RETURNS float8
+-- The turn between two angles in (-pi, pi], in radians in [0, pi]: |a - b| wrapped. The same
+-- arithmetic as service/angles.py's turn_rad, so that both languages agree to the last bit.
+CREATE FUNCTION iia_api.turn_rad(a float8, b float8) RETURNS float8
 LANGUAGE sql IMMUTABLE PARALLEL SAFE AS $$
-    SELECT CASE WHEN abs(a - b) > pi() THEN 2 * pi() - abs(a - b) ELSE abs(a - b) END
+    SELECT pi() - abs(pi() - abs(a - b))
 $$;
 
--- An angle in radians wrapped to (-pi, pi].
-CREATE OR REPLACE FUNCTION iia.wrap_rad(a float8) RETURNS float8
+-- An angle in radians wrapped to (-pi, pi] (service/angles.py's wrap_rad).
+CREATE FUNCTION iia_api.wrap_rad(a float8) RETURNS float8
 LANGUAGE sql IMMUTABLE PARALLEL SAFE AS $$
     SELECT CASE WHEN w <= -pi() THEN w + 2 * pi() ELSE w END
     FROM (SELECT a - 2 * pi() * floor((a + pi()) / (2 * pi())) AS w) s
@@ -66,11 +53,11 @@ $$;
 -- than the jitter from the run's FIRST heading). State {h0, x0, y0, t0, sum_s, n, sum_dt,
 -- x, y, t, flag}, flag 1 = the last row started a run, 0 = a run is open, 2 = closed.
 -- It is fed only the samples whose role is not settled by the window comparison (see
--- iia.compute_run_metrics), in time order, with a mode: 0 = compare with the anchor,
+-- iia_api.compute_run_metrics), in time order, with a mode: 0 = compare with the anchor,
 -- 1 = starts a run for sure (closing an open one), 2 = ends the open run and starts no run
 -- the aggregate must follow (its own run is summed by the window part). Jitter in radians.
-CREATE FUNCTION iia.heading_runs_step(s float8[], h float8, x float8, y float8, t float8,
-                                      jitter float8, mode integer)
+CREATE FUNCTION iia_api.heading_runs_step(s float8[], h float8, x float8, y float8,
+                                          t float8, jitter float8, mode integer)
 RETURNS float8[] LANGUAGE plpgsql IMMUTABLE PARALLEL SAFE AS $$
 DECLARE
     d float8;
@@ -79,10 +66,7 @@ BEGIN
         RETURN ARRAY[h, x, y, t, 0, 0, 0, x, y, t, CASE WHEN mode = 2 THEN 2 ELSE 1 END];
     END IF;
     IF mode = 0 THEN
-        d := abs(h - s[1]);
-        IF d > pi() THEN
-            d := 2 * pi() - d;
-        END IF;
+        d := iia_api.turn_rad(h, s[1]);
     END IF;
     IF mode > 0 OR d > jitter THEN
         IF s[11] <> 2 THEN
@@ -100,7 +84,7 @@ BEGIN
 END $$;
 
 -- {sum_s, n_runs, sum_dt}, an open (unfinished) last run included.
-CREATE FUNCTION iia.heading_runs_final(s float8[]) RETURNS float8[]
+CREATE FUNCTION iia_api.heading_runs_final(s float8[]) RETURNS float8[]
 LANGUAGE sql IMMUTABLE PARALLEL SAFE AS $$
     SELECT CASE
         WHEN s IS NULL THEN NULL
@@ -110,22 +94,23 @@ LANGUAGE sql IMMUTABLE PARALLEL SAFE AS $$
     END
 $$;
 
-CREATE AGGREGATE iia.heading_runs(float8, float8, float8, float8, float8, integer) (
-    SFUNC = iia.heading_runs_step, STYPE = float8[], FINALFUNC = iia.heading_runs_final
+CREATE AGGREGATE iia_api.heading_runs(float8, float8, float8, float8, float8, integer) (
+    SFUNC = iia_api.heading_runs_step, STYPE = float8[], FINALFUNC = iia_api.heading_runs_final
 );
 
 -- One row per observation with the per-sample quantities of docs/metrics.md, over every run. The
 -- planner inlines it (plain SQL, STABLE, no SET), so a condition on run_id, the windows'
 -- partition key, reaches the observation scan (its partitions and primary key): keep it so.
-CREATE TYPE iia.trace_step AS (
+CREATE TYPE iia_api.trace_step AS (
     run_id bigint, seq integer, t_ms bigint, x float8, y float8, z float8,
     vx float8, vy float8, speed float8, is_first boolean, is_last boolean, kept boolean,
     moving boolean, step_length float8, moving_dt_ms bigint, heading_rad float8,
     velocity_heading_rad float8
 );
 
-CREATE FUNCTION iia.trace_steps_all(p_v_min float8 DEFAULT 0.01905)
-RETURNS SETOF iia.trace_step
+CREATE FUNCTION iia_api.trace_steps_all(
+    p_v_min float8 DEFAULT iia_api.threshold_default('v_min'))
+RETURNS SETOF iia_api.trace_step
 LANGUAGE sql STABLE PARALLEL SAFE AS $$
     SELECT b.run_id, b.seq, b.t_ms, b.x, b.y, b.z, b.vx, b.vy, b.speed,
            b.px IS NULL,
@@ -157,19 +142,22 @@ LANGUAGE sql STABLE PARALLEL SAFE AS $$
 $$;
 
 -- The same for the runs `p_run_ids`.
-CREATE FUNCTION iia.trace_steps(p_run_ids bigint[], p_v_min float8 DEFAULT 0.01905)
-RETURNS SETOF iia.trace_step LANGUAGE sql STABLE PARALLEL SAFE AS $$
-    SELECT * FROM iia.trace_steps_all(p_v_min) s WHERE s.run_id = ANY (p_run_ids)
+CREATE FUNCTION iia_api.trace_steps(
+    p_run_ids bigint[], p_v_min float8 DEFAULT iia_api.threshold_default('v_min'))
+RETURNS SETOF iia_api.trace_step LANGUAGE sql STABLE PARALLEL SAFE AS $$
+    SELECT * FROM iia_api.trace_steps_all(p_v_min) s WHERE s.run_id = ANY (p_run_ids)
 $$;
 
 -- Per-run metrics of the runs `p_run_ids` (v_min in m/s, converted per run by its terrain's
 -- unit_m; jitters in degrees; the defaults are the dissertation's): the one definition, used
--- by the stored table (iia.refresh_run_metrics at the defaults) and by the on-the-fly
--- look-ups (iia.run_metrics_for, iia.run_metrics_all).
-CREATE FUNCTION iia.compute_run_metrics(p_run_ids bigint[], p_v_min float8 DEFAULT 0.01905,
-                                        p_ccd_jitter_deg float8 DEFAULT 0.0,
-                                        p_hrl_jitter_deg float8 DEFAULT 0.005)
-RETURNS TABLE (
+-- by the stored table (iia_api.refresh_run_metrics at the defaults) and by the on-the-fly
+-- look-ups (iia_api.run_metrics_for, iia_api.run_metrics_all).
+CREATE FUNCTION iia_api.compute_run_metrics(
+    p_run_ids bigint[],
+    p_v_min float8 DEFAULT iia_api.threshold_default('v_min'),
+    p_ccd_jitter_deg float8 DEFAULT iia_api.threshold_default('ccd_jitter_deg'),
+    p_hrl_jitter_deg float8 DEFAULT iia_api.threshold_default('hrl_jitter_deg')
+) RETURNS TABLE (
     run_id bigint, terrain_id integer, category text, subject text, route_config_id integer,
     source text, n_observations bigint, n_moving bigint, elapsed_ms bigint, moving_ms bigint,
     idle_ms bigint, path_length float8, straight_line_distance float8, h_sl_deg float8,
@@ -204,24 +192,24 @@ LANGUAGE sql STABLE PARALLEL SAFE SET jit = off AS $$
                sum(d.nds) FILTER (WHERE d.trivial) AS hrl_s0,
                count(d.nds) FILTER (WHERE d.trivial) AS hrl_n0,
                sum(d.ndt) FILTER (WHERE d.trivial) AS hrl_dt0,
-               iia.heading_runs(d.hv, d.x, d.y, d.t_ms::float8, radians(p_hrl_jitter_deg),
+               iia_api.heading_runs(d.hv, d.x, d.y, d.t_ms::float8, radians(p_hrl_jitter_deg),
                                 CASE WHEN d.trivial THEN 2 WHEN d.brk THEN 1 ELSE 0 END
                                 ORDER BY d.seq)
                    FILTER (WHERE d.cand AND (NOT d.trivial OR d.term)) AS hr
         FROM (
-            -- heading-run candidates (see iia.heading_runs_step): brk = turns more than
+            -- heading-run candidates (see iia_api.heading_runs_step): brk = turns more than
             -- 2 x jitter from the previous candidate, so it starts a run whatever that run's
             -- anchor was; a brk candidate followed by a brk candidate (or none) is a run of
             -- its own, summed by the window; only the others need the sequential aggregate.
             SELECT f.*,
-                   f.brk AND (f.nh IS NULL OR iia.turn_rad(f.hv, f.nh) > radians(2 * p_hrl_jitter_deg))
+                   f.brk AND (f.nh IS NULL OR iia_api.turn_rad(f.hv, f.nh) > radians(2 * p_hrl_jitter_deg))
                        AS trivial,
                    f.brk AND f.h2 IS NOT NULL
-                       AND iia.turn_rad(f.hp, f.h2) <= radians(2 * p_hrl_jitter_deg) AS term
+                       AND iia_api.turn_rad(f.hp, f.h2) <= radians(2 * p_hrl_jitter_deg) AS term
             FROM (
                 SELECT e.*,
                        e.cand AND (e.hp IS NULL
-                                   OR iia.turn_rad(e.hv, e.hp) > radians(2 * p_hrl_jitter_deg))
+                                   OR iia_api.turn_rad(e.hv, e.hp) > radians(2 * p_hrl_jitter_deg))
                            AS brk
                 FROM (
                     SELECT c.*,
@@ -253,7 +241,7 @@ LANGUAGE sql STABLE PARALLEL SAFE SET jit = off AS $$
                                    lag(s.y) OVER w2 - lag(s.y, 2) OVER w2 AS ady,
                                    lag(s.velocity_heading_rad) OVER w2 AS hv_prev,
                                    lead(s.seq) OVER w2 IS NULL AS last_moving
-                            FROM iia.trace_steps(p_run_ids, p_v_min) s
+                            FROM iia_api.trace_steps(p_run_ids, p_v_min) s
                             WINDOW w2 AS (PARTITION BY s.run_id, s.moving ORDER BY s.seq)
                         ) m
                     ) c
@@ -271,7 +259,7 @@ LANGUAGE sql STABLE PARALLEL SAFE SET jit = off AS $$
            g.ccd,
            g.mcdd_ratio * sl.d,
            g.n_moving,
-           degrees(iia.wrap_rad(atan2(g.s1, g.c1) - atan2(sl.dy, sl.dx))),
+           degrees(iia_api.wrap_rad(atan2(g.s1, g.c1) - atan2(sl.dy, sl.dx))),
            sqrt(g.s1 ^ 2 + g.c1 ^ 2) / g.n_moving,
            1 - sqrt(g.s1 ^ 2 + g.c1 ^ 2) / g.n_moving,
            -- (greatest() skips a NULL: without moving samples this is NULL like the others)
@@ -313,86 +301,8 @@ LANGUAGE sql STABLE PARALLEL SAFE SET jit = off AS $$
     ) sl
 $$;
 
--- Recompute the stored metrics (iia.run_metric) of `p_run_ids` at the defaults (v_min
--- 0.01905 m/s, i.e. 1 uu/s, in each run's terrain units; jitters 0 and 0.005 degrees); a
--- run without observations (or deleted) loses its row. Returns the number of rows written.
--- Called by the deferred trigger of migrations/0005 at COMMIT, and by `iia metrics --refresh`.
-CREATE FUNCTION iia.refresh_run_metrics(p_run_ids bigint[]) RETURNS bigint
-LANGUAGE plpgsql AS $$
-DECLARE
-    n bigint;
-BEGIN
-    DELETE FROM iia.run_metric WHERE run_id = ANY (p_run_ids);
-    INSERT INTO iia.run_metric (
-        run_id, terrain_id, category, subject, route_config_id, source, n_observations,
-        n_moving, elapsed_ms, moving_ms, idle_ms, path_length, straight_line_distance,
-        h_sl_deg, sl_from, cd, ccd, mcdd, nrd_n, nrd_mean, nrd_r, nrd_circular_variance,
-        nrd_angular_deviation, nrd_skew, nrd_kurtosis, hrl, fcd, heading_runs, computed_at)
-    SELECT m.run_id, m.terrain_id, m.category, m.subject, m.route_config_id, m.source,
-           m.n_observations, m.n_moving, m.elapsed_ms, m.moving_ms, m.idle_ms, m.path_length,
-           m.straight_line_distance, m.h_sl_deg, m.sl_from, m.cd, m.ccd, m.mcdd, m.nrd_n,
-           m.nrd_mean, m.nrd_r, m.nrd_circular_variance, m.nrd_angular_deviation, m.nrd_skew,
-           m.nrd_kurtosis, m.hrl, m.fcd, m.heading_runs, now()
-    FROM iia.compute_run_metrics(p_run_ids) m;
-    GET DIAGNOSTICS n = ROW_COUNT;
-    RETURN n;
-END $$;
-
--- The contract view (the defaults: v_min 1 uu/s = 0.01905 m/s, CCD jitter 0 deg, HRL jitter
--- 0.005 deg):
--- one row per run with observations, read from the table kept current on every write.
-CREATE VIEW iia.run_metrics AS
-SELECT run_id, terrain_id, category, subject, route_config_id, source, n_observations,
-       n_moving, elapsed_ms, moving_ms, idle_ms, path_length, straight_line_distance,
-       h_sl_deg, sl_from, cd, ccd, mcdd, nrd_n, nrd_mean, nrd_r, nrd_circular_variance,
-       nrd_angular_deviation, nrd_skew, nrd_kurtosis, hrl, fcd, heading_runs
-FROM iia.run_metric;
-
--- Per-run metrics of every run with explicit parameters, computed on the fly. A condition
--- on its result filters after computing every run: for some runs call
--- iia.compute_run_metrics(run_ids, ...) or iia.run_metrics_for(run_id, ...).
-CREATE FUNCTION iia.run_metrics_all(p_v_min float8 DEFAULT 0.01905,
-                                    p_ccd_jitter_deg float8 DEFAULT 0.0,
-                                    p_hrl_jitter_deg float8 DEFAULT 0.005)
-RETURNS SETOF iia.run_metrics LANGUAGE sql STABLE AS $$
-    SELECT * FROM iia.compute_run_metrics(ARRAY(SELECT r.id FROM iia.run r), p_v_min,
-                                          p_ccd_jitter_deg, p_hrl_jitter_deg)
-$$;
-
 -- Per-sample quantities at the default v_min (for inspection and ad-hoc queries); a
 -- condition on run_id reaches the observation scan, so one run costs one run.
-CREATE VIEW iia.observation_step AS
-SELECT * FROM iia.trace_steps_all();
+CREATE VIEW iia_api.observation_step AS
+SELECT * FROM iia_api.trace_steps_all();
 
--- Metrics of one run with explicit parameters (v_min in m/s), computed on the fly.
-CREATE FUNCTION iia.run_metrics_for(p_run_id bigint, p_v_min float8 DEFAULT 0.01905,
-                                    p_ccd_jitter_deg float8 DEFAULT 0.0,
-                                    p_hrl_jitter_deg float8 DEFAULT 0.005)
-RETURNS SETOF iia.run_metrics LANGUAGE sql STABLE AS $$
-    SELECT * FROM iia.compute_run_metrics(ARRAY[p_run_id], p_v_min, p_ccd_jitter_deg,
-                                          p_hrl_jitter_deg)
-$$;
-
--- Backfill: when the definitions above changed (their digest differs from the one stored as
--- the table's comment) every run is recomputed, else only runs with observations but no row.
-DO $$
-DECLARE
-    v text := md5(concat_ws('|',
-        pg_get_functiondef('iia.compute_run_metrics(bigint[], float8, float8, float8)'::regprocedure),
-        pg_get_functiondef('iia.trace_steps(bigint[], float8)'::regprocedure),
-        pg_get_functiondef('iia.trace_steps_all(float8)'::regprocedure),
-        pg_get_functiondef('iia.heading_runs_step(float8[], float8, float8, float8, float8, float8, integer)'::regprocedure),
-        pg_get_functiondef('iia.heading_runs_final(float8[])'::regprocedure),
-        pg_get_functiondef('iia.turn_rad(float8, float8)'::regprocedure),
-        pg_get_functiondef('iia.wrap_rad(float8)'::regprocedure)));
-BEGIN
-    IF obj_description('iia.run_metric'::regclass, 'pg_class') IS DISTINCT FROM v THEN
-        PERFORM iia.refresh_run_metrics(ARRAY(SELECT r.id FROM iia.run r));
-        EXECUTE format('COMMENT ON TABLE iia.run_metric IS %L', v);
-    ELSE
-        PERFORM iia.refresh_run_metrics(ARRAY(
-            SELECT r.id FROM iia.run r
-            WHERE NOT EXISTS (SELECT 1 FROM iia.run_metric m WHERE m.run_id = r.id)
-              AND EXISTS (SELECT 1 FROM iia.observation o WHERE o.run_id = r.id)));
-    END IF;
-END $$;

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import os
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -45,15 +45,18 @@ def _with_db(url: str, dbname: str) -> str:
 
 
 @contextmanager
-def fresh_database(prefix: str = "iia_test") -> Iterator[str]:
-    """A new, migrated database with a random name on the test server; dropped afterwards."""
+def fresh_database(
+    prefix: str = "iia_test", prepare: Callable[[str], object] = migrate
+) -> Iterator[str]:
+    """A new database with a random name on the test server, migrated (or given to
+    `prepare`); dropped afterwards."""
     admin = _admin_url()
     name = f"{prefix}_{uuid.uuid4().hex[:12]}"
     with psycopg.connect(admin, autocommit=True) as conn:
         conn.execute(psycopg.sql.SQL("CREATE DATABASE {}").format(psycopg.sql.Identifier(name)))
     url = _with_db(admin, name)
     try:
-        migrate(url)
+        prepare(url)
         yield url
     finally:
         with psycopg.connect(admin, autocommit=True) as conn:

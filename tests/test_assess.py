@@ -123,7 +123,7 @@ def world(database_url: str) -> Iterator[World]:
 
 def _metric(conn: psycopg.Connection, tid: int, cats: list[str], metric: str) -> list[float]:
     rows = conn.execute(
-        f"SELECT {metric} FROM iia.run_metrics WHERE terrain_id = %s"  # noqa: S608 (constant)
+        f"SELECT {metric} FROM iia_api.run_metrics WHERE terrain_id = %s"  # noqa: S608 (constant)
         " AND category = ANY(%s)",
         (tid, cats),
     ).fetchall()
@@ -168,7 +168,7 @@ def test_assess_stored_runs_against_reference_bands(world: World) -> None:
     prof = reference_profile(conn, [t.id])
     bot = assess_run(conn, runs["BOT"][0], "reference")
     row = conn.execute(
-        "SELECT cd, ccd, nrd_r, hrl FROM iia.run_metrics WHERE run_id = %s", (runs["BOT"][0],)
+        "SELECT cd, ccd, nrd_r, hrl FROM iia_api.run_metrics WHERE run_id = %s", (runs["BOT"][0],)
     ).fetchone()
     assert row is not None
     got = {m["metric"]: m for m in bot["metrics"]}

@@ -11,7 +11,7 @@ DISTRIBUTED = {
     "run": "id",
     "run_segment": "run_id",
     "observation": "run_id",
-    "run_metric": "run_id",
+    "run_metric_store": "run_id",
 }
 #: unique indexes Citus could not enforce on a distributed table, and why they stay for now
 KNOWN_EXCEPTIONS = {"run_content_uq"}  # duplicate-trace guard: docs/scaling.md, "changes"

@@ -98,14 +98,14 @@ def test_unknown_terrain(tmp_path: Path, conn: psycopg.Connection) -> None:
         load_configs(conn, "no-such", write(tmp_path, "name,start,destination\na,b,c\n"))
 
 
-# The plan of iia.nearest_navpoint and terrains of other SRIDs: tests/test_snap.py.
+# The plan of iia_api.nearest_navpoint and terrains of other SRIDs: tests/test_snap.py.
 def test_nearest_is_in_the_plane_of_its_own_terrain(graph: str, tmp_path: Path,
                                                      conn: psycopg.Connection) -> None:  # fmt: skip
     """The snap ignores z and other terrains sharing the frame (as UT2004 maps do)."""
     other = [{"id": "Other.A", "x": 1, "y": 0, "z": 0}, {"id": "Other.B", "x": 5, "y": 5, "z": 0}]
     load_navgraph(conn, "cfg-other", dump(tmp_path, other, [{"from": "Other.A", "to": "Other.B"}]))
     tid = conn.execute("SELECT id FROM iia.terrain WHERE name = %s", (graph,)).fetchone()[0]  # type: ignore[index]  # fmt: skip
-    near = "SELECT ext_id, distance FROM iia.nearest_navpoint(%s, %s, %s)"
+    near = "SELECT ext_id, distance FROM iia_api.nearest_navpoint(%s, %s, %s)"
     # Other.A lies at (1, 0) itself, but only this terrain's navpoints count; (300, 400, 0)
     # and (300, 400, 120.5) are both 1 unit away from (300, 401) in the plane.
     assert conn.execute(near, (tid, 1, 0)).fetchone() == ("Map.PathNode0", 1)

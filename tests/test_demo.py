@@ -19,7 +19,7 @@ def _metrics(conn: psycopg.Connection, terrain: str) -> list[tuple[object, ...]]
     return conn.execute(
         "SELECT m.category, rc.name, r.seed, round(m.cd::numeric, 9), round(m.ccd::numeric, 9),"
         " round(m.nrd_r::numeric, 9), round(m.hrl::numeric, 9), m.n_observations"
-        " FROM iia.run_metrics m JOIN iia.run r ON r.id = m.run_id"
+        " FROM iia_api.run_metrics m JOIN iia.run r ON r.id = m.run_id"
         " JOIN iia.route_config rc ON rc.id = r.route_config_id"
         " JOIN iia.terrain t ON t.id = m.terrain_id WHERE t.name = %s ORDER BY 1, 2, 3",
         (terrain,),

@@ -10,7 +10,7 @@ import math
 import pytest
 from scipy import stats
 
-from service.stats.descriptive import NAMED_UNIONS as UNIONS
+from service.stats.groups import NAMED_UNIONS as UNIONS
 from tests.conftest import DISSERTATION
 
 HUMANS = ("H1", "H2", "H3", "H4")

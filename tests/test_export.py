@@ -43,7 +43,7 @@ def load(conn: psycopg.Connection, name: str, path: Path) -> tuple[str, int]:
 
 
 def metrics(conn: psycopg.Connection, run_id: int) -> dict[str, float]:
-    cur = conn.execute("SELECT * FROM iia.run_metrics WHERE run_id = %s", (run_id,))
+    cur = conn.execute("SELECT * FROM iia_api.run_metrics WHERE run_id = %s", (run_id,))
     names = [d.name for d in cur.description or []]
     row = cur.fetchone()
     assert row is not None

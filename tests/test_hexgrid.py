@@ -96,7 +96,7 @@ def test_square_grid_is_hexagonal_and_avoids_the_obstacle(
     assert report.counts["route_configs_resnapped"] == 1
     # one component: the free space around the box is wide (≥ 40) compared with the spacing
     comps = conn.execute(
-        "SELECT count(DISTINCT component) FROM iia.terrain_components("
+        "SELECT count(DISTINCT component) FROM iia_api.terrain_components("
         "(SELECT id FROM iia.terrain WHERE name = 'hex-square'))").fetchone()  # fmt: skip
     assert comps == (1,)
 
@@ -211,7 +211,7 @@ def test_helsinki_grid_is_connected_where_free_space_is(
                  FROM ext),
         parts AS (SELECT (ST_Dump(ST_Buffer(g, -%(s)s))).geom AS g FROM free),
         comp AS (SELECT c.navpoint_id, c.component
-                 FROM iia.terrain_components((SELECT id FROM t)) c)
+                 FROM iia_api.terrain_components((SELECT id FROM t)) c)
         SELECT p.g IS NOT NULL, count(DISTINCT comp.component), count(*)
         FROM parts p JOIN iia.navpoint n ON ST_Intersects(p.g, n.geom)
         JOIN comp ON comp.navpoint_id = n.id

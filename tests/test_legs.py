@@ -84,7 +84,7 @@ def test_a_gps_walk_on_a_trace_only_terrain_cut_into_legs(
         rows = conn.execute(
             "SELECT r.subject, r.route_config_id, m.n_observations, m.straight_line_distance,"
             " m.sl_from, (SELECT min(seq) FROM iia.observation o WHERE o.run_id = r.id)"
-            " FROM iia.run r JOIN iia.run_metrics m ON m.run_id = r.id"
+            " FROM iia.run r JOIN iia_api.run_metrics m ON m.run_id = r.id"
             " JOIN iia.terrain t ON t.id = r.terrain_id"
             " WHERE t.name = 'gps-walks' AND r.category = 'LEG' ORDER BY r.id"
         ).fetchall()
@@ -121,7 +121,7 @@ def test_legs_on_a_navigation_graph_get_route_configurations(
             "SELECT c.name, s.ext_id, d.ext_id, m.sl_from, m.straight_line_distance"
             " FROM iia.run r JOIN iia.route_config c ON c.id = r.route_config_id"
             " JOIN iia.navpoint s ON s.id = c.start_id JOIN iia.navpoint d ON d.id = c.dest_id"
-            " JOIN iia.run_metrics m ON m.run_id = r.id WHERE r.terrain_id = %s"
+            " JOIN iia_api.run_metrics m ON m.run_id = r.id WHERE r.terrain_id = %s"
             " AND r.category = 'WL' ORDER BY r.id",
             (grid.id,),
         ).fetchall()

@@ -1,5 +1,5 @@
 """The loader stores the metrics of the runs it loads from their samples in memory
-(loaders/observation_metrics.py); they equal `iia.compute_run_metrics`, the SQL definition,
+(loaders/observation_metrics.py); they equal `iia_api.compute_run_metrics`, the SQL definition,
 on the same stored runs (to 1e-9, as tests/test_metrics_numpy.py compares), for runs with
 and without yaw, stops, repeated positions, a route configuration (SL from its navpoints)
 and both kinds of terrain unit."""
@@ -77,10 +77,10 @@ def test_loaded_metrics_equal_the_sql(database_url: str, tmp_path: Path, unit_m:
         assert len(ids) == 70
         with conn.cursor(row_factory=dict_row) as cur:
             stored = cur.execute(
-                "SELECT * FROM iia.run_metric WHERE run_id = ANY(%s) ORDER BY run_id", (ids,)
+                "SELECT * FROM iia.run_metric_store WHERE run_id = ANY(%s) ORDER BY run_id", (ids,)
             ).fetchall()
             want = cur.execute(
-                "SELECT * FROM iia.compute_run_metrics(%s) ORDER BY run_id", (ids,)
+                "SELECT * FROM iia_api.compute_run_metrics(%s) ORDER BY run_id", (ids,)
             ).fetchall()
         assert [r["run_id"] for r in stored] == sorted(ids) == [r["run_id"] for r in want]
         for got, exp in zip(stored, want, strict=True):

@@ -28,7 +28,8 @@ from service.measure.spec import MeasurementSpec
 from service.measure.store import load_measured, run_contexts
 from service.measure.trace import load_traces
 from service.settings import Settings
-from service.stats.descriptive import Group, category_statistics
+from service.stats.descriptive import category_statistics
+from service.stats.groups import Group
 from tests.test_metrics import new_terrain, store_trace
 from tests.test_preprocess import noisy, polyline, with_stops
 
@@ -122,11 +123,15 @@ def test_changing_a_run_invalidates_its_measurements(db: psycopg.Connection) -> 
     assert measured_row(db, c, "gps") is not None
     # a terrain's unit: every run of it, and the stored raw metrics follow the new unit
     tid = db.execute("SELECT terrain_id FROM iia.run WHERE id = %s", (c,)).fetchone()[0]  # type: ignore[index]
-    before = db.execute("SELECT n_moving FROM iia.run_metric WHERE run_id = %s", (c,)).fetchone()
+    before = db.execute(
+        "SELECT n_moving FROM iia.run_metric_store WHERE run_id = %s", (c,)
+    ).fetchone()
     db.execute("UPDATE iia.terrain SET unit_m = 100 WHERE id = %s", (tid,))  # v_min 0.0002 u/s
     db.commit()
     assert measured_row(db, c, "gps") is None and measured_row(db, d, "gps") is None
-    after = db.execute("SELECT n_moving FROM iia.run_metric WHERE run_id = %s", (c,)).fetchone()
+    after = db.execute(
+        "SELECT n_moving FROM iia.run_metric_store WHERE run_id = %s", (c,)
+    ).fetchone()
     assert before is not None and after is not None and after[0] >= before[0]
     db.execute("UPDATE iia.terrain SET unit_m = 1 WHERE id = %s", (tid,))
     db.commit()

@@ -1,8 +1,8 @@
-"""The stored metrics table `iia.run_metric`: always equal to the on-the-fly computation.
+"""The stored metrics table `iia.run_metric_store`: always equal to the on-the-fly computation.
 
 After a load, an HTTP-style load into an existing run, a follow, a re-follow, a change of a
 run's category / route configuration, and a route configuration's re-snap, the stored row
-equals `iia.compute_run_metrics` at the defaults; a deleted run leaves no row; a rejected or
+equals `iia_api.compute_run_metrics` at the defaults; a deleted run leaves no row; a rejected or
 duplicate load leaves none either; `iia metrics --refresh` rebuilds a lost row.
 """
 
@@ -24,15 +24,12 @@ from loaders.observation_formats import csv_rows
 from loaders.observations import RunMeta, load_into_run
 from service.cli.main import app as cli
 from service.follow import follow_run
+from service.metric_catalogue import COLUMNS as CATALOGUE_COLUMNS
+from service.metric_sql import IDENTITY
 from tests.test_follow import planned_run
 
-COLUMNS = [
-    "run_id", "terrain_id", "category", "subject", "route_config_id", "source",
-    "n_observations", "n_moving", "elapsed_ms", "moving_ms", "idle_ms", "path_length",
-    "straight_line_distance", "h_sl_deg", "sl_from", "cd", "ccd", "mcdd", "nrd_n", "nrd_mean",
-    "nrd_r", "nrd_circular_variance", "nrd_angular_deviation", "nrd_skew", "nrd_kurtosis",
-    "hrl", "fcd", "heading_runs",
-]  # fmt: skip
+#: compute_run_metrics' result: the run's identity, then the catalogue's columns in order.
+COLUMNS = [*IDENTITY, *CATALOGUE_COLUMNS]
 
 
 @pytest.fixture
@@ -43,7 +40,7 @@ def db(database_url: str) -> Iterator[psycopg.Connection]:
 
 def stored(db: psycopg.Connection, rid: int) -> dict[str, Any] | None:
     with db.cursor(row_factory=dict_row) as cur:
-        cur.execute("SELECT * FROM iia.run_metric WHERE run_id = %s", (rid,))
+        cur.execute("SELECT * FROM iia.run_metric_store WHERE run_id = %s", (rid,))
         row = cur.fetchone()
     db.rollback()
     return row
@@ -51,7 +48,7 @@ def stored(db: psycopg.Connection, rid: int) -> dict[str, Any] | None:
 
 def fresh(db: psycopg.Connection, rid: int) -> dict[str, Any] | None:
     with db.cursor(row_factory=dict_row) as cur:
-        cur.execute("SELECT * FROM iia.compute_run_metrics(ARRAY[%s]::bigint[])", (rid,))
+        cur.execute("SELECT * FROM iia_api.compute_run_metrics(ARRAY[%s]::bigint[])", (rid,))
         row = cur.fetchone()
     db.rollback()
     return row
@@ -100,13 +97,13 @@ def test_loaded_run_is_stored_and_rejected_duplicate_leave_no_row(
     s = assert_current(db, rid)
     assert s["n_observations"] == 200 and s["category"] == "H1" and s["subject"] == "s1"
     assert s["path_length"] == pytest.approx(fresh(db, rid)["path_length"])  # type: ignore[index]
-    before = db.execute("SELECT count(*) FROM iia.run_metric").fetchone()
+    before = db.execute("SELECT count(*) FROM iia.run_metric_store").fetchone()
     again = load_jobs(db, terrain(db, name), [Job(log, RunMeta("H1"))])
     assert again.runs[0].status == "duplicate"
     bad = tmp_path / "bad.csv"
     bad.write_text("timestamp_ms,x,y,z,vx,vy\n1,0,0,0,1,1\n2,1,x,0,1,1\n")
     assert load_jobs(db, terrain(db, name), [Job(bad, RunMeta("H1"))]).runs[0].status == "rejected"
-    assert db.execute("SELECT count(*) FROM iia.run_metric").fetchone() == before
+    assert db.execute("SELECT count(*) FROM iia.run_metric_store").fetchone() == before
     assert db.execute("SELECT count(*) FROM iia.run_metric_dirty").fetchone() == (0,)
 
 
@@ -171,7 +168,7 @@ def test_refresh_command_rebuilds_lost_rows(db: psycopg.Connection) -> None:
         "SELECT t.name FROM iia.terrain t JOIN iia.run r ON r.terrain_id = t.id WHERE r.id = %s",
         (rid,),
     ).fetchone()[0]  # type: ignore[index]
-    db.execute("DELETE FROM iia.run_metric WHERE run_id = %s", (rid,))
+    db.execute("DELETE FROM iia.run_metric_store WHERE run_id = %s", (rid,))
     db.commit()
     assert stored(db, rid) is None
     out = CliRunner().invoke(cli, ["metrics", "--refresh", "--terrain", name])
@@ -191,7 +188,7 @@ def test_parallel_refresh_recomputes_every_run_in_chunks(
     rids = [r.run_id for r in result.runs if r.run_id is not None]
     assert result.count("loaded") == 7 == len(rids)
     want = {rid: stored(db, rid) for rid in rids}
-    db.execute("DELETE FROM iia.run_metric WHERE run_id = ANY(%s)", (rids,))
+    db.execute("DELETE FROM iia.run_metric_store WHERE run_id = ANY(%s)", (rids,))
     db.commit()
     assert refresh_metrics_parallel(database_url, name, jobs=3, chunk=2) == 7
     for rid in rids:
@@ -204,20 +201,20 @@ def test_parallel_refresh_recomputes_every_run_in_chunks(
 def test_upgrade_recomputes_stored_rows_when_the_definitions_change(
     db: psycopg.Connection, database_url: str
 ) -> None:
-    """sql/30's backfill: re-applied with the same definitions it only fills missing rows;
-    when their digest (the table's comment) differs, as after an upgrade that changed a
+    """sql/80's backfill: re-applied with the same definitions it only fills missing rows;
+    when their digest (iia_meta.metric_digest) differs, as after an upgrade that changed a
     definition, it recomputes every stored row."""
     from service.migrate import migrate
 
     rid = planned_run(db)
     follow_run(db, rid)
     want = assert_current(db, rid)
-    db.execute("UPDATE iia.run_metric SET cd = -1 WHERE run_id = %s", (rid,))
+    db.execute("UPDATE iia.run_metric_store SET cd = -1 WHERE run_id = %s", (rid,))
     db.execute("DELETE FROM iia_meta.sql_file")  # makes migrate re-apply sql/
     db.commit()
     migrate(database_url)
     assert stored(db, rid)["cd"] == -1  # type: ignore[index]  # same digest: kept
-    db.execute("COMMENT ON TABLE iia.run_metric IS 'an older definition'")
+    db.execute("UPDATE iia_meta.metric_digest SET digest = 'an older definition'")
     db.execute("DELETE FROM iia_meta.sql_file")
     db.commit()
     migrate(database_url)

@@ -15,26 +15,6 @@ from hypothesis import strategies as st
 
 from tests.metrics_reference import reference_metrics
 
-KEYS = [
-    "cd",
-    "ccd",
-    "mcdd",
-    "nrd_r",
-    "nrd_mean",
-    "nrd_circular_variance",
-    "nrd_angular_deviation",
-    "nrd_skew",
-    "nrd_kurtosis",
-    "hrl",
-    "fcd",
-    "path_length",
-    "straight_line_distance",
-    "elapsed_ms",
-    "moving_ms",
-    "idle_ms",
-    "n_observations",
-]
-
 
 def new_terrain(conn: psycopg.Connection, unit_m: float = 0.01905) -> int:
     row = conn.execute(
@@ -103,9 +83,9 @@ def sql_metrics(conn: psycopg.Connection, rid: int, *params: float) -> dict[str,
 
     with conn.cursor(row_factory=dict_row) as cur:
         if params:
-            cur.execute("SELECT * FROM iia.run_metrics_for(%s, %s, %s, %s)", (rid, *params))
+            cur.execute("SELECT * FROM iia_api.run_metrics_for(%s, %s, %s, %s)", (rid, *params))
         else:
-            cur.execute("SELECT * FROM iia.run_metrics WHERE run_id = %s", (rid,))
+            cur.execute("SELECT * FROM iia_api.run_metrics WHERE run_id = %s", (rid,))
         row = cur.fetchone()
     assert row is not None
     return dict(row)

@@ -1,4 +1,4 @@
-"""The in-memory metrics (`service.measure.metrics`) equal the SQL (`iia.compute_run_metrics`)
+"""The in-memory metrics (`service.measure.metrics`) equal the SQL (`iia_api.compute_run_metrics`)
 to 1e-9 on random traces: random walks with repeated positions, stops, exactly repeated and
 slowly drifting headings (the sequential part of the heading runs), yaw present, absent or
 partly present, vz present or absent, both kinds of terrain unit and several jitters.
@@ -44,7 +44,7 @@ def store(
 def sql_rows(conn: psycopg.Connection, rids: list[int], params: tuple[float, ...]) -> list[Any]:
     with conn.cursor(row_factory=dict_row) as cur:
         cur.execute(
-            "SELECT * FROM iia.compute_run_metrics(%s, %s, %s, %s) ORDER BY run_id",
+            "SELECT * FROM iia_api.compute_run_metrics(%s, %s, %s, %s) ORDER BY run_id",
             (rids, *params),
         )
         return cur.fetchall()
@@ -152,7 +152,7 @@ def test_numpy_equals_sql(conn: psycopg.Connection, case: dict[str, Any]) -> Non
 
 def test_batch_equals_one_by_one_and_the_stored_metrics(conn: psycopg.Connection) -> None:
     """Many traces of two terrains in one call (v_min per trace) equal the traces one by one
-    and the stored metrics (`iia.run_metric`, each terrain's converted default v_min)."""
+    and the stored metrics (`iia.run_metric_store`, each terrain's converted default v_min)."""
     rng = np.random.default_rng(11)
     units = (UT2004, 1.0)
     tids = [new_terrain(conn, u) for u in units]
@@ -172,7 +172,9 @@ def test_batch_equals_one_by_one_and_the_stored_metrics(conn: psycopg.Connection
     conn.execute("SET CONSTRAINTS ALL IMMEDIATE")
     cols = batch_metrics(trs, v_min=vmins)
     with conn.cursor(row_factory=dict_row) as cur:
-        cur.execute("SELECT * FROM iia.run_metric WHERE run_id = ANY(%s) ORDER BY run_id", (rids,))
+        cur.execute(
+            "SELECT * FROM iia.run_metric_store WHERE run_id = ANY(%s) ORDER BY run_id", (rids,)
+        )
         stored = cur.fetchall()
     assert [r["run_id"] for r in stored] == rids
     for i, (tr, vm) in enumerate(zip(trs, vmins, strict=True)):

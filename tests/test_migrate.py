@@ -1,10 +1,19 @@
-"""Migrations on an empty database, and the second run changes nothing."""
+"""Migrations on an empty database, the second run changes nothing, and a database of an
+earlier schema version upgrades with its data."""
 
 from __future__ import annotations
 
-import psycopg
+import hashlib
+import math
+from pathlib import Path
 
-from service.migrate import migrate, migration_files
+import psycopg
+import pytest
+from psycopg.rows import dict_row
+
+from service.metric_catalogue import COLUMNS
+from service.migrate import META, migrate, migration_files
+from tests.conftest import fresh_database
 
 
 def test_schema_is_current_and_second_run_is_noop(database_url: str) -> None:
@@ -49,3 +58,102 @@ def test_constraints_guard_the_graph(conn: psycopg.Connection) -> None:
         raise AssertionError("a duplicate external id was accepted")
     except psycopg.errors.UniqueViolation:
         conn.execute("ROLLBACK TO SAVEPOINT s")
+
+
+#: The re-runnable SQL of schema version 21, frozen (tests/fixtures/README.md).
+SCHEMA_0021 = Path(__file__).parent / "fixtures" / "schema_0021"
+
+
+def _at_version_21(url: str) -> None:
+    """The database as the release at schema version 21 left it: its migrations, recorded as
+    `migrate` records them, and its sql/ files applied in name order."""
+    with psycopg.connect(url, autocommit=True) as conn:
+        conn.execute("SET client_min_messages = warning")
+        conn.execute(META)
+        for version, path in migration_files():
+            if version > 21:
+                continue
+            with conn.transaction():
+                conn.execute(path.read_text())
+                conn.execute(
+                    "INSERT INTO iia_meta.schema_migration (version, name, checksum)"
+                    " VALUES (%s, %s, %s)",
+                    (version, path.name, hashlib.sha256(path.read_bytes()).hexdigest()),
+                )
+        with conn.transaction():
+            for path in sorted(SCHEMA_0021.glob("*.sql")):
+                conn.execute(path.read_text())
+
+
+def _store_walk(conn: psycopg.Connection, tid: int, category: str, turn: float) -> int:
+    rid = conn.execute(
+        "INSERT INTO iia.run (terrain_id, category, source) VALUES (%s, %s, 'human') RETURNING id",
+        (tid, category),
+    ).fetchone()[0]  # type: ignore[index]
+    rows = []
+    x = y = 0.0
+    for i in range(30):
+        h = turn * math.sin(i / 4)
+        vx, vy = 40 * math.cos(h), 40 * math.sin(h)
+        rows.append((rid, i, 250 * i, x, y, vx, vy))
+        x, y = x + vx / 4, y + vy / 4
+    with conn.cursor() as cur:
+        cur.executemany(
+            "INSERT INTO iia.observation (run_id, seq, t_ms, geom, vx, vy)"
+            " VALUES (%s, %s, %s, ST_MakePoint(%s, %s, 0), %s, %s)",
+            [(r, s, t, px, py, vx, vy) for r, s, t, px, py, vx, vy in rows],
+        )
+    return int(rid)
+
+
+def test_upgrade_from_version_21_keeps_the_metrics() -> None:
+    """A database at version 21 with runs: `iia migrate` renames the table, moves the views
+    and functions to iia_api (leaving none behind in iia), keeps every stored metric value,
+    fills the new column, and the triggers keep working through the new schema."""
+    with fresh_database(prepare=_at_version_21) as url:
+        with psycopg.connect(url) as conn:
+            tid = conn.execute(
+                "INSERT INTO iia.terrain (name, unit_m, walk_speed) VALUES ('up', 1, 1.4)"
+                " RETURNING id"
+            ).fetchone()[0]  # type: ignore[index]
+            rids = [_store_walk(conn, tid, c, t) for c, t in (("H1", 0.3), ("H2", 0.8))]
+            conn.commit()
+            with conn.cursor(row_factory=dict_row) as cur:
+                cur.execute("SELECT * FROM iia.run_metrics ORDER BY run_id")
+                before = cur.fetchall()
+        assert [r["run_id"] for r in before] == rids and before[1]["ccd"] > 0
+
+        report = migrate(url)
+        assert report.applied == ["0022_metric_store.sql"] and report.sql_reapplied
+        with psycopg.connect(url) as conn:
+            with conn.cursor(row_factory=dict_row) as cur:
+                cur.execute("SELECT * FROM iia_api.run_metrics ORDER BY run_id")
+                after = cur.fetchall()
+            for old, new in zip(before, after, strict=True):
+                for key, value in old.items():
+                    if isinstance(value, float):
+                        assert new[key] == pytest.approx(value, rel=1e-12, nan_ok=True), key
+                    else:
+                        assert new[key] == value, key
+                # a metric the catalogue gained since version 21 is filled on every row
+                for key in set(COLUMNS) - set(old):
+                    assert new[key] is not None, key
+            left = conn.execute(
+                "SELECT count(*) FROM pg_proc p WHERE p.pronamespace = 'iia'::regnamespace"
+                " AND p.prorettype <> 'trigger'::regtype AND NOT EXISTS (SELECT 1 FROM"
+                " pg_depend d WHERE d.objid = p.oid AND d.deptype = 'e')"  # btree_gist's
+            ).fetchone()
+            views = conn.execute(
+                "SELECT count(*) FROM pg_class WHERE relnamespace = 'iia'::regnamespace"
+                " AND relkind = 'v'"
+            ).fetchone()
+            assert left == (0,) and views == (0,)
+            assert conn.execute("SELECT to_regclass('iia.run_metric')").fetchone() == (None,)
+            # the deferred trigger now calls iia_api.refresh_run_metrics
+            rid = _store_walk(conn, tid, "H3", 0.5)
+            conn.commit()
+            n = conn.execute(
+                "SELECT count(*) FROM iia.run_metric_store WHERE run_id = %s", (rid,)
+            ).fetchone()
+            assert n == (1,)
+        assert not migrate(url).changed

@@ -16,6 +16,7 @@ from typer.testing import CliRunner
 from loaders.observation_files import Job, load_jobs, terrain
 from loaders.observations import LoadResult, RunMeta
 from service.cli.main import app as cli
+from service.metric_catalogue import STATISTICS
 from tests.conftest import DATA, DISSERTATION
 
 SAMPLE = DISSERTATION / "sample_trace.csv"
@@ -60,7 +61,7 @@ def test_sample_trace_steps_and_headings(db: psycopg.Connection) -> None:
     rid = result.runs[0].run_id
     rows = list(csv.DictReader(SAMPLE.open()))
     steps = db.execute(
-        "SELECT t_ms, x, y, z, step_length, heading_rad FROM iia.observation_step"
+        "SELECT t_ms, x, y, z, step_length, heading_rad FROM iia_api.observation_step"
         " WHERE run_id = %s ORDER BY seq",
         (rid,),
     ).fetchall()
@@ -82,8 +83,8 @@ def test_observation_step_of_one_run_reads_one_run(db: psycopg.Connection) -> No
     rid = load(db, name, SAMPLE).runs[0].run_id
     other = load(db, make_terrain(db), SAMPLE).runs[0].run_id  # the same samples, a new run
     cols = "SELECT seq, is_first, is_last, kept, moving, step_length, moving_dt_ms, heading_rad"
-    view = cols + " FROM iia.observation_step WHERE run_id = %s ORDER BY seq"
-    func = cols + " FROM iia.trace_steps(ARRAY[%s]::bigint[]) ORDER BY seq"
+    view = cols + " FROM iia_api.observation_step WHERE run_id = %s ORDER BY seq"
+    func = cols + " FROM iia_api.trace_steps(ARRAY[%s]::bigint[]) ORDER BY seq"
     for run in (rid, other):
         got = db.execute(view, (run,)).fetchall()
         assert got == db.execute(func, (run,)).fetchall()
@@ -148,7 +149,7 @@ def test_runs_committed_in_batches_stay_atomic(db: psycopg.Connection, tmp_path:
     assert count_obs(db, name) == (n_runs - 2) * 6
     stored = db.execute(
         "SELECT r.ext_key, m.n_observations, m.path_length FROM iia.run r"
-        " JOIN iia.terrain t ON t.id = r.terrain_id JOIN iia.run_metrics m ON m.run_id = r.id"
+        " JOIN iia.terrain t ON t.id = r.terrain_id JOIN iia_api.run_metrics m ON m.run_id = r.id"
         " WHERE t.name = %s",
         (name,),
     ).fetchall()
@@ -196,7 +197,7 @@ def test_a_batch_the_server_refuses_is_redone_run_by_run(tmp_path: Path) -> None
         assert [r.status for r in result.runs] == ["loaded"] * 2 + ["rejected"] + ["loaded"] * 2
         assert "refused the run" in (result.runs[2].error or "")
         assert count_obs(conn, name) == 16
-        assert conn.execute("SELECT count(*) FROM iia.run_metrics").fetchone() == (4,)
+        assert conn.execute("SELECT count(*) FROM iia_api.run_metrics").fetchone() == (4,)
 
 
 def test_a_big_log_loaded_by_two_processes_gives_the_serial_outcomes(
@@ -230,7 +231,7 @@ def test_a_big_log_loaded_by_two_processes_gives_the_serial_outcomes(
     assert pair == {"loaded", "duplicate"}
     assert count_obs(db, name) == count_obs(db, serial_name(db, serial)) == 7 * 5
     stored = db.execute(
-        "SELECT count(*) FROM iia.run_metrics m JOIN iia.terrain t ON t.id = m.terrain_id"
+        "SELECT count(*) FROM iia_api.run_metrics m JOIN iia.terrain t ON t.id = m.terrain_id"
         " WHERE t.name = %s",
         (name,),
     ).fetchone()
@@ -330,7 +331,7 @@ def test_gpx_walk_length_matches_geodesic(db: psycopg.Connection) -> None:
     geodesic = Geod(ellps="WGS84").line_length([p[0] for p in pts], [p[1] for p in pts])
     row = db.execute(
         "SELECT sum(sqrt((x - px) ^ 2 + (y - py) ^ 2)) FROM ("
-        " SELECT x, y, lag(x) OVER w px, lag(y) OVER w py FROM iia.observation_step"
+        " SELECT x, y, lag(x) OVER w px, lag(y) OVER w py FROM iia_api.observation_step"
         " WHERE run_id = %s WINDOW w AS (ORDER BY seq)) s",
         (result.runs[0].run_id,),
     ).fetchone()
@@ -366,22 +367,7 @@ def test_cli_load_and_metrics(db: psycopg.Connection, tmp_path: Path) -> None:
     assert again.exit_code == 0 and "already stored" in again.stdout
     res = runner.invoke(cli, ["metrics", "--run", str(rid), "--json"])
     m = json.loads(res.stdout)
-    for key in (
-        "cd",
-        "ccd",
-        "mcdd",
-        "nrd_r",
-        "nrd_mean",
-        "nrd_angular_deviation",
-        "nrd_circular_variance",
-        "nrd_skew",
-        "nrd_kurtosis",
-        "hrl",
-        "fcd",
-        "n_observations",
-        "path_length",
-        "straight_line_distance",
-    ):
+    for key in STATISTICS:
         assert key in m
     assert m["n_observations"] == 8
     res = runner.invoke(cli, ["metrics", "--terrain", name, "--csv"])

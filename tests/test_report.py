@@ -93,7 +93,7 @@ def test_report_tables_hold_the_stored_statistics(osm_terrain: World, report: Re
         [
             r[0]
             for r in conn.execute(
-                "SELECT ccd FROM iia.run_metrics WHERE terrain_id = %s AND category IN ('H1', 'H2')",
+                "SELECT ccd FROM iia_api.run_metrics WHERE terrain_id = %s AND category IN ('H1', 'H2')",
                 (t.id,),
             ).fetchall()
         ]

@@ -95,7 +95,7 @@ def check_result(conn: psycopg.Connection, out: dict[str, Any], pairs: int, seed
         for key, c in res["bands"].items():
             assert c["inside"] + c["outside"] + c["unassessed"] == n, (cat, key)
         stored = conn.execute(
-            "SELECT category, cd, ccd, mcdd, nrd_r, hrl FROM iia.run_metrics WHERE run_id = ANY(%s)",
+            "SELECT category, cd, ccd, mcdd, nrd_r, hrl FROM iia_api.run_metrics WHERE run_id = ANY(%s)",
             (res["run_ids"],),
         ).fetchall()
         assert len(stored) == n and {r[0] for r in stored} == {res["category"]}

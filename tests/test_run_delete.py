@@ -23,7 +23,7 @@ PARTS = {
     "run": "SELECT count(*) FROM iia.run WHERE id = %s",
     "observations": "SELECT count(*) FROM iia.observation WHERE run_id = %s",
     "segments": "SELECT count(*) FROM iia.run_segment WHERE run_id = %s",
-    "metrics": "SELECT count(*) FROM iia.run_metric WHERE run_id = %s",
+    "metrics": "SELECT count(*) FROM iia.run_metric_store WHERE run_id = %s",
 }
 
 

@@ -22,7 +22,7 @@ from service.settings import Settings
 from tests.graphs import Grid, ensure_grid, insert_grid
 
 UTM = (565_000.0, 5_933_000.0)  # EPSG:32632, Hamburg
-NEAR = "SELECT ext_id, distance FROM iia.nearest_navpoint(%s, %s, %s)"
+NEAR = "SELECT ext_id, distance FROM iia_api.nearest_navpoint(%s, %s, %s)"
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +79,7 @@ def _plan(conn: psycopg.Connection, tid: int, x: float, y: float) -> list[dict[s
     """The executed plan's nodes, depth first."""
     row = conn.execute(
         "EXPLAIN (ANALYZE, COSTS OFF, TIMING OFF, FORMAT JSON)"
-        " SELECT * FROM iia.nearest_navpoint(%s, %s, %s)", (tid, x, y)).fetchone()  # fmt: skip
+        " SELECT * FROM iia_api.nearest_navpoint(%s, %s, %s)", (tid, x, y)).fetchone()  # fmt: skip
     assert row is not None
     nodes: list[dict[str, Any]] = []
 
@@ -143,7 +143,7 @@ def test_a_ring_of_equidistant_candidates_takes_the_box_query(conn: psycopg.Conn
 def test_the_default_limit(conn: psycopg.Connection, database_url: str, game: Grid,
                            utm: Grid) -> None:  # fmt: skip
     """10 % of the extent's diagonal, at least 100 m in the terrain's units."""
-    limit = "SELECT iia.snap_limit(%s)"
+    limit = "SELECT iia_api.snap_limit(%s)"
     game_floor = 100.0 / 0.01905  # 5249 uu; the extent's 10 %: 0.1 · 1800 · √2 = 254.6
     assert conn.execute(limit, (game.id,)).fetchone()[0] == pytest.approx(game_floor)  # type: ignore[index]
     assert conn.execute(limit, (utm.id,)).fetchone()[0] == pytest.approx(100.0)  # type: ignore[index]

@@ -39,7 +39,7 @@ def client(database_url: str) -> Iterator[TestClient]:
 def _values(conn: psycopg.Connection, tid: int, cats: list[str], metric: str) -> np.ndarray:
     # Straight from the contract view, one column: nothing of 40_stats.sql involved.
     rows = conn.execute(
-        f"SELECT {metric} FROM iia.run_metrics WHERE terrain_id = %s"  # noqa: S608 (constant)
+        f"SELECT {metric} FROM iia_api.run_metrics WHERE terrain_id = %s"  # noqa: S608 (constant)
         " AND category = ANY(%s) ORDER BY run_id",
         (tid, cats),
     ).fetchall()
@@ -50,7 +50,7 @@ def test_run_metric_value_is_the_long_form_of_run_metrics(world: World) -> None:
     conn, t = world
     n_runs = conn.execute("SELECT count(*) FROM iia.run WHERE terrain_id = %s", (t.id,)).fetchone()
     rows = conn.execute(
-        "SELECT v.value, m.hrl FROM iia.run_metric_value v JOIN iia.run_metrics m USING (run_id)"
+        "SELECT v.value, m.hrl FROM iia_api.run_metric_value v JOIN iia_api.run_metrics m USING (run_id)"
         " WHERE v.terrain_id = %s AND v.metric = 'hrl'",
         (t.id,),
     ).fetchall()
@@ -59,13 +59,13 @@ def test_run_metric_value_is_the_long_form_of_run_metrics(world: World) -> None:
 
 
 @pytest.mark.parametrize("metric", ["cd", "ccd", "nrd_r", "hrl", "mcdd"])
-def test_category_stats_view_equals_numpy(world: World, metric: str) -> None:
+def test_category_stats_per_category_equals_numpy(world: World, metric: str) -> None:
     conn, t = world
     for cat in ("H1", "H4", "BOT"):
         x = _values(conn, t.id, [cat], metric)
         row = conn.execute(
-            "SELECT n, mean, median, sd, se_mean FROM iia.category_stats"
-            " WHERE terrain_id = %s AND category = %s AND metric = %s",
+            "SELECT n, mean, median, sd, se_mean FROM iia_api.category_stats(ARRAY[%s]::int[])"
+            " WHERE category = %s AND metric = %s",
             (t.id, cat, metric),
         ).fetchone()
         assert row is not None
@@ -77,23 +77,24 @@ def test_category_stats_view_equals_numpy(world: World, metric: str) -> None:
         assert se == pytest.approx(x.std(ddof=1) / np.sqrt(6), rel=1e-9, abs=1e-12)
 
 
-def test_union_function_by_ids_and_by_names(world: World) -> None:
+def test_union_by_ids_and_by_names(world: World) -> None:
     conn, t = world
     x = _values(conn, t.id, ["H1", "H2", "H3"], "ccd")
     by_id = conn.execute(
-        "SELECT n, mean, median, sd FROM iia.category_stats_union(ARRAY[%s]::int[],"
+        "SELECT category, n, mean, median, sd FROM iia_api.category_stats(ARRAY[%s]::int[],"
         " ARRAY['H1', 'H2', 'H3'], ARRAY['ccd'])",
         (t.id,),
-    ).fetchone()
+    ).fetchall()
     by_name = conn.execute(
-        "SELECT n, mean, median, sd FROM iia.category_stats_union(ARRAY[%s]::text[],"
+        "SELECT category, n, mean, median, sd FROM iia_api.category_stats(ARRAY[%s]::text[],"
         " ARRAY['H1', 'H2', 'H3'], ARRAY['ccd'])",
         (t.name,),
-    ).fetchone()
-    assert by_id == by_name
-    assert by_id is not None and by_id[0] == 18
-    assert by_id[1] == pytest.approx(x.mean()) and by_id[2] == pytest.approx(np.median(x))
-    assert by_id[3] == pytest.approx(x.std(ddof=1))
+    ).fetchall()
+    assert by_id == by_name and len(by_id) == 1 and by_id[0][0] == "H1+H2+H3"
+    n, mean, median, sd = by_id[0][1:]
+    assert n == 18
+    assert mean == pytest.approx(x.mean()) and median == pytest.approx(np.median(x))
+    assert sd == pytest.approx(x.std(ddof=1))
 
 
 def test_cli_stats_with_unions_and_intervals(world: World) -> None:
@@ -174,14 +175,14 @@ def test_terrain_run_metrics_equals_the_contract_view_in_both_modes(world: World
         add_run(conn, tiny, "H1", 0.5, seed=5)
         for tid in (tiny.id, t.id):  # a small share of all runs (run by run) and a large one
             want = conn.execute(
-                "SELECT * FROM iia.run_metrics WHERE terrain_id = %s ORDER BY run_id", (tid,)
+                "SELECT * FROM iia_api.run_metrics WHERE terrain_id = %s ORDER BY run_id", (tid,)
             ).fetchall()
             got = conn.execute(
-                "SELECT * FROM iia.terrain_run_metrics(ARRAY[%s]) ORDER BY run_id", (tid,)
+                "SELECT * FROM iia_api.terrain_run_metrics(ARRAY[%s]) ORDER BY run_id", (tid,)
             ).fetchall()
             assert got == want and len(got) in (1, 30)
         both = conn.execute(
-            "SELECT count(*) FROM iia.terrain_metric_values(ARRAY[%s, %s]) WHERE metric = 'cd'",
+            "SELECT count(*) FROM iia_api.terrain_metric_values(ARRAY[%s, %s]) WHERE metric = 'cd'",
             (t.id, tiny.id),
         ).fetchone()
         assert both is not None and both[0] == 31

@@ -209,7 +209,7 @@ def test_stored_human_run_shows_its_metrics_and_verdicts(
     )
     with psycopg.connect(database_url) as conn:
         row = conn.execute(
-            "SELECT cd, ccd, mcdd, nrd_r, hrl, n_observations FROM iia.run_metrics"
+            "SELECT cd, ccd, mcdd, nrd_r, hrl, n_observations FROM iia_api.run_metrics"
             " WHERE run_id = %s",
             (humans[0],),
         ).fetchone()

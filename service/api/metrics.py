@@ -7,14 +7,8 @@ from typing import Any
 from fastapi import APIRouter, Path, Query
 
 from service.api.deps import ReadConn
-from service.metrics import (
-    CCD_JITTER_DEG,
-    HRL_JITTER_DEG,
-    V_MIN,
-    MetricParams,
-    metrics_of_run,
-    metrics_of_terrain,
-)
+from service.metric_catalogue import CCD_JITTER_DEG, HRL_JITTER_DEG, V_MIN
+from service.metrics import MetricParams, metrics_of_run, metrics_of_terrain
 
 router = APIRouter(tags=["metrics"])
 VMin = Query(
@@ -23,7 +17,7 @@ VMin = Query(
     le=1e9,
     allow_inf_nan=False,
     description="Moving threshold in m/s, converted by each run's terrain unit_m"
-    " (default 0.01905 m/s = 1 uu/s).",
+    f" (default {V_MIN} m/s = 1 uu/s).",
 )
 CcdJitter = Query(CCD_JITTER_DEG, ge=0, le=180, description="CCD jitter threshold, degrees.")
 HrlJitter = Query(HRL_JITTER_DEG, ge=0, le=180, description="HRL jitter threshold, degrees.")

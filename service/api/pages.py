@@ -98,7 +98,7 @@ def _terrain_items(request: Request) -> str:
             rows = conn.execute(
                 "SELECT name, navpoints, route_configs,"
                 " (SELECT count(*) FROM iia.run r WHERE r.terrain_id = s.id)"
-                " FROM iia.terrain_summary s ORDER BY id DESC LIMIT %s",
+                " FROM iia_api.terrain_summary s ORDER BY id DESC LIMIT %s",
                 (LIST_TERRAINS + 1,),
             ).fetchall()
     except DomainError as exc:

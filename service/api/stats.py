@@ -11,13 +11,9 @@ from service.api.deps import Conn
 from service.measure.store import ensure_for_run, ensure_measured
 from service.stats.assess import assess_run, classification_table
 from service.stats.bands import HUMAN_CATEGORIES, get_profile
-from service.stats.descriptive import (
-    category_statistics,
-    compare_groups,
-    default_groups,
-    parse_groups,
-    terrain_ids,
-)
+from service.stats.compare import compare_groups
+from service.stats.descriptive import category_statistics, terrain_ids
+from service.stats.groups import default_groups, parse_groups
 
 router = APIRouter(tags=["statistics"])
 _HUMANS = ",".join(HUMAN_CATEGORIES)

@@ -1,6 +1,6 @@
 """The database evaluation of a calibration before the in-memory one: every run stored,
 followed into `iia.observation` (`service.follow.follow_run`, whose commit computes the
-metrics by SQL), read back from `iia.run_metrics` and deleted again.
+metrics by SQL), read back from `iia_api.run_metrics` and deleted again.
 
 Kept as the baseline of bench/bench_calibrate.py (the ratio of the in-memory evaluation to
 this one) and as a cross-check: on the same pairs, seeds and constant-speed walker it gives
@@ -26,7 +26,7 @@ from service.runs import store_run
 #: Category of the temporary runs of a database evaluation (deleted when it ends).
 TEMP_CATEGORY = "CALIBRATION"
 _RAW = (
-    "SELECT run_id, straight_line_distance, cd, ccd, nrd_r, hrl FROM iia.run_metrics"
+    "SELECT run_id, straight_line_distance, cd, ccd, nrd_r, hrl FROM iia_api.run_metrics"
     " WHERE run_id = ANY(%s)"
 )
 _MEASURED = (

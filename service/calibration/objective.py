@@ -16,10 +16,10 @@ from typing import Any
 
 import numpy as np
 
-#: The metrics the objective compares by default.
-COMPARED_METRICS: tuple[str, ...] = ("cd", "ccd_per_sl", "nrd_r", "hrl")
-#: Every metric `comparable` returns.
-COMPARABLE: tuple[str, ...] = ("cd", "ccd_per_sl", "nrd_r", "hrl")
+from service.metric_catalogue import REALISM_FEATURES
+
+#: The metrics the objective compares by default (the catalogue's realism features).
+COMPARED_METRICS = REALISM_FEATURES
 
 
 def comparable(row: Mapping[str, Any], unit_m: float = 1.0) -> dict[str, float]:

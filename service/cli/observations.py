@@ -18,7 +18,7 @@ from service.cli.common import (
     json_model,
     print_json,
 )
-from service.units import CCD_JITTER_DEG, HRL_JITTER_DEG, V_MIN
+from service.metric_catalogue import CCD_JITTER_DEG, HRL_JITTER_DEG, V_MIN
 
 if TYPE_CHECKING:
     from loaders.observations import LoadResult
@@ -198,7 +198,7 @@ def metrics_cmd(
         V_MIN,
         "--v-min",
         help="Moving threshold in m/s, converted by each run's terrain unit_m"
-        " (default 0.01905 m/s = 1 uu/s).",
+        f" (default {V_MIN} m/s = 1 uu/s).",
     ),
     ccd_jitter: float = typer.Option(
         CCD_JITTER_DEG, "--ccd-jitter-deg", help="CCD jitter, degrees."

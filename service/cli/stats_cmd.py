@@ -92,8 +92,9 @@ def stats_main(
     if ctx.invoked_subcommand is not None:
         return
     from service.measure.store import ensure_measured
-    from service.stats.descriptive import category_statistics, default_groups, parse_groups
+    from service.stats.descriptive import category_statistics
     from service.stats.descriptive import terrain_ids as resolve
+    from service.stats.groups import default_groups, parse_groups
 
     names = _names(terrain)
     if not names:
@@ -270,7 +271,7 @@ def compare_cmd(
 ) -> None:
     """Mann–Whitney U, Welch t and normality tests between two groups (JSON)."""
     from service.measure.store import ensure_measured
-    from service.stats.descriptive import compare_groups
+    from service.stats.compare import compare_groups
     from service.stats.descriptive import terrain_ids as resolve
 
     with cli_connection() as conn:

@@ -1,4 +1,4 @@
-"""The realism metrics of traces in memory: numpy, exactly the SQL of `iia.compute_run_metrics`.
+"""The realism metrics of traces in memory: numpy, exactly the SQL of `iia_api.compute_run_metrics`.
 
 `sql/30_metrics.sql` is the definition (its header lists every choice; docs/observations.md
 explains them); this module computes the same columns from `Trace` arrays, so generated
@@ -24,37 +24,18 @@ from typing import Any
 
 import numpy as np
 
+from service.angles import turn_rad, wrap_rad
 from service.measure.trace import Trace
+from service.metric_catalogue import CATALOGUE, CCD_JITTER_DEG, HRL_JITTER_DEG
 
-#: The metric columns of `iia.run_metric` that `trace_metrics` returns, in that order.
-METRIC_KEYS = (
-    "n_observations", "n_moving", "elapsed_ms", "moving_ms", "idle_ms", "path_length",
-    "straight_line_distance", "h_sl_deg", "cd", "ccd", "mcdd", "nrd_n", "nrd_mean", "nrd_r",
-    "nrd_circular_variance", "nrd_angular_deviation", "nrd_skew", "nrd_kurtosis", "hrl",
-    "fcd", "heading_runs",
-)  # fmt: skip
+#: The numeric metric columns (service.metric_catalogue) that `trace_metrics` returns, in
+#: catalogue order (`sl_from`, the one text column, comes from the caller's SL end points).
+METRIC_KEYS = tuple(m.name for m in CATALOGUE if m.stored and m.sql_type != "text")
 #: The integer columns (never undefined for a trace with samples); the others are floats
 #: (NaN in `batch_metrics`, None in `trace_metrics`, where the SQL gives NULL).
-INT_KEYS = frozenset(
-    {"n_observations", "n_moving", "elapsed_ms", "moving_ms", "idle_ms", "nrd_n", "heading_runs"}
-)
+INT_KEYS = frozenset(m.name for m in CATALOGUE if m.stored and m.sql_type == "bigint")
 
 SlPoints = tuple[np.ndarray, np.ndarray] | None
-_TWO_PI = 2 * math.pi
-
-
-def _turn(a: np.ndarray, b: np.ndarray | float) -> np.ndarray:
-    """|a - b| wrapped to [0, pi] (iia.turn_rad)."""
-    d = np.abs(a - b)
-    out: np.ndarray = np.where(d > math.pi, _TWO_PI - d, d)
-    return out
-
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    """An angle wrapped to (-pi, pi] (iia.wrap_rad)."""
-    w = a - _TWO_PI * np.floor((a + math.pi) / _TWO_PI)
-    out: np.ndarray = np.where(w <= -math.pi, w + _TWO_PI, w)
-    return out
 
 
 def _heading_breaks(h: np.ndarray, first: np.ndarray, jitter: float) -> np.ndarray:
@@ -64,7 +45,7 @@ def _heading_breaks(h: np.ndarray, first: np.ndarray, jitter: float) -> np.ndarr
     m = len(h)
     d1 = np.empty(m)
     d1[0] = 0.0
-    d1[1:] = _turn(h[1:], h[:-1])
+    d1[1:] = turn_rad(h[1:], h[:-1])
     # sure starts: the anchor is within the jitter of the previous candidate, so a turn of
     # more than twice the jitter from it turns more than the jitter from the anchor
     sure = first | (d1 > 2 * jitter)
@@ -96,17 +77,14 @@ def _open_stretch(
         found = -1
         probe = min(k + 8, hi)
         while k < probe:
-            d = abs(hl[k] - ha)
-            if d > math.pi:
-                d = _TWO_PI - d
-            if d > jitter:
+            if turn_rad(hl[k], ha) > jitter:
                 found = k
                 break
             k += 1
         block = 64
         while found < 0 and k < hi:
             e = min(k + block, hi)
-            over = _turn(h[k:e], ha) > jitter
+            over = turn_rad(h[k:e], ha) > jitter
             i = int(over.argmax())
             if over[i]:
                 found = k + i
@@ -155,8 +133,8 @@ def batch_metrics(
     *,
     sl_from: Sequence[SlPoints] | None = None,
     v_min: float | Sequence[float] | np.ndarray,
-    ccd_jitter_deg: float = 0.0,
-    hrl_jitter_deg: float = 0.005,
+    ccd_jitter_deg: float = CCD_JITTER_DEG,
+    hrl_jitter_deg: float = HRL_JITTER_DEG,
 ) -> dict[str, np.ndarray]:
     """The metrics of many traces at once, one array per key of `METRIC_KEYS` (one entry per
     trace, NaN where the SQL gives NULL). `v_min` in terrain units per second (one value, or
@@ -214,7 +192,7 @@ def _metrics_pass(
     last = np.zeros(n, dtype=bool)
     last[ends] = True
 
-    # per sample (iia.trace_steps_all)
+    # per sample (iia_api.trace_steps_all)
     d = np.zeros((n, 3))
     d[1:] = xyz[1:] - xyz[:-1]
     d[first] = 0.0
@@ -297,7 +275,7 @@ def _metrics_pass(
         mean = np.arctan2(s1, c1)
         rr = np.sqrt(s1**2 + c1**2) / nmf
         nan = np.full(r, np.nan)
-        out["nrd_mean"] = np.where(has, np.degrees(_wrap(mean - h_sl)), nan)
+        out["nrd_mean"] = np.where(has, np.degrees(wrap_rad(mean - h_sl)), nan)
         out["nrd_r"] = np.where(has, rr, nan)
         out["nrd_circular_variance"] = np.where(has, 1 - rr, nan)
         out["nrd_angular_deviation"] = np.where(has, np.sqrt(np.maximum(2 * (1 - rr), 0)), nan)
@@ -360,10 +338,10 @@ def trace_metrics(
     *,
     sl_from: SlPoints = None,
     v_min: float,
-    ccd_jitter_deg: float = 0.0,
-    hrl_jitter_deg: float = 0.005,
+    ccd_jitter_deg: float = CCD_JITTER_DEG,
+    hrl_jitter_deg: float = HRL_JITTER_DEG,
 ) -> dict[str, Any]:
-    """The metrics of one trace, keyed like the columns of `iia.run_metric` (ints, floats,
+    """The metrics of one trace, keyed like the columns of `iia.run_metric_store` (ints, floats,
     None where the SQL gives NULL). `v_min` in the trace's units per second; `sl_from` the
     SL start and destination points (the route configuration's), else first/last sample."""
     cols = batch_metrics(

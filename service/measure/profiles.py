@@ -1,6 +1,6 @@
 """Measurement profiles: the built-ins and the stored ones (table `iia.measurement_profile`).
 
-`raw` (no preprocessing, the dissertation's thresholds: the stored `iia.run_metric`, the
+`raw` (no preprocessing, the dissertation's thresholds: the stored `iia.run_metric_store`, the
 default everywhere) and `gps` (for 1 s GPS walks: stops removed, RTS-smoothed, resampled
 every 5 m, heading runs with a 10° jitter) are built in and cannot be saved over; users
 save others (`iia measurement save`, `PUT /measurements/{name}`). Saving or deleting a
@@ -28,7 +28,7 @@ RAW = "raw"
 BUILTIN: dict[str, MeasurementSpec] = {
     RAW: MeasurementSpec(
         description="No preprocessing: the dissertation's metrics of the samples as recorded"
-        " (the stored iia.run_metric)."
+        " (the stored iia.run_metric_store)."
     ),
     "gps": MeasurementSpec(
         description="For 1 s GPS walks: stops of 15 s within 8 m removed, positions"

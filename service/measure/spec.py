@@ -14,7 +14,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from service.metrics import CCD_JITTER_DEG, HRL_JITTER_DEG, V_MIN
+from service.metric_catalogue import CCD_JITTER_DEG, HRL_JITTER_DEG, V_MIN
 
 #: Part of every profile's digest: bump it when a preprocessing step or the in-memory
 #: metrics change what they compute, so stored measurements of the old code count as missing.

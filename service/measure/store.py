@@ -3,7 +3,7 @@
 
 `measure_runs` computes and stores; `ensure_measured` computes what a statistic needs and
 is missing (bounded: beyond `MAX_ON_DEMAND_SAMPLES` it asks for `iia measure`);
-`load_measured` reads preprocessed traces back. The raw profile is `iia.run_metric` and is
+`load_measured` reads preprocessed traces back. The raw profile is `iia.run_metric_store` and is
 never stored here. Rows are deleted by triggers when their run changes (0009), and rows of
 another digest than the profile's current one are treated as missing.
 """
@@ -109,7 +109,7 @@ def measure_runs(
     without observations are skipped). The caller commits. Returns the runs written."""
     if name == RAW:
         raise InvalidInput(
-            "the raw profile is iia.run_metric; nothing to store", field="measurement"
+            "the raw profile is iia.run_metric_store; nothing to store", field="measurement"
         )
     spec = spec or get_measurement(conn, name)
     digest = spec.digest()
@@ -159,7 +159,7 @@ def missing_runs(
     """Runs with observations (of the terrains, or the given runs; of `category`) that lack a
     current measurement of `name`, and their number of samples."""
     rows = conn.execute(
-        "SELECT m.run_id, m.n_observations FROM iia.run_metric m"
+        "SELECT m.run_id, m.n_observations FROM iia.run_metric_store m"
         " WHERE (%(tids)s::int[] IS NULL OR m.terrain_id = ANY(%(tids)s::int[]))"
         " AND (%(rids)s::bigint[] IS NULL OR m.run_id = ANY(%(rids)s::bigint[]))"
         " AND (%(cat)s::text IS NULL OR m.category = %(cat)s::text)"

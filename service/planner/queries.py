@@ -69,12 +69,12 @@ def square(center: XYZ, half_width: float) -> Box:
 # planner off the terrain_id btree, which it prefers when terrains share the frame, as UT2004
 # maps do: a scan of the whole terrain, 6x slower; BENCHMARKS.md, bench:box_queries).
 _EDGES_BOX = sql.SQL(
-    "SELECT id, source, target, cost, reverse_cost, x1, y1, x2, y2 FROM iia.routing_edge"
+    "SELECT id, source, target, cost, reverse_cost, x1, y1, x2, y2 FROM iia_api.routing_edge"
     " WHERE terrain_id + 0 = {tid} AND geom && ST_MakeEnvelope({x0}, {y0}, {x1}, {y1}, {srid})"
     " ORDER BY id"
 )
 _EDGES_ALL = sql.SQL(
-    "SELECT id, source, target, cost, reverse_cost, x1, y1, x2, y2 FROM iia.routing_edge"
+    "SELECT id, source, target, cost, reverse_cost, x1, y1, x2, y2 FROM iia_api.routing_edge"
     " WHERE terrain_id = {tid} ORDER BY id"
 )
 
@@ -304,7 +304,7 @@ class PlannerDb:
             )
             w.execute(
                 "INSERT INTO iia.navpoint_component (terrain_id, navpoint_id, component)"
-                " SELECT %s, navpoint_id, component FROM iia.terrain_components(%s)",
+                " SELECT %s, navpoint_id, component FROM iia_api.terrain_components(%s)",
                 (tid, tid),
             )
             w.execute(

@@ -20,7 +20,8 @@ from service.errors import InvalidInput
 from service.report import figures, tables
 from service.stats.bands import BAND_METRICS, VALIDATED_METRICS, published_profile
 from service.stats.bands import reference_profile as compute_reference
-from service.stats.descriptive import category_statistics, default_groups
+from service.stats.descriptive import category_statistics
+from service.stats.groups import default_groups
 from service.terrains import terrain_id
 
 

@@ -19,18 +19,12 @@ import numpy as np
 import psycopg
 from matplotlib.figure import Figure
 
+from service.metric_catalogue import title
 from service.stats.bands import BandProfile
-from service.stats.descriptive import category_sort_key
+from service.stats.groups import category_sort_key
 
 OSM_ATTRIBUTION = "© OpenStreetMap contributors, ODbL"
 UNIT_LABEL = {0.01905: "uu", 1.0: "m"}
-METRIC_LABEL = {
-    "cd": "CD (path length / straight-line distance)",
-    "ccd": "CCD (radians)",
-    "mcdd": "MCDD (radians per unit of normalized distance)",
-    "nrd_r": "NRD mean resultant length R",
-    "hrl": "HRL (100 × mean normalized heading run length)",
-}
 _COLORS = {
     "H1": "tab:blue",
     "H2": "tab:orange",
@@ -116,7 +110,7 @@ def _network(
 ) -> np.ndarray:
     """Start and end points of the reachspecs in `box` (terrain units), at most NETWORK_CAP."""
     rows = conn.execute(
-        "SELECT x1, y1, x2, y2 FROM iia.routing_edge WHERE terrain_id + 0 = %(t)s"
+        "SELECT x1, y1, x2, y2 FROM iia_api.routing_edge WHERE terrain_id + 0 = %(t)s"
         " AND geom && ST_MakeEnvelope(%(x0)s, %(y0)s, %(x1)s, %(y1)s,"
         "   (SELECT ST_SRID(geom) FROM iia.navpoint WHERE terrain_id = %(t)s LIMIT 1))"
         " LIMIT %(cap)s",
@@ -328,7 +322,7 @@ def heading_histogram_figure(conn: psycopg.Connection, terrain: dict[str, Any]) 
     share of the samples, over runs drawn from every route configuration."""
     runs = conn.execute(
         "SELECT m.run_id, m.category, r.route_config_id, m.h_sl_deg"
-        " FROM iia.terrain_run_metrics(ARRAY[%s]) m JOIN iia.run r ON r.id = m.run_id"
+        " FROM iia_api.terrain_run_metrics(ARRAY[%s]) m JOIN iia.run r ON r.id = m.run_id"
         " WHERE m.h_sl_deg IS NOT NULL ORDER BY m.run_id",
         (terrain["id"],),
     ).fetchall()
@@ -337,11 +331,11 @@ def heading_histogram_figure(conn: psycopg.Connection, terrain: dict[str, Any]) 
     cats = [c for c, v in chosen.items() for _ in v]
     hsl = [h for v in chosen.values() for _, _, h in v]
     # run_id = ANY(constant array) reaches the observation partitions through the per-run
-    # windows of iia.observation_step; a join with the runs would not.
+    # windows of iia_api.observation_step; a join with the runs would not.
     counted = conn.execute(
-        "SELECT r.category, width_bucket(degrees(iia.wrap_rad(s.heading_rad - radians(r.h_sl))),"
+        "SELECT r.category, width_bucket(degrees(iia_api.wrap_rad(s.heading_rad - radians(r.h_sl))),"
         " -180, 180, 36) AS bin, count(*)"
-        " FROM iia.observation_step s"
+        " FROM iia_api.observation_step s"
         " JOIN unnest(%s::bigint[], %s::text[], %s::float8[]) AS r (run_id, category, h_sl)"
         " ON r.run_id = s.run_id"
         " WHERE s.run_id = ANY(%s::bigint[]) AND s.moving GROUP BY 1, 2",
@@ -445,7 +439,7 @@ def interval_figure(
     rotate = 30 if max(len(n) for n in names) > 4 or len(rows) > 8 else 0
     ax.set_xticks(xs, names, rotation=rotate, ha="right" if rotate else "center", fontsize=8)
     ax.set_xlabel("category")
-    ax.set_ylabel(METRIC_LABEL.get(metric, metric), fontsize=8)
+    ax.set_ylabel(title(metric), fontsize=8)
     conf = rows[0].get("confidence") or rows[0]["interval"].get("confidence")
     level = f" ({100 * float(conf):g} %)" if conf else ""
     ax.set_title(f"{metric.upper()} by category{level} – {terrain['name']}", fontsize=9)

@@ -19,15 +19,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from service.metric_catalogue import title as axis_title
 from service.realism_stats import FEATURES
 
-#: Axis labels with units (CCD / SL per metre: the calibration's comparable form).
-AXIS_LABEL = {
-    "cd": "CD: path length / straight line (1 = straight)",
-    "ccd_per_sl": "CCD / SL: radians turned per metre of straight line",
-    "nrd_r": "NRD R: mean resultant length of headings (1 = one direction)",
-    "hrl": "HRL: 100 × mean heading run / path length",
-}
 COLOURS = ("tab:red", "tab:blue", "tab:green", "tab:purple", "tab:orange", "tab:brown")
 
 
@@ -66,7 +60,7 @@ def distribution_figure(
             name = label if d is None else f"{label} (KS {d:.2f})"
             ax.step(x, y, where="post", color=colour, lw=1.6, label=name)
         ax.step(hx, hy, where="post", color="black", lw=2.4, label=f"humans (n = {len(hx)})")
-        ax.set_xlabel(AXIS_LABEL[m])
+        ax.set_xlabel(axis_title(m))
         ax.set_ylabel("share of runs ≤ value")
         ax.set_ylim(0, 1.02)
         ax.grid(alpha=0.3)

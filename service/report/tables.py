@@ -14,7 +14,8 @@ from psycopg.rows import dict_row
 
 from service.stats.assess import classification_table
 from service.stats.bands import BAND_METRICS, HUMAN_CATEGORIES, BandProfile
-from service.stats.descriptive import Group, pooled, values_by_category
+from service.stats.descriptive import pooled, values_by_category
+from service.stats.groups import Group
 from service.stats.hypothesis_tests import mann_whitney
 
 NRD_COLUMNS = (
@@ -239,7 +240,7 @@ def per_run_tables(conn: psycopg.Connection, tid: int) -> list[Table]:
     """Every run's metrics, and its NRD circular statistics (Tables 5.16–5.20)."""
     with conn.cursor(row_factory=dict_row) as cur:
         cur.execute(
-            "SELECT m.*, rc.name AS route_config FROM iia.terrain_run_metrics(ARRAY[%s]) m"
+            "SELECT m.*, rc.name AS route_config FROM iia_api.terrain_run_metrics(ARRAY[%s]) m"
             " LEFT JOIN iia.route_config rc ON rc.id = m.route_config_id"
             " ORDER BY m.category, m.run_id",
             (tid,),

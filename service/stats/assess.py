@@ -20,7 +20,7 @@ from service.stats.bands import (
     BandProfile,
     get_profile,
 )
-from service.stats.descriptive import category_sort_key
+from service.stats.groups import category_sort_key
 from service.stats.intervals import Approximation
 
 
@@ -76,7 +76,7 @@ def run_metric_row(
         # a constant terrain array, not a sub-select, so the function is inlined and the
         # run_id condition reaches its tables
         cur.execute(
-            "SELECT * FROM iia.terrain_run_metrics(ARRAY[%s]::int[], %s) WHERE run_id = %s",
+            "SELECT * FROM iia_api.terrain_run_metrics(ARRAY[%s]::int[], %s) WHERE run_id = %s",
             (tid[0], measurement, run_id),
         )
         row = cur.fetchone()
@@ -174,7 +174,7 @@ def classification_table(
     """Counts assessed human / not human per category and metric (Tables 5.25–5.33), plus an
     `all_humans` row over `human_categories` and a `combined` metric (the verdict)."""
     query = sql.SQL(
-        "SELECT run_id, category, {} FROM iia.terrain_run_metrics(%s::int[], %s)"
+        "SELECT run_id, category, {} FROM iia_api.terrain_run_metrics(%s::int[], %s)"
     ).format(sql.SQL(", ").join(sql.Identifier(m) for m in BAND_METRICS))
     with conn.cursor(row_factory=dict_row) as cur:
         cur.execute(query, (list(tids), measurement))

@@ -14,15 +14,16 @@ from typing import Any
 import psycopg
 
 from service.errors import InvalidInput
+from service.metric_catalogue import BANDED, VALIDATED, interval_method
 from service.stats.descriptive import values_by_category
-from service.stats.intervals import Approximation, method_for, metric_interval
+from service.stats.intervals import Approximation, metric_interval
 
 #: The human categories whose intervals span a band by default.
 HUMAN_CATEGORIES: tuple[str, ...] = ("H1", "H2", "H3", "H4")
-#: Metrics with a band; MCDD failed validation but is still banded and reported.
-BAND_METRICS: tuple[str, ...] = ("cd", "ccd", "mcdd", "nrd_r", "hrl")
-#: The metrics of the combined verdict (the dissertation's validated metrics).
-VALIDATED_METRICS: tuple[str, ...] = ("cd", "ccd", "nrd_r", "hrl")
+#: Metrics with a band (the catalogue's); MCDD failed validation but is still banded.
+BAND_METRICS = BANDED
+#: The metrics of the combined verdict (the catalogue's validated metrics).
+VALIDATED_METRICS = VALIDATED
 PROFILES: tuple[str, ...] = ("published", "reference")
 
 
@@ -105,7 +106,7 @@ def bands_from_values(
             metric,
             min(i["lower"] for i in intervals),
             max(i["upper"] for i in intervals),
-            method_for(metric),
+            interval_method(metric),
             confidence,
             "stored reference runs of " + ", ".join(i["category"] for i in intervals),
             intervals,

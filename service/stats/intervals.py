@@ -21,18 +21,9 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import stats as st
 
 from service.errors import InvalidInput
+from service.metric_catalogue import Method, interval_method
 
 Approximation = Literal["auto", "exact", "normal"]
-Method = Literal["wilcoxon", "t", "exponential"]
-
-#: The interval each metric gets (docs/statistics.md); metrics not listed get the t interval.
-METHOD_BY_METRIC: dict[str, Method] = {
-    "cd": "wilcoxon",
-    "ccd": "t",
-    "nrd_r": "t",
-    "hrl": "t",
-    "mcdd": "exponential",
-}
 #: R's exact signed-rank distribution is used below this sample size.
 EXACT_MAX_N = 50
 #: Largest n for which the exact distribution is computed on request.
@@ -54,11 +45,6 @@ class Interval:
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
-
-
-def method_for(metric: str) -> Method:
-    """The interval docs/statistics.md gives `metric`."""
-    return METHOD_BY_METRIC.get(metric, "t")
 
 
 def _check_conf(confidence: float) -> float:
@@ -250,7 +236,7 @@ def metric_interval(
     """The interval of `metric` (docs/statistics.md), or None when there are too few values."""
     x = np.asarray(values, dtype=float)
     x = x[np.isfinite(x)]
-    method = method_for(metric)
+    method = interval_method(metric)
     if x.size < (1 if method == "exponential" else 2):
         return None
     return interval(method, x, confidence, approximation)
