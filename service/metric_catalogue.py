@@ -90,6 +90,14 @@ CATALOGUE: tuple[Metric, ...] = (
         realism_feature=True,
     ),
     Metric(
+        "efficiency",
+        "double precision",
+        "1",
+        "SL / path",
+        "efficiency (straight-line distance / path length)",
+        report=18,
+    ),
+    Metric(
         "ccd",
         "double precision",
         "radians",

@@ -22,6 +22,7 @@
 --   path_length: sum of 3-D distances between consecutive samples;
 --   SL: 3-D distance from the route configuration's start to its destination navpoint,
 --       else the run's start_id/dest_id navpoints, else the first and last observation;
+--   efficiency = SL / path_length (NULL when path_length is 0);
 --   CCD: sum over consecutive moving step pairs A, B (x, y) of ChD = atan2(|AxB|, A.B) for
 --       ChD > ccd_jitter (radians); MCDD: mean over the same pairs of ChD' * SL / |B|, where
 --       ChD' is ChD above the jitter and 0 otherwise (pairs with |B| = 0 skipped);
@@ -161,8 +162,8 @@ CREATE FUNCTION iia_api.compute_run_metrics(
     run_id bigint, terrain_id integer, category text, subject text, route_config_id integer,
     source text, n_observations bigint, n_moving bigint, elapsed_ms bigint, moving_ms bigint,
     idle_ms bigint, path_length float8, straight_line_distance float8, h_sl_deg float8,
-    sl_from text, cd float8, ccd float8, mcdd float8, nrd_n bigint, nrd_mean float8,
-    nrd_r float8, nrd_circular_variance float8, nrd_angular_deviation float8,
+    sl_from text, cd float8, efficiency float8, ccd float8, mcdd float8, nrd_n bigint,
+    nrd_mean float8, nrd_r float8, nrd_circular_variance float8, nrd_angular_deviation float8,
     nrd_skew float8, nrd_kurtosis float8, hrl float8, fcd float8, heading_runs bigint
 )
 -- JIT off: the row estimate of an array parameter is blind, and compiling the expressions
@@ -256,6 +257,7 @@ LANGUAGE sql STABLE PARALLEL SAFE SET jit = off AS $$
            g.elapsed_ms - g.moving_ms,
            g.path_length, sl.d, degrees(atan2(sl.dy, sl.dx)), sl.src,
            g.path_length / nullif(sl.d, 0),
+           sl.d / nullif(g.path_length, 0),
            g.ccd,
            g.mcdd_ratio * sl.d,
            g.n_moving,

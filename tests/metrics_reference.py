@@ -47,6 +47,7 @@ def reference_metrics(
         "straight_line_distance": sl,
         "h_sl_deg": math.degrees(h_sl),
         "cd": path / sl if sl else None,
+        "efficiency": sl / path if path else None,
         "elapsed_ms": int(t[-1] - t[0]),
     }
     moving_ms = sum(int(t[i + 1] - t[i]) for i in range(n - 1) if speed[i] >= v_min)

@@ -112,6 +112,26 @@ def test_straight_line(conn: psycopg.Connection) -> None:
     assert m["n_observations"] == 20 and m["elapsed_ms"] == 19 * 250 and m["idle_ms"] == 0
 
 
+def test_efficiency_is_sl_over_path_and_null_without_a_path(conn: psycopg.Connection) -> None:
+    """Table 5.1's straight-line efficiency: 1 on a straight walk, 1/3 on three sides of a
+    square between its corners, NULL when the samples never move (path length 0)."""
+    tid = new_terrain(conn)
+    t, p, v = walk([(3 * i, 4 * i) for i in range(20)])
+    assert sql_metrics(conn, store_trace(conn, tid, t, p, v))["efficiency"] == pytest.approx(1.0)
+    pts = (
+        [(float(i), 0.0) for i in range(11)]
+        + [(10.0, float(i)) for i in range(1, 11)]
+        + [(10.0 - i, 10.0) for i in range(1, 11)]
+    )
+    t, p, v = walk(pts)
+    m = sql_metrics(conn, store_trace(conn, tid, t, p, v, start_dest=((0, 0, 0), (0, 10, 0))))
+    assert m["efficiency"] == pytest.approx(10.0 / 30.0) and m["cd"] == pytest.approx(3.0)
+    t, p, v = walk([(5.0, 5.0)] * 7)  # every sample at one point: path length 0
+    m = sql_metrics(conn, store_trace(conn, tid, t, p, v, start_dest=((0, 0, 0), (0, 10, 0))))
+    assert m["path_length"] == 0 and m["efficiency"] is None
+    assert m["straight_line_distance"] == pytest.approx(10.0)
+
+
 def test_square_with_navpoints(conn: psycopg.Connection) -> None:
     """Three sides of a 10 x 10 square from (0,0) to (0,10): two right-angle turns."""
     tid = new_terrain(conn)
@@ -271,7 +291,8 @@ def test_invariants(
     rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
     moved = xyz @ rot.T * scale + np.array([dx, dy, 7.0])
     m = sql_metrics(conn, store_trace(conn, tid, t, moved, vel @ rot.T * scale))
-    for key in ("cd", "ccd", "mcdd", "nrd_r", "nrd_mean", "nrd_skew", "nrd_kurtosis", "hrl", "fcd"):
+    invariant = ("cd", "efficiency", "ccd", "mcdd", "nrd_r", "nrd_mean", "nrd_skew", "nrd_kurtosis")
+    for key in (*invariant, "hrl", "fcd"):
         assert m[key] == pytest.approx(base[key], rel=1e-6, abs=1e-6), key
     assert m["path_length"] == pytest.approx(base["path_length"] * scale, rel=1e-9)
     rev = sql_metrics(conn, store_trace(conn, tid, t, xyz[::-1].copy(), -vel[::-1]))

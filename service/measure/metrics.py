@@ -235,6 +235,7 @@ def _metrics_pass(
     out["h_sl_deg"] = np.degrees(h_sl)
     with np.errstate(divide="ignore", invalid="ignore"):
         out["cd"] = np.where(sl != 0, path / np.where(sl != 0, sl, 1.0), np.nan)
+        out["efficiency"] = np.where(path != 0, sl / np.where(path != 0, path, 1.0), np.nan)
 
     # moving samples: CCD, MCDD (step pairs), NRD
     im = np.flatnonzero(moving)
