@@ -142,6 +142,7 @@ def _apply_sql(conn: psycopg.Connection, force: bool) -> bool:
         return False
     schema = sql.Identifier(API_SCHEMA)
     with conn.transaction():
+        _refuse_outside_dependents(conn)
         conn.execute(sql.SQL("DROP SCHEMA IF EXISTS {} CASCADE").format(schema))
         conn.execute(sql.SQL("CREATE SCHEMA {}").format(schema))
         for _, text in sources:
@@ -168,3 +169,33 @@ def _grant_like_iia(conn: psycopg.Connection) -> None:
         r = sql.SQL("PUBLIC") if oid == 0 else sql.Identifier(role)
         conn.execute(sql.SQL("GRANT USAGE ON SCHEMA {} TO {}").format(schema, r))
         conn.execute(sql.SQL("GRANT SELECT ON ALL TABLES IN SCHEMA {} TO {}").format(schema, r))
+
+
+# Views (their rewrite rules) outside API_SCHEMA that use a relation, function or type in it.
+_OUTSIDE_DEPENDENTS = """
+SELECT DISTINCT v.oid::regclass::text
+FROM pg_depend d
+JOIN pg_rewrite w ON d.classid = 'pg_rewrite'::regclass AND w.oid = d.objid
+JOIN pg_class v ON v.oid = w.ev_class
+JOIN pg_namespace vn ON vn.oid = v.relnamespace
+WHERE vn.nspname <> %(schema)s
+  AND (d.refobjid IN (SELECT c.oid FROM pg_class c JOIN pg_namespace n ON n.oid = c.relnamespace
+                      WHERE n.nspname = %(schema)s)
+       OR d.refobjid IN (SELECT p.oid FROM pg_proc p JOIN pg_namespace n ON n.oid = p.pronamespace
+                         WHERE n.nspname = %(schema)s)
+       OR d.refobjid IN (SELECT t.oid FROM pg_type t JOIN pg_namespace n ON n.oid = t.typnamespace
+                         WHERE n.nspname = %(schema)s))
+ORDER BY 1
+"""
+
+
+def _refuse_outside_dependents(conn: psycopg.Connection) -> None:
+    """Recreating `API_SCHEMA` would drop a user's own views built on it: name them instead."""
+    rows = conn.execute(_OUTSIDE_DEPENDENTS, {"schema": API_SCHEMA}).fetchall()
+    if rows:
+        names = ", ".join(r[0] for r in rows)
+        raise MigrationError(
+            f"views outside {API_SCHEMA} use its objects, which `iia migrate` recreates: "
+            f"{names}; drop them, migrate, and create them again (or build them on the "
+            "tables of the schema iia)"
+        )

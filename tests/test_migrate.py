@@ -12,7 +12,7 @@ import pytest
 from psycopg.rows import dict_row
 
 from service.metric_catalogue import COLUMNS
-from service.migrate import META, migrate, migration_files
+from service.migrate import META, MigrationError, migrate, migration_files
 from tests.conftest import fresh_database
 
 
@@ -157,3 +157,17 @@ def test_upgrade_from_version_21_keeps_the_metrics() -> None:
             ).fetchone()
             assert n == (1,)
         assert not migrate(url).changed
+
+
+def test_a_users_view_on_iia_api_is_named_not_dropped(database_url: str) -> None:
+    """Recreating iia_api would drop views built on it: migrate refuses and names them."""
+    with psycopg.connect(database_url, autocommit=True) as conn:
+        conn.execute("CREATE VIEW public.my_cd AS SELECT run_id, cd FROM iia_api.run_metrics")
+        conn.execute("DELETE FROM iia_meta.sql_file")  # makes migrate re-apply sql/
+        try:
+            with pytest.raises(MigrationError, match=r"public\.my_cd|my_cd"):
+                migrate(database_url)
+            assert conn.execute("SELECT to_regclass('public.my_cd')").fetchone() != (None,)
+        finally:
+            conn.execute("DROP VIEW public.my_cd")
+        assert migrate(database_url).sql_reapplied
