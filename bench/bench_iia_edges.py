@@ -61,8 +61,8 @@ def legacy(edges: bool, rows: bool) -> Iterator[None]:
     box, whole, pool = queries._EDGES_BOX, queries._EDGES_ALL, PlannerDb.candidate_pool
     if edges:
         view = "FROM iia.routing_edge_legacy"
-        queries._EDGES_BOX = sql.SQL(box.as_string().replace("FROM iia.routing_edge", view))
-        queries._EDGES_ALL = sql.SQL(whole.as_string().replace("FROM iia.routing_edge", view))
+        queries._EDGES_BOX = sql.SQL(box.as_string().replace("FROM iia_api.routing_edge", view))
+        queries._EDGES_ALL = sql.SQL(whole.as_string().replace("FROM iia_api.routing_edge", view))
     if rows:
         PlannerDb.candidate_pool = lambda db, *a: CandidatePool.of(db.candidates(*a))  # type: ignore[method-assign]
     try:

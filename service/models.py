@@ -38,13 +38,19 @@ from sqlalchemy import (
     MetaData,
     Table,
     Text,
+    cast,
     create_engine,
+    func,
 )
 from sqlalchemy.dialects.postgresql import ARRAY, DOUBLE_PRECISION, JSONB, TIMESTAMP
 from sqlalchemy.dialects.postgresql import psycopg as psycopg_dialect
 from sqlalchemy.sql.expression import ClauseElement
 
+from service.metric_catalogue import CATALOGUE
+
 SCHEMA = "iia"
+#: The views and functions (re-created whole by `iia migrate`).
+API_SCHEMA = "iia_api"
 metadata = MetaData(schema=SCHEMA)
 
 Float = DOUBLE_PRECISION
@@ -173,56 +179,48 @@ observation = Table(
 )
 
 
+_SQL_TYPES: dict[str, Any] = {"bigint": BigInteger, "double precision": Float, "text": Text}
+
+
 def _run_metric_columns(keys: bool) -> list[Column[Any]]:
-    """The columns of a run's metrics (docs/metrics.md) after `run_id`; `keys`: the keys and
-    counts are NOT NULL (the table's; a view's columns are all nullable)."""
+    """The columns of a run's metrics after `run_id`: the run's identity, then the metric
+    catalogue's stored columns (service/metric_catalogue.py, docs/metrics.md); `keys`: the
+    identity and the counts are NOT NULL (the table's; a view's columns are all nullable)."""
     nullable = not keys
+    not_null = {"n_observations", "n_moving"}
     return [
         Column("terrain_id", Integer, nullable=nullable),
         Column("category", Text, nullable=nullable),
         Column("subject", Text),
         Column("route_config_id", Integer),
         Column("source", Text, nullable=nullable),
-        Column("n_observations", BigInteger, nullable=nullable),
-        Column("n_moving", BigInteger, nullable=nullable),
-        Column("elapsed_ms", BigInteger),
-        Column("moving_ms", BigInteger),
-        Column("idle_ms", BigInteger),
-        Column("path_length", Float),
-        Column("straight_line_distance", Float),
-        Column("h_sl_deg", Float),
-        Column("sl_from", Text),
-        Column("cd", Float),
-        Column("ccd", Float),
-        Column("mcdd", Float),
-        Column("nrd_n", BigInteger),
-        Column("nrd_mean", Float),
-        Column("nrd_r", Float),
-        Column("nrd_circular_variance", Float),
-        Column("nrd_angular_deviation", Float),
-        Column("nrd_skew", Float),
-        Column("nrd_kurtosis", Float),
-        Column("hrl", Float),
-        Column("fcd", Float),
-        Column("heading_runs", BigInteger),
+        *(
+            Column(m.name, _SQL_TYPES[m.sql_type], nullable=nullable or m.name not in not_null)
+            for m in CATALOGUE
+            if m.stored
+        ),
     ]
 
 
-#: The stored metrics of each run with observations (kept current by triggers).
-run_metric = Table(
-    "run_metric",
+#: The stored metrics of each run with observations (kept current by triggers). A metric
+#: added to the catalogue is appended to the table at `iia migrate`, so its column order
+#: depends on the database's history: select columns by name.
+run_metric_store = Table(
+    "run_metric_store",
     metadata,
     Column("run_id", BigInteger, ForeignKey(run.c.id), primary_key=True),
     *_run_metric_columns(keys=True),
     Column("computed_at", Timestamp, nullable=False),
+    info={"any_column_order": True},
 )
 
-#: The view of them that queries should read (the table's columns without computed_at).
+#: The view of them that queries should read (without computed_at), in the catalogue's order.
 run_metrics = Table(
     "run_metrics",
     metadata,
     Column("run_id", BigInteger, ForeignKey(run.c.id)),
     *_run_metric_columns(keys=False),
+    schema=API_SCHEMA,
     info={"view": True},
 )
 
@@ -235,26 +233,32 @@ run_metric_value = Table(
     Column("category", Text),
     Column("metric", Text),
     Column("value", Float),
+    schema=API_SCHEMA,
     info={"view": True},
 )
 
-#: N, mean, median, SD (ddof 1), SE of the mean, min and max per terrain, category and
-#: metric (the dissertation's Table 5.5; a view, docs/statistics.md).
-category_stats = Table(
-    "category_stats",
-    metadata,
-    Column("terrain_id", Integer, ForeignKey(terrain.c.id)),
-    Column("category", Text),
-    Column("metric", Text),
-    Column("n", Integer),
-    Column("mean", Float),
-    Column("median", Float),
-    Column("sd", Float),
-    Column("se_mean", Float),
-    Column("min", Float),
-    Column("max", Float),
-    info={"view": True},
-)
+#: The columns of `iia_api.category_stats` (the dissertation's Table 5.5, docs/statistics.md).
+CATEGORY_STATS_COLUMNS = (
+    "category", "metric", "n", "mean", "median", "sd", "se_mean", "min", "max",
+)  # fmt: skip
+
+
+def category_stats(
+    terrains: list[int] | list[str],
+    categories: list[str] | None = None,
+    metrics: list[str] | None = None,
+) -> Any:
+    """`iia_api.category_stats(terrains[, categories[, metrics]])` as a table to select from:
+    N, mean, median, SD (ddof 1), SE of the mean, min and max per category and metric of the
+    terrains (ids or names); with `categories`, one row per metric for their union."""
+    ids = all(isinstance(x, int) for x in terrains)
+    # typed, so that PostgreSQL picks the ids' or the names' overload
+    args: list[Any] = [cast(list(terrains), ARRAY(Integer if ids else Text))]
+    if categories is not None or metrics is not None:
+        args.append(cast(categories, ARRAY(Text)))
+    if metrics is not None:
+        args.append(cast(metrics, ARRAY(Text)))
+    return getattr(func, API_SCHEMA).category_stats(*args).table_valued(*CATEGORY_STATS_COLUMNS)
 
 
 def make_engine(url: str | None = None, **kwargs: Any) -> Engine:

@@ -15,26 +15,6 @@ from hypothesis import strategies as st
 
 from tests.metrics_reference import reference_metrics
 
-KEYS = [
-    "cd",
-    "ccd",
-    "mcdd",
-    "nrd_r",
-    "nrd_mean",
-    "nrd_circular_variance",
-    "nrd_angular_deviation",
-    "nrd_skew",
-    "nrd_kurtosis",
-    "hrl",
-    "fcd",
-    "path_length",
-    "straight_line_distance",
-    "elapsed_ms",
-    "moving_ms",
-    "idle_ms",
-    "n_observations",
-]
-
 
 def new_terrain(conn: psycopg.Connection, unit_m: float = 0.01905) -> int:
     row = conn.execute(
@@ -103,9 +83,9 @@ def sql_metrics(conn: psycopg.Connection, rid: int, *params: float) -> dict[str,
 
     with conn.cursor(row_factory=dict_row) as cur:
         if params:
-            cur.execute("SELECT * FROM iia.run_metrics_for(%s, %s, %s, %s)", (rid, *params))
+            cur.execute("SELECT * FROM iia_api.run_metrics_for(%s, %s, %s, %s)", (rid, *params))
         else:
-            cur.execute("SELECT * FROM iia.run_metrics WHERE run_id = %s", (rid,))
+            cur.execute("SELECT * FROM iia_api.run_metrics WHERE run_id = %s", (rid,))
         row = cur.fetchone()
     assert row is not None
     return dict(row)
@@ -130,6 +110,26 @@ def test_straight_line(conn: psycopg.Connection) -> None:
     assert m["path_length"] == pytest.approx(95.0) and m["h_sl_deg"] == pytest.approx(53.130102)
     assert m["hrl"] == pytest.approx(100.0) and m["fcd"] == 19 * 250
     assert m["n_observations"] == 20 and m["elapsed_ms"] == 19 * 250 and m["idle_ms"] == 0
+
+
+def test_efficiency_is_sl_over_path_and_null_without_a_path(conn: psycopg.Connection) -> None:
+    """Table 5.1's straight-line efficiency: 1 on a straight walk, 1/3 on three sides of a
+    square between its corners, NULL when the samples never move (path length 0)."""
+    tid = new_terrain(conn)
+    t, p, v = walk([(3 * i, 4 * i) for i in range(20)])
+    assert sql_metrics(conn, store_trace(conn, tid, t, p, v))["efficiency"] == pytest.approx(1.0)
+    pts = (
+        [(float(i), 0.0) for i in range(11)]
+        + [(10.0, float(i)) for i in range(1, 11)]
+        + [(10.0 - i, 10.0) for i in range(1, 11)]
+    )
+    t, p, v = walk(pts)
+    m = sql_metrics(conn, store_trace(conn, tid, t, p, v, start_dest=((0, 0, 0), (0, 10, 0))))
+    assert m["efficiency"] == pytest.approx(10.0 / 30.0) and m["cd"] == pytest.approx(3.0)
+    t, p, v = walk([(5.0, 5.0)] * 7)  # every sample at one point: path length 0
+    m = sql_metrics(conn, store_trace(conn, tid, t, p, v, start_dest=((0, 0, 0), (0, 10, 0))))
+    assert m["path_length"] == 0 and m["efficiency"] is None
+    assert m["straight_line_distance"] == pytest.approx(10.0)
 
 
 def test_square_with_navpoints(conn: psycopg.Connection) -> None:
@@ -291,7 +291,8 @@ def test_invariants(
     rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
     moved = xyz @ rot.T * scale + np.array([dx, dy, 7.0])
     m = sql_metrics(conn, store_trace(conn, tid, t, moved, vel @ rot.T * scale))
-    for key in ("cd", "ccd", "mcdd", "nrd_r", "nrd_mean", "nrd_skew", "nrd_kurtosis", "hrl", "fcd"):
+    invariant = ("cd", "efficiency", "ccd", "mcdd", "nrd_r", "nrd_mean", "nrd_skew", "nrd_kurtosis")
+    for key in (*invariant, "hrl", "fcd"):
         assert m[key] == pytest.approx(base[key], rel=1e-6, abs=1e-6), key
     assert m["path_length"] == pytest.approx(base["path_length"] * scale, rel=1e-9)
     rev = sql_metrics(conn, store_trace(conn, tid, t, xyz[::-1].copy(), -vel[::-1]))

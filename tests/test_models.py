@@ -39,7 +39,9 @@ def differences(model: sa.Table, actual: sa.Table) -> list[str]:
     """What differs between a model and the reflected table or view of the same name."""
     out = []
     names, have = [c.name for c in model.columns], [c.name for c in actual.columns]
-    if names != have:
+    if (sorted(names) if model.info.get("any_column_order") else names) != (
+        sorted(have) if model.info.get("any_column_order") else have
+    ):
         out.append(f"{model.name}: columns {names} != {have}")
     for col in model.columns:
         if col.name not in actual.columns:
@@ -72,16 +74,15 @@ def engine(database_url: str) -> Iterator[sa.Engine]:
 def reflected(engine: sa.Engine) -> dict[str, sa.Table]:
     meta = sa.MetaData()
     return {
-        name: sa.Table(name, meta, schema=models.SCHEMA, autoload_with=engine)
-        for name in models.metadata.tables
-        for name in [name.split(".", 1)[1]]
+        t.name: sa.Table(t.name, meta, schema=t.schema, autoload_with=engine)
+        for t in models.metadata.tables.values()
     }
 
 
 def test_every_model_is_the_migrated_schema(reflected: dict[str, sa.Table]) -> None:
     assert {t.name for t in models.metadata.tables.values()} >= {
-        "terrain", "navpoint", "reachspec", "obstacle", "run", "observation", "run_metric",
-        "run_metrics", "category_stats",
+        "terrain", "navpoint", "reachspec", "obstacle", "run", "observation",
+        "run_metric_store", "run_metrics", "run_metric_value",
     }  # fmt: skip
     found = [d for t in models.metadata.tables.values() for d in differences(t, reflected[t.name])]
     assert found == []
@@ -146,3 +147,18 @@ def test_select_from_the_models(database_url: str, engine: sa.Engine) -> None:
     from geoalchemy2.shape import to_shape
 
     assert to_shape(geom).has_z  # a WKBElement with the navpoint's 3-D point
+
+
+def test_category_stats_as_a_table(database_url: str, engine: sa.Engine) -> None:
+    """`models.category_stats` selects from the SQL function: the same rows as calling it."""
+    ensure_grid(database_url, "models-grid", 3, 2)
+    s = models.category_stats(["models-grid"], metrics=["cd"])
+    with engine.connect() as conn:
+        got = conn.execute(sa.select(s.c.category, s.c.n, s.c.median).order_by(s.c.category)).all()
+        direct = conn.execute(
+            sa.text(
+                "SELECT category, n, median FROM iia_api.category_stats(ARRAY['models-grid'],"
+                " NULL, ARRAY['cd']) ORDER BY category"
+            )
+        ).all()
+    assert [tuple(r) for r in got] == [tuple(r) for r in direct]
