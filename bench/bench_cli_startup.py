@@ -34,7 +34,7 @@ IIA = str(Path(PY).parent / "iia")
 # What the command modules imported at start-up before (service/cli/* at the parent commit).
 EAGER = (
     "import psycopg, rich.console, rich.progress, rich.table, pydantic, service.settings,"
-    " service.db, service.metrics, service.terrains, loaders.copy, loaders.observation_files;"
+    " service.db, service.metrics, service.terrains, loaders.bulk, loaders.observation_files;"
     " from service.cli.main import app; app()"
 )
 FORMS: dict[str, list[str]] = {

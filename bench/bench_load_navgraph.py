@@ -25,7 +25,7 @@ import psycopg
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.benchlib import machine, throwaway_database, write_section
-from loaders.copy import CHUNK
+from loaders.bulk import CHUNK
 from loaders.navgraph import load_navgraph
 
 MARK = "load_navgraph"

@@ -19,7 +19,7 @@ from typing import Any, cast
 
 import psycopg
 
-from loaders.copy import LoadReport, bulk_transaction, copy_rows, create_staging
+from loaders.bulk import LoadReport, bulk_transaction, copy_rows, create_staging
 from service.errors import LoadError
 from service.snap import Snap, SnapLimit
 from service.terrains import terrain_id

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import psycopg
 from psycopg import sql
 
-from loaders.copy import LoadReport, analyze, create_staging, deferred_indexes, is_bulk
+from loaders.bulk import LoadReport, analyze, create_staging, deferred_indexes, is_bulk
 from service.errors import LoadError
 
 NAVPOINT_STAGE = "stage_navpoint"

@@ -19,7 +19,7 @@ import psycopg
 import shapely
 from shapely.geometry import shape
 
-from loaders.copy import LoadReport, bulk_transaction, deferred_indexes, is_bulk
+from loaders.bulk import LoadReport, bulk_transaction, deferred_indexes, is_bulk
 from loaders.jsonfile import read_json
 from service.errors import InvalidInput, LoadError
 from service.terrains import terrain_id

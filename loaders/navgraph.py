@@ -21,7 +21,7 @@ from typing import Any
 
 import psycopg
 
-from loaders.copy import LoadReport, bulk_transaction, copy_csv, copy_rows
+from loaders.bulk import LoadReport, bulk_transaction, copy_csv, copy_rows
 from loaders.graph import (
     FLAG_SEPARATOR,
     NAVPOINT_STAGE,

@@ -17,7 +17,7 @@ import numpy as np
 import psycopg
 import shapely
 
-from loaders.copy import LoadReport, bulk_transaction, copy_rows, create_staging
+from loaders.bulk import LoadReport, bulk_transaction, copy_rows, create_staging
 from loaders.graph import NAVPOINT_STAGE, REACHSPEC_STAGE, Origin, create_graph_staging, merge_graph
 from loaders.navmesh_graph import Link, build_graph, plane_z, polygon_shapes
 from loaders.navmesh_read import Mesh, detect_format, read_mesh

@@ -20,7 +20,7 @@ import psycopg
 import shapely
 from pyproj import Transformer
 
-from loaders.copy import LoadReport, bulk_transaction, copy_rows
+from loaders.bulk import LoadReport, bulk_transaction, copy_rows
 from loaders.graph import (
     FLAG_SEPARATOR,
     NAVPOINT_STAGE,

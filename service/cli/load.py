@@ -14,7 +14,7 @@ import typer
 from service.cli.common import cli_connection, print_json
 
 if TYPE_CHECKING:
-    from loaders.copy import LoadReport
+    from loaders.bulk import LoadReport
 
 app = typer.Typer(help="Load terrains and route configurations from files.", no_args_is_help=True)
 
