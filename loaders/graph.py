@@ -11,6 +11,7 @@ are derived in the merge.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from contextlib import nullcontext
 from dataclasses import dataclass
 
@@ -180,6 +181,42 @@ def _staged(conn: psycopg.Connection, stage: str) -> int:
     return int(row[0]) if row else 0
 
 
+def load_table(
+    conn: psycopg.Connection,
+    terrain_id: int,
+    name: str,
+    rows: int,
+    fill: Callable[[], int],
+    report: LoadReport,
+    short: Callable[[], None] | None = None,
+) -> None:
+    """Fill `iia.navpoint` or `iia.reachspec` of terrain `terrain_id` (`name`: navpoints, reachspecs) with `rows` rows
+    by `fill` (it returns the count stored; `short` raises the error of a short count).
+
+    A bulk load (see `is_bulk`) re-builds the table's plain indexes, primary key, the
+    external-id unique key and the foreign keys once at the end instead of maintaining them
+    row by row: ids come from the sequence, the ext_ids were checked unique, the terrain is
+    new; (terrain_id, id) stays, other tables' foreign keys need it. The reachspec insert
+    trigger, which would only clear this terrain's component cache, is dropped so that it
+    does not capture every new row; its work is done here after the insert.
+    """
+    table = f"iia.{name[:-1]}"
+    bulk = is_bulk(conn, table, rows)
+    start = time.perf_counter()
+    triggers = name == "reachspecs"  # only the trigger whose work is known and done below
+    deferred = deferred_indexes(conn, table, unique=True, insert_triggers=triggers)
+    with deferred if bulk else nullcontext():
+        with report.timed(f"insert_{name}"):
+            report.counts[name] = fill()
+        if short is not None and report.counts[name] < rows:
+            short()
+    if bulk and name == "reachspecs":
+        conn.execute("DELETE FROM iia.component_cache WHERE terrain_id = %s", (terrain_id,))
+    conn.execute(sql.SQL("ANALYZE {}").format(sql.SQL(table)))
+    elapsed = time.perf_counter() - start - report.seconds[f"insert_{name}"]
+    report.seconds[f"index_{name}"] = elapsed  # re-building indexes and keys, analyze
+
+
 def merge_graph(
     conn: psycopg.Connection,
     terrain_id: int,
@@ -189,11 +226,9 @@ def merge_graph(
     *,
     obstacles: bool = False,
 ) -> None:
-    """Check the staged graph, then insert it into terrain `terrain_id`.
+    """Check the staged graph, then insert it into terrain `terrain_id` (`load_table`).
 
-    Row counts and phase timings go into `report`. A bulk load (see `is_bulk`) re-builds the
-    tables' plain indexes, primary keys, the external-id unique key and the foreign keys
-    once at the end instead of maintaining them row by row.
+    Row counts and phase timings go into `report`.
     """
     check_graph(conn, origin, report)
     params = {"tid": terrain_id, "srid": srid}
@@ -203,27 +238,15 @@ def merge_graph(
         ("navpoints", NAVPOINT_STAGE, _INSERT_NAVPOINTS),
         ("reachspecs", REACHSPEC_STAGE, _INSERT_REACHSPECS),
     ):
-        table = f"iia.{name[:-1]}"
-        staged = _staged(conn, stage)
-        bulk = is_bulk(conn, table, staged)
-        start = time.perf_counter()
-        # Bulk: the primary key and (terrain_id, ext_id) are re-built once (ids come from the
-        # sequence, the staged ext_ids were checked unique, the terrain is new); (terrain_id,
-        # id) stays, other tables' foreign keys need it. The reachspec insert trigger, which
-        # would only clear this terrain's component cache, is dropped so that it does not
-        # capture every new row; its work is done here after the insert.
-        triggers = name == "reachspecs"  # only the trigger whose work is known and done below
-        deferred = deferred_indexes(conn, table, unique=True, insert_triggers=triggers)
-        with deferred if bulk else nullcontext():
-            with report.timed(f"insert_{name}"):
-                report.counts[name] = conn.execute(query, params).rowcount
-            if name == "reachspecs" and report.counts[name] < staged:
-                _raise_unknown(conn, origin)  # the insert's joins dropped a reachspec
-        if bulk and name == "reachspecs":
-            conn.execute("DELETE FROM iia.component_cache WHERE terrain_id = %(tid)s", params)
-        conn.execute(sql.SQL("ANALYZE {}").format(sql.SQL(table)))
-        elapsed = time.perf_counter() - start - report.seconds[f"insert_{name}"]
-        report.seconds[f"index_{name}"] = elapsed  # re-building indexes and keys, analyze
+        load_table(
+            conn,
+            terrain_id,
+            name,
+            _staged(conn, stage),
+            lambda q=query: conn.execute(q, params).rowcount,  # type: ignore[misc]
+            report,
+            (lambda: _raise_unknown(conn, origin)) if name == "reachspecs" else None,
+        )
     if obstacles:
         with report.timed("insert_obstacles"):
             report.counts["obstacles"] = conn.execute(_INSERT_OBSTACLES, params).rowcount

@@ -30,6 +30,7 @@ from loaders.graph import (
     create_graph_staging,
     merge_graph,
 )
+from loaders.graph_direct import load_csv_direct
 from loaders.jsonfile import read_json
 from loaders.jsonstream import Item, stream_object
 from loaders.terrain import TerrainMeta, create_terrain
@@ -321,7 +322,13 @@ def _load_csv(conn: psycopg.Connection, terrain: str, path: Path, replace: bool)
         tid, report.messages = create_terrain(
             conn, terrain, meta, replace=replace, file=str(meta_path)
         )
-        create_graph_staging(conn)
+        headers = (
+            lambda f: _header(f, str(nav), NAVPOINT_CSV, NAVPOINT_REQUIRED)[0],
+            lambda f: _header(f, str(reach), REACHSPEC_CSV, REACHSPEC_REQUIRED)[0],
+        )
+        if load_csv_direct(conn, tid, meta.srid, (nav, reach), headers, report):
+            return report
+        create_graph_staging(conn)  # the input needs the staging path (or has an error)
         with report.timed("copy_navpoints"):
             n = _copy_file(conn, nav, NAVPOINT_STAGE, NAVPOINT_CSV, NAVPOINT_REQUIRED)
         if n == 0:

@@ -1,0 +1,133 @@
+"""PostgreSQL's binary COPY format built from numpy columns, many rows at a time.
+
+A binary COPY stream is a signature, then per row a 16-bit field count and per field a 32-bit
+length (-1: NULL) and the value's bytes in the type's binary form (big-endian numbers; for
+`geometry`, (E)WKB). Each column becomes one or two *pieces*: a fixed-width piece is an
+(n, w) byte matrix, a variable one the rows' sizes and their bytes concatenated. `encode`
+lays the pieces of n rows side by side: a plain concatenation when every piece has a fixed
+width, else a scatter of each piece into its rows' offsets (numpy, no Python loop per row).
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+SIGNATURE = b"PGCOPY\n\xff\r\n\x00" + struct.pack(">ii", 0, 0)
+TRAILER = struct.pack(">h", -1)
+#: Text (`text`) element type of a binary array.
+TEXT_OID = 25
+#: EWKB type words: little-endian, with the Z and the SRID flag.
+EWKB_POINTZ = 0x80000000 | 0x20000000 | 1
+EWKB_LINESTRINGZ = 0x80000000 | 0x20000000 | 2
+
+
+@dataclass(frozen=True)
+class Piece:
+    """Bytes of n rows: `data` is an (n, w) matrix (fixed) or flat with per-row `sizes`."""
+
+    data: np.ndarray
+    sizes: np.ndarray | None = None
+
+    def row_sizes(self, n: int) -> np.ndarray:
+        if self.sizes is None:
+            return np.full(n, self.data.shape[1], dtype=np.int64)
+        return self.sizes
+
+
+def _matrix(rows: int, dtype: np.dtype, /, **columns: object) -> np.ndarray:
+    """The (rows, itemsize) bytes of a structured array with these field values."""
+    rec = np.empty(rows, dtype=dtype)
+    for name, values in columns.items():
+        rec[name] = values
+    return rec.view(np.uint8).reshape(rows, dtype.itemsize)
+
+
+def field_count(n: int, count: int) -> Piece:
+    return Piece(_matrix(n, np.dtype([("c", ">i2")]), c=count))
+
+
+def number(values: np.ndarray, kind: str) -> Piece:
+    """A NOT NULL int4 ('>i4'), int8 ('>i8'), float8 ('>f8') or bool ('u1') column."""
+    width = np.dtype(kind).itemsize
+    return Piece(_matrix(len(values), np.dtype([("n", ">i4"), ("v", kind)]), n=width, v=values))
+
+
+def nullable_float(values: np.ndarray) -> Piece:
+    """A float8 column where NaN is NULL."""
+    null = np.isnan(values)
+    mat = _matrix(len(values), np.dtype([("n", ">i4"), ("v", ">f8")]), n=8, v=values)
+    if not null.any():
+        return Piece(mat)
+    mat[null, :4] = np.frombuffer(struct.pack(">i", -1), dtype=np.uint8)
+    keep = np.ones(mat.shape, dtype=bool)
+    keep[null, 4:] = False
+    return Piece(mat[keep], np.where(null, 4, 12).astype(np.int64))
+
+
+def text(values: Sequence[bytes]) -> list[Piece]:
+    """A NOT NULL text column of UTF-8 values: the length words, then the bytes."""
+    lengths = np.fromiter(map(len, values), dtype=np.int64, count=len(values))
+    head = _matrix(len(values), np.dtype([("n", ">i4")]), n=lengths)
+    return [Piece(head), Piece(np.frombuffer(b"".join(values), dtype=np.uint8), lengths)]
+
+
+_EMPTY_ARRAY = struct.pack(">iiii", 12, 0, 0, TEXT_OID)
+
+
+def text_array(values: Sequence[list[bytes]]) -> Piece:
+    """A NOT NULL text[] column (one dimension, lower bound 1; [] is the empty array)."""
+    n = len(values)
+    if n == 0 or (not values[0] and values.count(values[0]) == n):
+        return Piece(np.broadcast_to(np.frombuffer(_EMPTY_ARRAY, dtype=np.uint8), (n, 16)))
+    parts = []
+    for items in values:
+        if not items:
+            parts.append(_EMPTY_ARRAY)
+            continue
+        body = struct.pack(">iiiii", 1, 0, TEXT_OID, len(items), 1) + b"".join(
+            struct.pack(">i", len(s)) + s for s in items
+        )
+        parts.append(struct.pack(">i", len(body)) + body)
+    sizes = np.fromiter(map(len, parts), dtype=np.int64, count=len(parts))
+    return Piece(np.frombuffer(b"".join(parts), dtype=np.uint8), sizes)
+
+
+def point_z(x: np.ndarray, y: np.ndarray, z: np.ndarray, srid: int) -> Piece:
+    """geometry(PointZ) as EWKB."""
+    dtype = np.dtype([("n", ">i4"), ("o", "u1"), ("t", "<u4"), ("s", "<u4"),
+                      ("x", "<f8"), ("y", "<f8"), ("z", "<f8")])  # fmt: skip
+    return Piece(_matrix(len(x), dtype, n=dtype.itemsize - 4, o=1, t=EWKB_POINTZ, s=srid,
+                         x=x, y=y, z=z))  # fmt: skip
+
+
+def line_z(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...], srid: int) -> Piece:
+    """geometry(LineStringZ) a → b as EWKB (a, b: x, y, z arrays)."""
+    dtype = np.dtype([("n", ">i4"), ("o", "u1"), ("t", "<u4"), ("s", "<u4"), ("k", "<u4"),
+                      ("x0", "<f8"), ("y0", "<f8"), ("z0", "<f8"),
+                      ("x1", "<f8"), ("y1", "<f8"), ("z1", "<f8")])  # fmt: skip
+    return Piece(_matrix(len(a[0]), dtype, n=dtype.itemsize - 4, o=1, t=EWKB_LINESTRINGZ, s=srid,
+                         k=2, x0=a[0], y0=a[1], z0=a[2], x1=b[0], y1=b[1], z1=b[2]))  # fmt: skip
+
+
+def encode(n: int, pieces: Sequence[Piece]) -> bytes:
+    """The binary COPY rows (no signature, no trailer) of n rows made of `pieces`."""
+    if all(p.sizes is None for p in pieces):
+        return np.hstack([p.data for p in pieces]).tobytes()
+    sizes = [p.row_sizes(n) for p in pieces]
+    row = np.sum(sizes, axis=0)
+    out = np.empty(int(row.sum()), dtype=np.uint8)
+    offset = np.concatenate(([0], np.cumsum(row)[:-1]))
+    for piece, size in zip(pieces, sizes, strict=True):
+        if piece.sizes is None:
+            idx = (offset[:, None] + np.arange(piece.data.shape[1])).ravel()
+            out[idx] = piece.data.ravel()
+        else:
+            src = np.concatenate(([0], np.cumsum(size)[:-1]))
+            idx = np.repeat(offset - src, size) + np.arange(int(size.sum()))
+            out[idx] = piece.data
+        offset = offset + size
+    return out.tobytes()
