@@ -10,8 +10,8 @@ that rolls back whatever was written, and the caller loads the files through the
 path, which names the bad line and field as before (docs/navgraph-format.md). So both paths
 store the same rows, and an error stores nothing.
 
-Navpoint ids are reserved from the table's sequence in file order before the COPY; the
-reachspecs' ids come from their own sequence in file order, as the staging path's do.
+The ids of each table are reserved from its sequence as one range (`_reserve`) and given in
+file order, as the staging path's sequence draws give them.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import psycopg
+from psycopg import sql
 from psycopg.copy import QueuedLibpqWriter
 
 from loaders import pg_binary as pgb
@@ -137,8 +138,7 @@ def _navpoint_rows(
     ext = cols["ext_id"]
     n = len(ext)
     _texts(ext, 500, True)
-    for k, v in enumerate(ext, start=first):
-        seen.row.setdefault(v, k)
+    seen.row.update(zip(ext, range(first, first + n)))
     if len(seen.row) != first + n:
         raise NotCertain("a duplicate navpoint id")
     x, y = _floats(cols["x"], True), _floats(cols["y"], True)
@@ -180,7 +180,7 @@ def _bools(col: list[bytes]) -> np.ndarray:
 
 def _reachspec_rows(
     cols: dict[str, list[bytes]], nav: tuple[np.ndarray, ...], ids: np.ndarray,
-    row: dict[bytes, int], tid: int, srid: int,
+    own_ids: np.ndarray, row: dict[bytes, int], tid: int, srid: int,
 ) -> bytes:  # fmt: skip
     src_ext, dst_ext = cols["from_id"], cols["to_id"]
     n = len(src_ext)
@@ -205,7 +205,8 @@ def _reachspec_rows(
     length = np.where(np.isnan(given), np.sqrt(dx * dx + dy * dy + dz * dz), given)
     one_way = _bools(cols["one_way"]) if "one_way" in cols else np.zeros(n, dtype=bool)
     pieces = [
-        pgb.field_count(n, 9),
+        pgb.field_count(n, 10),
+        pgb.number(own_ids[:n], ">i8"),
         pgb.number(np.full(n, tid), ">i4"),
         pgb.number(ids[a], ">i8"),
         pgb.number(ids[b], ">i8"),
@@ -223,9 +224,25 @@ _NAVPOINT_COPY = (
     "COPY iia.navpoint (id, terrain_id, ext_id, kind, flags, geom) FROM STDIN (FORMAT binary)"
 )
 _REACHSPEC_COPY = (
-    "COPY iia.reachspec (terrain_id, source, target, length, cost_factor, collision_radius,"
+    "COPY iia.reachspec (id, terrain_id, source, target, length, cost_factor, collision_radius,"
     " flags, two_way, geom) FROM STDIN (FORMAT binary)"
 )
+
+
+def _reserve(conn: psycopg.Connection, table: str, n: int) -> np.ndarray:
+    """n consecutive ids of `table`'s sequence, in one statement. The table is locked against
+    other writers (SHARE ROW EXCLUSIVE, until commit; readers go on) first: an INSERT takes
+    its lock before it draws from the sequence, so no other row can draw an id in the range."""
+    conn.execute(sql.SQL("LOCK TABLE {} IN SHARE ROW EXCLUSIVE MODE").format(sql.SQL(table)))
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    row = conn.execute(
+        "SELECT setval(s, nextval(s) + %(n)s - 1) - %(n)s + 1"
+        " FROM pg_get_serial_sequence(%(t)s, 'id') AS s",
+        {"n": n, "t": table},
+    ).fetchone()
+    assert row is not None
+    return int(row[0]) + np.arange(n, dtype=np.int64)
 
 
 def _copy(conn: psycopg.Connection, statement: str, blocks: Iterator[bytes]) -> int:
@@ -292,17 +309,7 @@ def _load(
         n = _lines(nav_path, stream.tell())
         if n == 0:
             raise NotCertain("no navpoints")
-        ids = np.sort(
-            np.asarray(
-                conn.execute(
-                    "SELECT array_agg(nextval(pg_get_serial_sequence('iia.navpoint', 'id')))"
-                    " FROM generate_series(1, %s)",
-                    (n,),
-                ).fetchone()[0],  # type: ignore[index]
-                dtype=np.int64,
-            )
-        )
-
+        ids = _reserve(conn, "iia.navpoint", n)
         def navpoints() -> int:
             done = 0
 
@@ -320,12 +327,18 @@ def _load(
     with open(reach_path, "rb") as stream:
         reach_cols = headers[1](stream)
         m = _lines(reach_path, stream.tell())
+        reach_ids = _reserve(conn, "iia.reachspec", m)
 
         def reachspecs() -> int:
+            done = 0
+
             def blocks() -> Iterator[bytes]:
+                nonlocal done
                 for block in _blocks(stream):
                     cols = dict(zip(reach_cols, _fields(block, len(reach_cols)), strict=True))
-                    yield _reachspec_rows(cols, nav, ids, seen.row, tid, srid)
+                    rows = _reachspec_rows(cols, nav, ids, reach_ids[done:], seen.row, tid, srid)
+                    done += len(cols["from_id"])
+                    yield rows
 
             return _copy(conn, _REACHSPEC_COPY, blocks())
 

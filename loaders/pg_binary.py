@@ -115,8 +115,15 @@ def line_z(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...], srid: int) -> P
 
 def encode(n: int, pieces: Sequence[Piece]) -> bytes:
     """The binary COPY rows (no signature, no trailer) of n rows made of `pieces`."""
-    if all(p.sizes is None for p in pieces):
-        return np.hstack([p.data for p in pieces]).tobytes()
+    merged: list[Piece] = []
+    for p in pieces:  # neighbouring fixed pieces as one: fewer, wider scatters
+        if p.sizes is None and merged and merged[-1].sizes is None:
+            merged[-1] = Piece(np.hstack([merged[-1].data, p.data]))
+        else:
+            merged.append(p)
+    if len(merged) == 1:
+        return np.ascontiguousarray(merged[0].data).tobytes()
+    pieces = merged
     sizes = [p.row_sizes(n) for p in pieces]
     row = np.sum(sizes, axis=0)
     out = np.empty(int(row.sum()), dtype=np.uint8)
