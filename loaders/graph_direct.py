@@ -138,7 +138,7 @@ def _navpoint_rows(
     ext = cols["ext_id"]
     n = len(ext)
     _texts(ext, 500, True)
-    seen.row.update(zip(ext, range(first, first + n)))
+    seen.row.update(zip(ext, range(first, first + n), strict=True))
     if len(seen.row) != first + n:
         raise NotCertain("a duplicate navpoint id")
     x, y = _floats(cols["x"], True), _floats(cols["y"], True)
@@ -310,6 +310,7 @@ def _load(
         if n == 0:
             raise NotCertain("no navpoints")
         ids = _reserve(conn, "iia.navpoint", n)
+
         def navpoints() -> int:
             done = 0
 
