@@ -10,6 +10,8 @@ Usage: .venv/bin/python bench/bench_batch.py
 from __future__ import annotations
 
 import json
+import math
+import os
 import statistics
 import sys
 import time
@@ -25,10 +27,12 @@ sys.path.insert(0, str(ROOT))
 
 from bench.benchlib import live_service, machine, throwaway_database, write_section  # noqa: E402
 from loaders.osm import load_osm  # noqa: E402
+from service.batch_db import CachedPlannerDb  # noqa: E402
+from service.batch_lockstep import _ASTAR_MANY  # noqa: E402
 from service.planner.queries import PlannerDb  # noqa: E402
 
 ALTONA = ROOT / "data" / "osm" / "altona-walkable.overpass.json"
-ROUTES = 32  # per client
+ROUTES = 64  # per client (one lockstep group of the batch)
 CLIENTS = (1, 4)
 
 
@@ -67,13 +71,6 @@ def single(base: str, bodies: list[dict[str, Any]]) -> list[int]:
     return out
 
 
-def batch(base: str, bodies: list[dict[str, Any]]) -> list[int]:
-    with httpx.Client(timeout=300) as c:
-        r = c.post(f"{base}/terrains/altona/routes/batch", json={"routes": bodies})
-        r.raise_for_status()
-        return [int(json.loads(line)["run_id"]) for line in r.text.splitlines()]
-
-
 def load(base: str, fn: Any, a: str, b: str, clients: int) -> tuple[float, list[int]]:
     """routes/s of `clients` concurrent clients, each sending ROUTES routes (seeds disjoint)."""
     work = [
@@ -95,25 +92,53 @@ def same_routes(conn: psycopg.Connection, x: list[int], y: list[int]) -> bool:
     return conn.execute(q, (x, x)).fetchall() == conn.execute(q, (y, y)).fetchall()
 
 
-def floor_ms(conn: psycopg.Connection, tid: int, run_ids: list[int]) -> tuple[float, float]:
-    """Per route: the stored segment searches re-run (ms), and their count."""
-    db = PlannerDb(conn, tid)
-    per_route, counts = [], []
-    for rid in run_ids:
-        segs = conn.execute(
+def floor_ms(conn: psycopg.Connection, tid: int, run_ids: list[int]) -> dict[str, float]:
+    """Per route (ms): the stored segment searches re-run one after another (`PlannerDb.astar`,
+    a round trip each), and the same searches in one set-based statement (the batch's);
+    and the stored segments per route."""
+    db = CachedPlannerDb(conn, tid)
+    segs = [
+        (int(f), int(t), None if box[0] is None else tuple(box))
+        for rid in run_ids
+        for f, t, *box in conn.execute(
             "SELECT from_id, target_id, ST_XMin(box), ST_YMin(box), ST_XMax(box), ST_YMax(box)"
             " FROM iia.run_segment WHERE run_id = %s ORDER BY k",
             (rid,),
         ).fetchall()
+    ]
+    best_one, best_set = math.inf, math.inf
+    for _ in range(3):
         t0 = time.perf_counter()
-        for f, t, *box in segs:
-            db.astar(int(f), int(t), None if box[0] is None else tuple(box))
-        per_route.append((time.perf_counter() - t0) * 1000)
-        counts.append(len(segs))
-    return statistics.mean(per_route), statistics.mean(counts)
+        for f, t, box in segs:
+            PlannerDb.astar(db, f, t, box)
+        best_one = min(best_one, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        conn.execute(
+            _ASTAR_MANY,
+            {"q": [db.edges_sql(b) for _, _, b in segs],
+             "s": [f for f, _, _ in segs], "t": [t for _, t, _ in segs]},
+        ).fetchall()  # fmt: skip
+        best_set = min(best_set, time.perf_counter() - t0)
+    n = len(run_ids)
+    return {"one": best_one * 1000 / n, "set": best_set * 1000 / n, "segments": len(segs) / n}
+
+
+BATCH_TIMINGS: list[tuple[float, float, int]] = []  # batch: total (share), planning, queries
+
+
+def batch(base: str, bodies: list[dict[str, Any]]) -> list[int]:
+    with httpx.Client(timeout=300) as c:
+        r = c.post(f"{base}/terrains/altona/routes/batch", json={"routes": bodies})
+        r.raise_for_status()
+        lines = [json.loads(line) for line in r.text.splitlines()]
+    for line in lines:
+        t = line["timings"]
+        BATCH_TIMINGS.append((t["total_ms"], t["planning_ms"], t["planning_queries"]))
+    return [int(line["run_id"]) for line in lines]
 
 
 def main() -> None:
+    load_start = os.getloadavg()
     with throwaway_database() as url:
         with psycopg.connect(url) as conn:
             load_osm(conn, "altona", ALTONA)
@@ -126,24 +151,31 @@ def main() -> None:
         with live_service(url, ready="/ready", IIA_POOL_MAX_SIZE="16") as base:
             single(base, [{"start": a, "destination": b, "seed": 0}] * 2)  # warm up
             batch(base, [{"start": a, "destination": b, "seed": 0}] * 2)
+            TIMINGS.clear()
+            BATCH_TIMINGS.clear()
             for c in CLIENTS:
                 res["single", c] = load(base, single, a, b, c)
                 res["batch", c] = load(base, batch, a, b, c)
                 if c == 1:
                     one = [statistics.mean(col) for col in zip(*TIMINGS, strict=True)]
+                    one_batch = [statistics.mean(col) for col in zip(*BATCH_TIMINGS, strict=True)]
         with psycopg.connect(url) as conn:
             identical = all(
                 same_routes(conn, res["single", c][1], res["batch", c][1]) for c in CLIENTS
             )
-            floor, segs = floor_ms(conn, tid, res["batch", 1][1])
+            floor = floor_ms(conn, tid, res["batch", 1][1])
+    load_end = os.getloadavg()
     lines = [
         "## Batch route planning (bench/bench_batch.py)",
         "",
         f"{machine()}; PostgreSQL 15, pgRouting; throwaway database; a real `iia serve` on"
         " 127.0.0.1, httpx clients. IIA* with the default parameters on Altona OSM (routes"
         f" ~250 m straight), {ROUTES} routes a client: single POST /terrains/altona/routes"
-        " one after another, or one POST /terrains/altona/routes/batch of them. Other"
-        " engineers' tests and benchmarks shared the 2 cores during the run.",
+        " one after another, or one POST /terrains/altona/routes/batch of them (planned in"
+        " lockstep: every walker's segment A* of a planning step in one statement). Load"
+        f" average (1, 5, 15 min) at the start {', '.join(f'{x:.2f}' for x in load_start)},"
+        f" at the end {', '.join(f'{x:.2f}' for x in load_end)}: other engineers' work"
+        " shared the 2 cores, so only the ratios of this run compare.",
         "",
         "| clients | single routes/s | batch routes/s | batch / single |",
         "|---|---|---|---|",
@@ -152,6 +184,8 @@ def main() -> None:
         s, bt = res["single", c][0], res["batch", c][0]
         lines.append(f"| {c} | {s:.1f} | {bt:.1f} | **{bt / s:.2f}×** |")
     client, total, planning, queries = one
+    b_total, b_planning, b_queries = one_batch
+    per_batch_route = 1000 / res["batch", 1][0]
     lines += [
         "",
         "Where a single route's time goes (1 client, means): client latency"
@@ -160,14 +194,23 @@ def main() -> None:
         f" its COMMIT with the metric flush and reading it back) + {client - total:.1f} ms of"
         " HTTP, pool checkout, validation and JSON.",
         "",
+        f"A batch route (1 client): {per_batch_route:.1f} ms of the client's wall time, of"
+        f" which its share of the lockstep planning {b_total:.1f} ms (the database answering"
+        f" the group's statements: {b_planning / ROUTES:.1f} ms a route; {b_queries:.1f}"
+        " requests a route, answered in one statement a planning step for the whole group);"
+        " the rest is the ends (resolved once per distinct pair), storing the chunk's runs"
+        " (two pipelined statements), reading them back (three queries a chunk), JSON and"
+        " HTTP.",
+        "",
         f"Batch routes identical to the single routes for the same seeds: **{identical}**.",
         "",
-        f"Per-route floor: the stored segment searches alone (pgr_aStar on the visible box,"
-        f" {segs:.1f} per route, re-run one after another) take {floor:.1f} ms a route ="
-        f" **{1000 / floor:.1f} routes/s**, {1000 / floor / res['batch', 1][0]:.2f}× the batch"
-        " with 1 client. Draws whose target has no path in the box add searches the stored"
-        " segments do not show (the batch skips those it knows unreachable), so the real"
-        " floor is a little higher than this.",
+        f"Per-route floor ({floor['segments']:.1f} stored segments a route): their searches"
+        f" one after another (pgr_aStar on the visible box, a round trip each, as a single"
+        f" request runs them) {floor['one']:.1f} ms a route = {1000 / floor['one']:.1f}"
+        f" routes/s; the same searches in one set-based statement {floor['set']:.1f} ms a"
+        f" route = **{1000 / floor['set']:.1f} routes/s**, {per_batch_route / floor['set']:.1f}×"
+        " below the whole batch route. Draws whose target has no path in the box, and the"
+        " final segment's certified box, add searches the stored segments do not show.",
     ]
     write_section("batch", lines)
     print("\n".join(lines))

@@ -10,19 +10,20 @@ plans it, so a route of a batch equals the single route for the same request and
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import psycopg
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from service.batch_db import CachedPlannerDb
+from service.batch_lockstep import Lockstep, ProxyConn, WalkerDb
 from service.db import translate_errors
 from service.errors import DeadlineExceeded, DomainError, InvalidInput, NotConnected
-from service.planner.queries import PlannerDb
+from service.planner.queries import XYZ, PlannerDb
 from service.routing import MAX_SEED, RouteRequest, _ends, plan_request
-from service.runs import NewRun, get_run, store_runs
+from service.runs import NewRun, get_runs, store_runs
 from service.terrains import terrain_id
 
 #: Routes planned before their runs are stored and committed together.
@@ -61,35 +62,73 @@ class _Planned:
     wall_ms: float
 
 
+@dataclass(frozen=True)
+class _Ends:
+    start: int
+    dest: int
+    config_id: int | None
+    snaps: dict[str, Any]
+    a: XYZ
+    b: XYZ
+
+
+class _EndsMemo:
+    """Each distinct pair of ends of a batch resolved once (as `plan_and_store` resolves
+    them: `_ends`, positions, the component check), its answer or its error."""
+
+    def __init__(self, conn: psycopg.Connection, db: PlannerDb) -> None:
+        self.conn, self.db = conn, db
+        self.known: dict[str, _Ends | DomainError] = {}
+
+    def __call__(self, req: RouteRequest) -> _Ends:
+        key = req.model_dump_json(include={"config", "start", "destination", "max_snap_distance"})
+        if key not in self.known:
+            try:
+                with translate_errors():
+                    self.known[key] = self._resolve(req)
+            except DomainError as exc:
+                self.conn.rollback()
+                self.known[key] = exc
+        found = self.known[key]
+        if isinstance(found, DomainError):
+            raise found
+        return found
+
+    def _resolve(self, req: RouteRequest) -> _Ends:
+        start, dest, config_id, snaps = _ends(self.conn, self.db.frame.id, req)
+        a, b = self.db.position(start), self.db.position(dest)
+        if not self.db.connected(start, dest):
+            raise NotConnected(
+                "start and destination are not connected: they lie in different components of"
+                " the terrain's navigation graph",
+                field="destination",
+            )
+        return _Ends(start, dest, config_id, snaps, a, b)
+
+
 def _plan(
     conn: psycopg.Connection,
     db: PlannerDb,
     req: RouteRequest,
+    ends: _Ends,
     seed: int | None,
     index: int,
-    deadline_s: float | None,
+    deadline: float | None,
 ) -> _Planned:
-    """One route, planned as `plan_and_store` plans it (same reads, same parameters), within
-    its own deadline of `deadline_s` seconds (as a single request's)."""
+    """One route between resolved ends, planned as `plan_and_store` plans it (same reads,
+    same parameters); DeadlineExceeded past `deadline` (a `time.monotonic()` instant)."""
     t0 = time.perf_counter()
-    deadline = None if deadline_s is None else time.monotonic() + deadline_s
     db.query_ms, db.queries = 0.0, 0
-    tid = db.frame.id
-    start, dest, config_id, snaps = _ends(conn, tid, req)
-    a, b = db.position(start), db.position(dest)
-    if not db.connected(start, dest):
-        raise NotConnected(
-            "start and destination are not connected: they lie in different components of the"
-            " terrain's navigation graph",
-            field="destination",
+    with translate_errors():
+        plan, params, seed = plan_request(
+            conn, db, req, (ends.start, ends.dest, ends.a, ends.b), seed, ends.snaps, deadline
         )
-    plan, params, seed = plan_request(conn, db, req, (start, dest, a, b), seed, snaps, deadline)
     run = NewRun(
-        terrain_id=tid,
+        terrain_id=db.frame.id,
         srid=db.frame.srid,
         category="IIA" if req.algorithm == "iia" else "BOT",
         source=req.algorithm,
-        route_config_id=config_id,
+        route_config_id=ends.config_id,
         params=params,
         seed=seed,
         plan=plan,
@@ -102,6 +141,77 @@ def _error_line(index: int, exc: DomainError) -> dict[str, Any]:
     return {"index": index, "status": exc.status, **exc.body()}
 
 
+def _late(index: int, exc: DeadlineExceeded, deadline_s: float | None) -> dict[str, Any]:
+    segments = exc.details.get("segments")
+    late = DeadlineExceeded(
+        f"planning stopped at the route deadline of {deadline_s:g} s"
+        + (f" after {segments} segments" if segments is not None else "")
+        + " (IIA_ROUTE_DEADLINE_S)",
+        deadline_s=deadline_s,
+    )
+    return _error_line(index, late)
+
+
+def _plan_group(
+    conn: psycopg.Connection,
+    db: CachedPlannerDb,
+    batch: BatchRequest,
+    indexes: range,
+    memo: _EndsMemo,
+    deadline_s: float | None,
+) -> list[_Planned | dict[str, Any]]:
+    """Plan the routes `indexes` of the batch: in lockstep (`service.batch_lockstep`) on a
+    cached terrain, else one after the other. A lockstep group's routes share its wall time,
+    so each gets the deadline of a single route times the group's size."""
+    out: dict[int, _Planned | dict[str, Any]] = {}
+    ready: dict[int, _Ends] = {}
+    for i in indexes:
+        try:
+            ready[i] = memo(batch.routes[i])
+        except DomainError as exc:
+            out[i] = _error_line(i, exc)
+    todo = sorted(ready)
+    if db.cached and len(todo) > 1:
+        t0 = time.perf_counter()
+        driver = Lockstep(conn, db)
+        span = None if deadline_s is None else deadline_s * len(todo)
+        deadline = None if span is None else time.monotonic() + span
+
+        def job(i: int) -> Callable[[WalkerDb, ProxyConn], _Planned]:
+            return lambda walker, proxy: _plan(
+                cast(psycopg.Connection, proxy), walker, batch.routes[i], ready[i],
+                batch.seed(i), i, deadline,
+            )  # fmt: skip
+
+        results = driver.run([job(i) for i in todo])
+        share = (time.perf_counter() - t0) * 1000.0 / len(todo)
+        for i, r in zip(todo, results, strict=True):
+            if isinstance(r, _Planned):
+                r.wall_ms = share  # the route's share of the group's time
+            out[i] = _outcome(i, r, deadline_s)
+    else:
+        for i in todo:
+            deadline = None if deadline_s is None else time.monotonic() + deadline_s
+            try:
+                out[i] = _plan(conn, db, batch.routes[i], ready[i], batch.seed(i), i, deadline)
+            except Exception as exc:
+                conn.rollback()  # a database error aborted the transaction: plans are in memory
+                out[i] = _outcome(i, exc, deadline_s)
+    return [out[i] for i in indexes]
+
+
+def _outcome(
+    index: int, result: _Planned | BaseException, deadline_s: float | None
+) -> _Planned | dict[str, Any]:
+    if isinstance(result, DeadlineExceeded):
+        return _late(index, result, deadline_s)
+    if isinstance(result, DomainError):
+        return _error_line(index, result)
+    if isinstance(result, BaseException):
+        raise result
+    return result
+
+
 def plan_batch(
     conn: psycopg.Connection,
     terrain_name: str,
@@ -111,40 +221,26 @@ def plan_batch(
     """Plan every route of the batch and store them as runs; yields, in request order, each
     route as `plan_and_store` returns it (with its `index`) or its error body (with `index`
     and `status`). A route's error stores nothing of it and does not stop the others; a route
-    that plans longer than `deadline_s` is a `deadline_exceeded` error (503)."""
+    that plans longer than its deadline (`deadline_s`, see `_plan_group`) is a
+    `deadline_exceeded` error (503)."""
     with translate_errors():
         tid = terrain_id(conn, terrain_name)
         db = CachedPlannerDb(conn, tid)
         conn.commit()
+    memo = _EndsMemo(conn, db)
     for first in range(0, len(batch.routes), CHUNK):
-        results: list[_Planned | dict[str, Any]] = []
-        for i in range(first, min(first + CHUNK, len(batch.routes))):
-            try:
-                with translate_errors():
-                    results.append(_plan(conn, db, batch.routes[i], batch.seed(i), i, deadline_s))
-            except DeadlineExceeded as exc:
-                conn.rollback()
-                segments = exc.details.get("segments")
-                late = DeadlineExceeded(
-                    f"planning stopped at the route deadline of {deadline_s:g} s"
-                    + (f" after {segments} segments" if segments is not None else "")
-                    + " (IIA_ROUTE_DEADLINE_S)",
-                    deadline_s=deadline_s,
-                )
-                results.append(_error_line(i, late))
-            except DomainError as exc:
-                conn.rollback()  # a database error aborted the transaction: plans are in memory
-                results.append(_error_line(i, exc))
+        indexes = range(first, min(first + CHUNK, len(batch.routes)))
+        results = _plan_group(conn, db, batch, indexes, memo, deadline_s)
         planned = [r for r in results if isinstance(r, _Planned)]
         with translate_errors():
             ids = store_runs(conn, [p.run for p in planned])
             conn.commit()
-            by_index = dict(zip((p.index for p in planned), ids, strict=True))
+            stored = iter(get_runs(conn, ids))
             for r in results:
                 if isinstance(r, dict):
                     yield r
                     continue
-                out = get_run(conn, by_index[r.index])
+                out = next(stored)
                 out["algorithm"] = r.algorithm
                 out["timings"] = {
                     "total_ms": round(r.wall_ms, 3),
@@ -152,7 +248,7 @@ def plan_batch(
                     "planning_queries": r.queries,
                 }
                 yield {"index": r.index, **out}
-            conn.rollback()  # end the read transaction of get_run
+            conn.rollback()  # end the read transaction of get_runs
 
 
 def check_size(batch: BatchRequest, limit: int) -> None:

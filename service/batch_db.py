@@ -86,14 +86,19 @@ class CachedPlannerDb(PlannerDb):
         self.row = {int(i): k for k, i in enumerate(self.ids)}
         with conn.cursor(binary=True) as cur:
             cur.execute(
-                "SELECT coalesce(array_agg(source), '{}'), coalesce(array_agg(target), '{}'),"
-                " coalesce(array_agg(two_way), '{}'), coalesce(array_agg(ST_XMin(geom)), '{}'),"
-                " coalesce(array_agg(ST_YMin(geom)), '{}'), coalesce(array_agg(ST_XMax(geom)),"
-                " '{}'), coalesce(array_agg(ST_YMax(geom)), '{}')"
+                "SELECT coalesce(array_agg(id ORDER BY id), '{}'),"
+                " coalesce(array_agg(length ORDER BY id), '{}'),"
+                " coalesce(array_agg(source ORDER BY id), '{}'),"
+                " coalesce(array_agg(target ORDER BY id), '{}'),"
+                " coalesce(array_agg(two_way ORDER BY id), '{}'),"
+                " coalesce(array_agg(ST_XMin(geom) ORDER BY id), '{}'),"
+                " coalesce(array_agg(ST_YMin(geom) ORDER BY id), '{}'),"
+                " coalesce(array_agg(ST_XMax(geom) ORDER BY id), '{}'),"
+                " coalesce(array_agg(ST_YMax(geom) ORDER BY id), '{}')"
                 " FROM iia.reachspec WHERE terrain_id = %s",
                 (terrain_id,),
             )
-            src, dst, two, *bounds = cur.fetchone() or ([], [], [], [], [], [], [])
+            e_ids, lengths, src, dst, two, *bounds = cur.fetchone() or ([],) * 9
         src_ids, dst_ids = np.asarray(src, dtype=np.int64), np.asarray(dst, dtype=np.int64)
         self.e_src = np.searchsorted(self.ids, src_ids).clip(0, max(len(self.ids) - 1, 0))
         self.e_dst = np.searchsorted(self.ids, dst_ids).clip(0, max(len(self.ids) - 1, 0))
@@ -102,6 +107,8 @@ class CachedPlannerDb(PlannerDb):
             len(self.ids) and (self.ids[self.e_src] == src_ids).all()
             and (self.ids[self.e_dst] == dst_ids).all()
         )  # fmt: skip
+        self.e_ids = np.asarray(e_ids, dtype=np.int64)  # ascending
+        self.e_length = np.asarray(lengths, dtype=np.float64)
         self.e_two = np.asarray(two, dtype=bool)
         self.e_box = [np.asarray(b, dtype=np.float64) for b in bounds]
         self.unreachable: tuple[int, Box, np.ndarray] | None = None
@@ -164,6 +171,22 @@ class CachedPlannerDb(PlannerDb):
         ] = True
         return seen
 
+    def db_astar(self, source: int, target: int, box: Box | None) -> PathRows | None:
+        """The segment A* in the database (`PlannerDb.astar`)."""
+        return super().astar(source, target, box)
+
+    def path_rows(self, nodes: list[int], edges: list[int], agg_cost: list[float]) -> PathRows:
+        """A pgr_aStar answer's PathRows from the cached positions and lengths: what
+        `PlannerDb.astar` reads for it (ST_X/Y/Z of each node, each edge's length)."""
+        k = [self.row[n] for n in nodes]
+        e = np.searchsorted(self.e_ids, edges[:-1])
+        return PathRows(
+            nodes=nodes,
+            xyz=[(float(self.x[i]), float(self.y[i]), float(self.z[i])) for i in k],
+            step_lengths=[float(v) for v in self.e_length[e]],
+            agg_cost=agg_cost,
+        )
+
     def astar(self, source: int, target: int, box: Box | None) -> PathRows | None:
         known = self.unreachable
         if (
@@ -177,7 +200,7 @@ class CachedPlannerDb(PlannerDb):
         ):
             self.skipped += 1
             return None
-        rows = super().astar(source, target, box)
+        rows = self.db_astar(source, target, box)
         if (
             rows is None
             and self.cached

@@ -161,16 +161,16 @@ JOIN iia.terrain t ON t.id = r.terrain_id
 LEFT JOIN iia.route_config c ON c.id = r.route_config_id
 LEFT JOIN iia.navpoint s ON s.id = r.start_id
 LEFT JOIN iia.navpoint d ON d.id = r.dest_id
-WHERE r.id = %s
+WHERE r.id = ANY(%s)
 """
 
 _SEGMENTS = """
-SELECT k, kind, from_id, target_id, reach, heading_deg, candidate_count, path, walked,
+SELECT run_id, k, kind, from_id, target_id, reach, heading_deg, candidate_count, path, walked,
        fallback, window_min, window_max, turn_min_deg, turn_max_deg, target_distance,
        target_turn_deg, rejected,
        CASE WHEN box IS NOT NULL THEN
            ARRAY[ST_XMin(box), ST_YMin(box), ST_XMax(box), ST_YMax(box)] END AS box
-FROM iia.run_segment WHERE run_id = %s ORDER BY k
+FROM iia.run_segment WHERE run_id = ANY(%s) ORDER BY run_id, k
 """
 
 
@@ -209,17 +209,34 @@ def _segment_out(s: dict[str, Any], ext: dict[int, str]) -> dict[str, Any]:
 
 def get_run(conn: psycopg.Connection, run_id: int) -> dict[str, Any]:
     """A stored run: parameters, navpoint sequence (ext ids), GeoJSON path, segments."""
+    found = get_runs(conn, [run_id])
+    if not found:
+        raise NotFound(f"no run with id {run_id}", field="run_id")
+    return found[0]
+
+
+def get_runs(conn: psycopg.Connection, run_ids: Sequence[int]) -> list[dict[str, Any]]:
+    """The stored runs of `run_ids` (as `get_run` answers each), in that order, in three
+    queries whatever their number; ids that are not runs are left out."""
     with conn.cursor(row_factory=dict_row) as cur:
-        run = cur.execute(_RUN, (run_id,)).fetchone()
-        if run is None:
-            raise NotFound(f"no run with id {run_id}", field="run_id")
-        segments = cur.execute(_SEGMENTS, (run_id,)).fetchall()
-    ids: set[int] = set(run["navpoints"] or [])
-    ids.update(i for i in (run["start_id"], run["dest_id"]) if i is not None)
-    for s in segments:
+        runs = {r["run_id"]: r for r in cur.execute(_RUN, (list(run_ids),)).fetchall()}
+        segments: dict[int, list[dict[str, Any]]] = {i: [] for i in runs}
+        for s in cur.execute(_SEGMENTS, (list(runs),)).fetchall():
+            segments[s["run_id"]].append(s)
+    ids: set[int] = set()
+    for run in runs.values():
+        ids.update(run["navpoints"] or [])
+        ids.update(i for i in (run["start_id"], run["dest_id"]) if i is not None)
+    for s in (s for group in segments.values() for s in group):
         ids.update(s["path"])
         ids.update((s["from_id"], s["target_id"]))
     ext = _ext_ids(conn, ids)
+    return [_run_out(runs[i], segments[i], ext) for i in run_ids if i in runs]
+
+
+def _run_out(
+    run: dict[str, Any], segments: list[dict[str, Any]], ext: dict[int, str]
+) -> dict[str, Any]:
     out = {
         k: run[k]
         for k in (

@@ -1,0 +1,210 @@
+"""Many walkers planned in lockstep on one connection: one round trip per planning step for
+all of them.
+
+Each route of a group is planned by the unchanged planner (`plan_request`, `plan_iia`) in
+its own thread, used as a coroutine: its database reads do not run there but are handed to
+the driver (the thread that owns the connection), which waits until every walker is waiting
+or done, then answers all their requests at once: every walker's segment A* in **one**
+statement (`pgr_aStar` laterally over the walkers' edge queries, the path's positions and
+lengths taken from the terrain cache), any other read (sight lines, profiles) one after the
+other. Only one thread runs at a time and each walker sees exactly the answers it would
+have seen alone, so the routes equal the single requests' for the same seeds.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import psycopg
+
+from service.batch_db import CachedPlannerDb
+from service.planner.queries import Box, PathRows
+
+# The A* of many walkers; the same call as service.planner.queries._ASTAR, per input row.
+_ASTAR_MANY = """
+SELECT u.k, a.node, a.edge, a.agg_cost
+FROM unnest(%(q)s::text[], %(s)s::bigint[], %(t)s::bigint[]) WITH ORDINALITY AS u(q, s, t, k)
+CROSS JOIN LATERAL pgr_aStar(u.q, u.s, u.t, directed => true, heuristic => 4,
+                             factor => 1.0, epsilon => 1.0) a
+ORDER BY u.k, a.path_seq
+"""
+
+
+@dataclass
+class _Request:
+    """A walker's read: a segment A* (`astar`: source, target, box) or any `call(conn)`."""
+
+    astar: tuple[int, int, Box | None] | None = None
+    call: Callable[[psycopg.Connection], Any] | None = None
+    result: Any = None
+    error: BaseException | None = None
+    done: bool = False
+
+
+class _Rows:
+    """A statement's answer, fetched by the driver: what the planner reads of a cursor."""
+
+    def __init__(self, cur: psycopg.Cursor[Any]) -> None:
+        self.rows = cur.fetchall() if cur.description is not None else []
+        self.rowcount = cur.rowcount
+
+    def fetchone(self) -> Any:
+        return self.rows[0] if self.rows else None
+
+    def fetchall(self) -> list[Any]:
+        return self.rows
+
+
+@dataclass
+class Lockstep:
+    """The driver: runs `jobs` (each given its walker's planner db and connection proxy) in
+    lockstep and returns each one's result or exception, in order."""
+
+    conn: psycopg.Connection
+    cache: CachedPlannerDb
+    statements: int = 0  # round trips made for the walkers
+    _cv: threading.Condition = field(default_factory=threading.Condition)
+    _pending: list[_Request] = field(default_factory=list)
+    _running: int = 0
+
+    def submit(self, req: _Request) -> Any:
+        """From a walker: wait for the driver to answer `req`."""
+        with self._cv:
+            self._pending.append(req)
+            self._running -= 1
+            self._cv.notify_all()
+            while not req.done:
+                self._cv.wait()
+        if req.error is not None:
+            raise req.error
+        return req.result
+
+    def run(self, jobs: Sequence[Callable[[WalkerDb, ProxyConn], Any]]) -> list[Any]:
+        results: list[Any] = [None] * len(jobs)
+        proxy = ProxyConn(self)
+
+        def walk(i: int) -> None:
+            try:
+                results[i] = jobs[i](WalkerDb(self.cache, self, proxy), proxy)
+            except BaseException as exc:  # handed to the caller, in its place
+                results[i] = exc
+            finally:
+                with self._cv:
+                    self._running -= 1
+                    alive[0] -= 1
+                    self._cv.notify_all()
+
+        alive = [len(jobs)]
+        self._running = len(jobs)
+        threads = [threading.Thread(target=walk, args=(i,), daemon=True) for i in range(len(jobs))]
+        for t in threads:
+            t.start()
+        while True:
+            with self._cv:
+                while self._running > 0:
+                    self._cv.wait()
+                batch, self._pending = self._pending, []
+                if not batch and alive[0] == 0:
+                    break
+            self._answer(batch)
+            with self._cv:
+                for req in batch:
+                    req.done = True
+                self._running += len(batch)
+                self._cv.notify_all()
+        for t in threads:
+            t.join()
+        return results
+
+    def _answer(self, batch: list[_Request]) -> None:
+        searches = [r for r in batch if r.astar is not None]
+        if searches:
+            try:
+                self._astar_many(searches)
+            except psycopg.Error:
+                self.conn.rollback()  # read-only: nothing lost; each alone, to blame one
+                for r in searches:
+                    self._one(r, self._astar_one(r))
+        for r in batch:
+            if r.call is not None:
+                self._one(r, r.call)
+
+    def _one(self, r: _Request, call: Callable[[psycopg.Connection], Any]) -> None:
+        try:
+            self.statements += 1
+            r.result = call(self.conn)
+        except psycopg.Error as exc:
+            self.conn.rollback()
+            r.error = exc
+
+    def _astar_many(self, searches: list[_Request]) -> None:
+        self.statements += 1
+        jobs = [r.astar for r in searches if r.astar is not None]
+        params = {
+            "q": [self.cache.edges_sql(box) for _, _, box in jobs],
+            "s": [s for s, _, _ in jobs],
+            "t": [t for _, t, _ in jobs],
+        }
+        paths: dict[int, tuple[list[int], list[int], list[float]]] = {}
+        for k, node, edge, cost in self.conn.execute(_ASTAR_MANY, params).fetchall():
+            nodes, edges, costs = paths.setdefault(int(k) - 1, ([], [], []))
+            nodes.append(int(node))
+            edges.append(int(edge))
+            costs.append(float(cost))
+        for i, r in enumerate(searches):
+            found = paths.get(i)
+            r.result = None if found is None else self.cache.path_rows(*found)
+
+    def _astar_one(self, r: _Request) -> Callable[[psycopg.Connection], PathRows | None]:
+        """The single-walker A* of `r`, on the cache's (the driver's) connection."""
+        assert r.astar is not None
+        source, target, box = r.astar
+        return lambda _conn: self.cache.db_astar(source, target, box)
+
+
+class ProxyConn:
+    """What a walker's code holds as its connection: `execute` and `cursor().execute` go
+    through the driver."""
+
+    def __init__(self, driver: Lockstep, **cursor: Any) -> None:
+        self.driver = driver
+        self.kwargs = cursor
+
+    def cursor(self, **kwargs: Any) -> ProxyConn:
+        return ProxyConn(self.driver, **kwargs)
+
+    def __enter__(self) -> ProxyConn:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def execute(self, query: Any, params: Any = None) -> _Rows:
+        kwargs = self.kwargs
+        request = _Request(call=lambda c: _Rows(c.cursor(**kwargs).execute(query, params)))
+        return self.driver.submit(request)  # type: ignore[no-any-return]
+
+
+class WalkerDb(CachedPlannerDb):
+    """One walker's view of the terrain cache: its own per-route state, the shared arrays;
+    the segment A* and every other read through the driver."""
+
+    def __init__(self, shared: CachedPlannerDb, driver: Lockstep, proxy: ProxyConn) -> None:
+        self.__dict__.update(shared.__dict__)
+        self.shared = shared
+        self.driver = driver
+        self.conn = proxy  # type: ignore[assignment]
+        self.writer = proxy  # type: ignore[assignment]
+        self.query_ms, self.queries = 0.0, 0
+        self.unreachable = None
+        self.skipped = 0
+
+    def edges_sql(self, box: Box | None) -> str:
+        return self.shared.edges_sql(box)
+
+    def db_astar(self, source: int, target: int, box: Box | None) -> PathRows | None:
+        with self._timed():
+            return self.driver.submit(_Request(astar=(source, target, box)))  # type: ignore[no-any-return]
