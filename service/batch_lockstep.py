@@ -66,6 +66,8 @@ class Lockstep:
     conn: psycopg.Connection
     cache: CachedPlannerDb
     statements: int = 0  # round trips made for the walkers
+    searches: int = 0  # segment A* asked by the walkers
+    search_statements: int = 0  # statements that answered them
     _cv: threading.Condition = field(default_factory=threading.Condition)
     _pending: list[_Request] = field(default_factory=list)
     _running: int = 0
@@ -142,6 +144,8 @@ class Lockstep:
 
     def _astar_many(self, searches: list[_Request]) -> None:
         self.statements += 1
+        self.search_statements += 1
+        self.searches += len(searches)
         jobs = [r.astar for r in searches if r.astar is not None]
         params = {
             "q": [self.cache.edges_sql(box) for _, _, box in jobs],

@@ -222,3 +222,42 @@ def test_batch_route_deadline(settings: Settings, grid: Grid) -> None:
         (1, 503, "deadline_exceeded"),
     ]
     assert "IIA_ROUTE_DEADLINE_S" in lines[0]["error"]["message"]
+
+
+def test_lockstep_group_equals_single_routes(
+    client: TestClient, grid: Grid, database_url: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A group of walkers in lockstep (a parameter profile read through the driver, sight
+    lines past the wall, unreachable targets): every route equals its single request, and
+    the walkers' searches went out set-based (sight lines, which each walker asks alone,
+    keep the walkers of this walled grid from all searching in the same step)."""
+    import service.batch_lockstep as lockstep
+
+    with psycopg.connect(database_url) as conn:
+        conn.execute(
+            "INSERT INTO iia.param_profile (name, params) VALUES ('batch-wide', %s)"
+            " ON CONFLICT (name) DO NOTHING",
+            ('{"fov_deg": 120, "goal_weight": 0.3}',),
+        )
+    made: list[lockstep.Lockstep] = []
+    original = lockstep.Lockstep.run
+
+    def run(self: lockstep.Lockstep, jobs: Any) -> list[Any]:
+        made.append(self)
+        return original(self, jobs)
+
+    monkeypatch.setattr(lockstep.Lockstep, "run", run)
+    routes: list[dict[str, Any]] = [
+        {"start": f"g0_{k}", "destination": f"g15_{15 - k}", "seed": 500 + k}
+        | ({"profile": "batch-wide"} if k % 2 else {})
+        for k in range(8)
+    ]
+    r = client.post(f"/terrains/{grid.name}/routes/batch", json={"routes": routes})
+    assert r.status_code == 200, r.text
+    lines = [json.loads(line) for line in r.text.splitlines()]
+    for body, line in zip(routes, lines, strict=True):
+        single = client.post(f"/terrains/{grid.name}/routes", json=body)
+        assert single.status_code == 201, single.text
+        assert _stable(line) == _stable(single.json())
+    assert [line["params"].get("profile") for line in lines] == [None, "batch-wide"] * 4
+    assert len(made) == 1 and 0 < made[0].search_statements < made[0].searches
