@@ -3,13 +3,14 @@
 A binary COPY stream is a signature, then per row a 16-bit field count and per field a 32-bit
 length (-1: NULL) and the value's bytes in the type's binary form (big-endian numbers; for
 `geometry`, (E)WKB). Each column becomes one or two *pieces*: a fixed-width piece is an
-(n, w) byte matrix, a variable one the rows' sizes and their bytes concatenated. `encode`
-lays the pieces of n rows side by side: a plain concatenation when every piece has a fixed
-width, else a scatter of each piece into its rows' offsets (numpy, no Python loop per row).
+(n, w) byte matrix (numpy), a variable one each row's bytes. `encode` lays the pieces of n
+rows side by side: one matrix when every piece has a fixed width, else each row's pieces
+joined in turn.
 """
 
 from __future__ import annotations
 
+import itertools
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -27,15 +28,18 @@ EWKB_LINESTRINGZ = 0x80000000 | 0x20000000 | 2
 
 @dataclass(frozen=True)
 class Piece:
-    """Bytes of n rows: `data` is an (n, w) matrix (fixed) or flat with per-row `sizes`."""
+    """Bytes of n rows: an (n, w) matrix (`data`, fixed width) or each row's own (`rows`)."""
 
-    data: np.ndarray
-    sizes: np.ndarray | None = None
+    data: np.ndarray | None = None
+    rows: Sequence[bytes] | None = None
 
-    def row_sizes(self, n: int) -> np.ndarray:
-        if self.sizes is None:
-            return np.full(n, self.data.shape[1], dtype=np.int64)
-        return self.sizes
+    def row_bytes(self, n: int) -> Sequence[bytes]:
+        if self.rows is not None:
+            return self.rows
+        assert self.data is not None
+        w = self.data.shape[1]
+        flat = np.ascontiguousarray(self.data).tobytes()
+        return [flat[i : i + w] for i in range(0, n * w, w)]
 
 
 def _matrix(rows: int, dtype: np.dtype, /, **columns: object) -> np.ndarray:
@@ -62,19 +66,17 @@ def nullable_float(values: np.ndarray) -> Piece:
     mat = _matrix(len(values), np.dtype([("n", ">i4"), ("v", ">f8")]), n=8, v=values)
     if not null.any():
         return Piece(mat)
-    mat[null, :4] = np.frombuffer(struct.pack(">i", -1), dtype=np.uint8)
-    keep = np.ones(mat.shape, dtype=bool)
-    keep[null, 4:] = False
-    return Piece(mat[keep], np.where(null, 4, 12).astype(np.int64))
+    rows = Piece(mat).row_bytes(len(values))
+    return Piece(rows=[_NULL if is_null else r for r, is_null in zip(rows, null, strict=True)])
 
 
 def text(values: Sequence[bytes]) -> list[Piece]:
     """A NOT NULL text column of UTF-8 values: the length words, then the bytes."""
     lengths = np.fromiter(map(len, values), dtype=np.int64, count=len(values))
-    head = _matrix(len(values), np.dtype([("n", ">i4")]), n=lengths)
-    return [Piece(head), Piece(np.frombuffer(b"".join(values), dtype=np.uint8), lengths)]
+    return [Piece(_matrix(len(values), np.dtype([("n", ">i4")]), n=lengths)), Piece(rows=values)]
 
 
+_NULL = struct.pack(">i", -1)
 _EMPTY_ARRAY = struct.pack(">iiii", 12, 0, 0, TEXT_OID)
 
 
@@ -92,8 +94,7 @@ def text_array(values: Sequence[list[bytes]]) -> Piece:
             struct.pack(">i", len(s)) + s for s in items
         )
         parts.append(struct.pack(">i", len(body)) + body)
-    sizes = np.fromiter(map(len, parts), dtype=np.int64, count=len(parts))
-    return Piece(np.frombuffer(b"".join(parts), dtype=np.uint8), sizes)
+    return Piece(rows=parts)
 
 
 def point_z(x: np.ndarray, y: np.ndarray, z: np.ndarray, srid: int) -> Piece:
@@ -116,25 +117,15 @@ def line_z(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...], srid: int) -> P
 def encode(n: int, pieces: Sequence[Piece]) -> bytes:
     """The binary COPY rows (no signature, no trailer) of n rows made of `pieces`."""
     merged: list[Piece] = []
-    for p in pieces:  # neighbouring fixed pieces as one: fewer, wider scatters
-        if p.sizes is None and merged and merged[-1].sizes is None:
-            merged[-1] = Piece(np.hstack([merged[-1].data, p.data]))
+    for p in pieces:  # neighbouring fixed pieces as one
+        last = merged[-1].data if merged else None
+        if p.data is not None and last is not None:
+            merged[-1] = Piece(np.hstack([last, p.data]))
         else:
             merged.append(p)
-    if len(merged) == 1:
+    if len(merged) == 1 and merged[0].data is not None:
         return np.ascontiguousarray(merged[0].data).tobytes()
-    pieces = merged
-    sizes = [p.row_sizes(n) for p in pieces]
-    row = np.sum(sizes, axis=0)
-    out = np.empty(int(row.sum()), dtype=np.uint8)
-    offset = np.concatenate(([0], np.cumsum(row)[:-1]))
-    for piece, size in zip(pieces, sizes, strict=True):
-        if piece.sizes is None:
-            idx = (offset[:, None] + np.arange(piece.data.shape[1])).ravel()
-            out[idx] = piece.data.ravel()
-        else:
-            src = np.concatenate(([0], np.cumsum(size)[:-1]))
-            idx = np.repeat(offset - src, size) + np.arange(int(size.sum()))
-            out[idx] = piece.data
-        offset = offset + size
-    return out.tobytes()
+    # Variable widths: each row's pieces in turn, joined at C speed (bytes slices, no copy
+    # per byte in Python).
+    rows = zip(*(p.row_bytes(n) for p in merged), strict=True)
+    return b"".join(itertools.chain.from_iterable(rows))
