@@ -161,10 +161,10 @@ def _navpoint_rows(
         pgb.field_count(n, 6),
         pgb.number(ids[first : first + n], ">i8"),
         pgb.number(np.full(n, tid), ">i4"),
-        *pgb.text(ext),
         *pgb.text(kind if kind is not None else [b"pathnode"] * n),
         pgb.text_array(_flag_lists(cols.get("flags"), n)),
         pgb.point_z(x, y, z0, srid),
+        *pgb.text(ext),  # last: the fixed-width fields before it are one piece
     ]
     return pgb.encode(n, pieces)
 
@@ -221,7 +221,7 @@ def _reachspec_rows(
 
 
 _NAVPOINT_COPY = (
-    "COPY iia.navpoint (id, terrain_id, ext_id, kind, flags, geom) FROM STDIN (FORMAT binary)"
+    "COPY iia.navpoint (id, terrain_id, kind, flags, geom, ext_id) FROM STDIN (FORMAT binary)"
 )
 _REACHSPEC_COPY = (
     "COPY iia.reachspec (id, terrain_id, source, target, length, cost_factor, collision_radius,"

@@ -72,8 +72,12 @@ def nullable_float(values: np.ndarray) -> Piece:
 
 def text(values: Sequence[bytes]) -> list[Piece]:
     """A NOT NULL text column of UTF-8 values: the length words, then the bytes."""
-    lengths = np.fromiter(map(len, values), dtype=np.int64, count=len(values))
-    return [Piece(_matrix(len(values), np.dtype([("n", ">i4")]), n=lengths)), Piece(rows=values)]
+    n = len(values)
+    if n and values.count(values[0]) == n:  # one value (a default kind): a fixed width
+        one = np.frombuffer(struct.pack(">i", len(values[0])) + values[0], dtype=np.uint8)
+        return [Piece(np.broadcast_to(one, (n, len(one))))]
+    lengths = np.fromiter(map(len, values), dtype=np.int64, count=n)
+    return [Piece(_matrix(n, np.dtype([("n", ">i4")]), n=lengths)), Piece(rows=values)]
 
 
 _NULL = struct.pack(">i", -1)

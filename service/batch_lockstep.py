@@ -111,7 +111,11 @@ class Lockstep:
                 batch, self._pending = self._pending, []
                 if not batch and alive[0] == 0:
                     break
-            self._answer(batch)
+            try:
+                self._answer(batch)
+            except BaseException as exc:  # not the database's: every walker of the step fails
+                for req in batch:
+                    req.error = req.error or exc
             with self._cv:
                 for req in batch:
                     req.done = True
