@@ -41,7 +41,7 @@ class _Request:
     call: Callable[[psycopg.Connection], Any] | None = None
     result: Any = None
     error: BaseException | None = None
-    done: bool = False
+    done: threading.Event = field(default_factory=threading.Event)
 
 
 class _Rows:
@@ -77,9 +77,9 @@ class Lockstep:
         with self._cv:
             self._pending.append(req)
             self._running -= 1
-            self._cv.notify_all()
-            while not req.done:
-                self._cv.wait()
+            if self._running == 0:
+                self._cv.notify()  # only the driver waits on the condition
+        req.done.wait()
         if req.error is not None:
             raise req.error
         return req.result
@@ -97,7 +97,7 @@ class Lockstep:
                 with self._cv:
                     self._running -= 1
                     alive[0] -= 1
-                    self._cv.notify_all()
+                    self._cv.notify()
 
         alive = [len(jobs)]
         self._running = len(jobs)
@@ -117,10 +117,9 @@ class Lockstep:
                 for req in batch:
                     req.error = req.error or exc
             with self._cv:
-                for req in batch:
-                    req.done = True
                 self._running += len(batch)
-                self._cv.notify_all()
+            for req in batch:  # each walker wakes on its own event: no thundering herd
+                req.done.set()
         for t in threads:
             t.join()
         return results
