@@ -184,7 +184,7 @@ def main() -> None:
         s, bt = res["single", c][0], res["batch", c][0]
         lines.append(f"| {c} | {s:.1f} | {bt:.1f} | **{bt / s:.2f}×** |")
     client, total, planning, queries = one
-    b_total, b_planning, b_queries = one_batch
+    b_total, _, b_queries = one_batch
     per_batch_route = 1000 / res["batch", 1][0]
     lines += [
         "",
@@ -195,12 +195,13 @@ def main() -> None:
         " HTTP, pool checkout, validation and JSON.",
         "",
         f"A batch route (1 client): {per_batch_route:.1f} ms of the client's wall time, of"
-        f" which its share of the lockstep planning {b_total:.1f} ms (the database answering"
-        f" the group's statements: {b_planning / ROUTES:.1f} ms a route; {b_queries:.1f}"
-        " requests a route, answered in one statement a planning step for the whole group);"
-        " the rest is the ends (resolved once per distinct pair), storing the chunk's runs"
-        " (two pipelined statements), reading them back (three queries a chunk), JSON and"
-        " HTTP.",
+        f" which its share of the lockstep planning {b_total:.1f} ms ({b_queries:.1f} segment"
+        " searches a route, against the stored segments' 7.4 below: draws without a path in"
+        " the box and the final segment's certified box; one statement a planning step for"
+        " the whole group; the rest of the planning is the planner's own Python, the"
+        " candidate draws in memory and the hand-over between the walkers' threads); the rest"
+        " is the ends (resolved once per distinct pair), storing the chunk's runs (two"
+        " pipelined statements), reading them back (three queries a chunk), JSON and HTTP.",
         "",
         f"Batch routes identical to the single routes for the same seeds: **{identical}**.",
         "",
@@ -211,6 +212,12 @@ def main() -> None:
         f" route = **{1000 / floor['set']:.1f} routes/s**, {per_batch_route / floor['set']:.1f}×"
         " below the whole batch route. Draws whose target has no path in the box, and the"
         " final segment's certified box, add searches the stored segments do not show.",
+        "",
+        f"10× the single routes/s would be {10 * res['single', 1][0]:.0f} routes/s, i.e."
+        f" {100 / res['single', 1][0]:.1f} ms a batch route; the set-based searches leave"
+        f" room for it ({floor['set']:.1f} ms), so what separates the batch from 10× is no"
+        " longer the database but the service's Python: the planner, the walkers' hand-overs,"
+        " storing, reading back and JSON (one process, one interpreter lock).",
     ]
     write_section("batch", lines)
     print("\n".join(lines))

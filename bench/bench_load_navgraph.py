@@ -115,6 +115,11 @@ def index_builds(url: str) -> dict[str, float]:
 
 
 MODES = ("direct", "staging")
+ROUNDS = 2
+
+
+def _ratio(run: dict[str, Any]) -> float:
+    return float(run["raw_nav"] + run["raw_reach"]) / float(run["total"])
 
 
 def main() -> None:
@@ -126,7 +131,7 @@ def main() -> None:
         start = time.perf_counter()
         nav, n, m = write_graph(Path(tmp), args.side)
         results.update(n=n, m=m, generate=time.perf_counter() - start)
-        for mode in MODES:  # a fresh database each, its raw COPY just before the loader
+        for mode in MODES * ROUNDS:  # a fresh database each, its raw COPY just before it
             with (
                 throwaway_database() as url,
                 mock.patch(
@@ -141,9 +146,12 @@ def main() -> None:
                 raw_nav = raw_copy(url, nav, "raw_navpoint")
                 raw_reach = raw_copy(url, nav.with_name("bench.reachspecs.csv"), "raw_reachspec")
                 total, seconds = run_loader(url, "bench", nav)
-                results[mode] = {"raw_nav": raw_nav, "raw_reach": raw_reach, "total": total,
-                                 "seconds": seconds}  # fmt: skip
-            print(mode, results[mode], flush=True)
+                run = {"raw_nav": raw_nav, "raw_reach": raw_reach, "total": total,
+                       "seconds": seconds}  # fmt: skip
+            print(mode, run, flush=True)
+            results.setdefault("rounds", []).append((mode, run["total"], _ratio(run)))
+            if mode not in results or _ratio(run) > _ratio(results[mode]):
+                results[mode] = run  # the best of the rounds: the least disturbed
     results["load_end"] = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
         small, sn, sm = write_graph(Path(tmp), args.side // 10 * 3 + 1)  # ~1/10 of the navpoints
@@ -195,7 +203,7 @@ def write(r: dict[str, Any]) -> None:
         "## Navgraph loader (bench/bench_load_navgraph.py)",
         "",
         f"{machine()}; PostgreSQL 15 + PostGIS 3, local cluster shared with other work; "
-        "a throwaway database for each loader. Synthetic CSV navgraph: a grid of "
+        "a throwaway database for each load. Synthetic CSV navgraph: a grid of "
         f"{r['n']:,} navpoints and {r['m']:,} reachspecs (right, up, both diagonals), "
         f"generated in {r['generate']:.0f} s. Baseline: raw `COPY` of the same two files into "
         "unindexed tables without constraints, in the loader's database just before it "
@@ -208,9 +216,14 @@ def write(r: dict[str, Any]) -> None:
         "|---|---|---|---|---|---|",
         *_loads(r),
         "",
-        f"Direct / staging, whole load: **{st['total'] / d['total']:.2f}×** less time; ratios "
-        f"{ratio['d']:.2f} against {ratio['s']:.2f}. Load average (1, 5, 15 min) at the "
-        f"start: {', '.join(f'{x:.2f}' for x in r['load'])}; after the two loads: "
+        f"Each loader's best of {ROUNDS} alternating rounds (by its ratio). Whole load, "
+        f"staging time / direct time: **{st['total'] / d['total']:.2f}**; ratios "
+        f"{ratio['d']:.2f} (direct) against {ratio['s']:.2f} (staging); every round in order "
+        "(s, ratio): "
+        + ", ".join(f"{m} {t:.1f} ({q:.2f})" for m, t, q in r["rounds"])
+        + ". Load average (1, 5, "
+        "15 min) at the "
+        f"start: {', '.join(f'{x:.2f}' for x in r['load'])}; after the loads: "
         f"{', '.join(f'{x:.2f}' for x in r['load_end'])} (other engineers' work shares the 2 "
         "cores: the ratios, each against its own raw COPY, are what compares).",
         "",
