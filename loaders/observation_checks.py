@@ -15,6 +15,7 @@ from collections.abc import Iterable
 import psycopg
 
 from loaders.observations import RunOutcome
+from service.db import end_read
 
 #: A gap between the trace's end and the configuration's end is reported above this share
 #: of the configuration's straight-line distance…
@@ -92,4 +93,4 @@ def _annotate(conn: psycopg.Connection, outcomes: list[RunOutcome]) -> None:
             note = other_category(conn, o.run_id, o.category)
             if note:
                 o.warn(note)
-    conn.rollback()
+    end_read(conn)

@@ -22,27 +22,19 @@ from loaders.gpx import gpx_rows
 from loaders.observation_batches import load_rows
 from loaders.observation_formats import csv_rows, ndjson_rows
 from loaders.observations import LoadResult, Row, RunMeta
-from service.errors import DomainError, LoadError, NotFound
+from service.errors import DomainError, LoadError
+from service.terrains import Terrain, find_terrain
 
 FORMATS = {".csv": "csv", ".txt": "csv", ".ndjson": "ndjson", ".jsonl": "ndjson", ".gpx": "gpx"}
 
 
-@dataclass(frozen=True)
-class Terrain:
-    id: int
-    name: str
-    srid: int
-    unit_m: float
-
-
 def terrain(conn: psycopg.Connection, name: str) -> Terrain:
-    row = conn.execute(
-        "SELECT id, srid, unit_m FROM iia.terrain WHERE name = %s", (name,)
-    ).fetchone()
-    conn.rollback()
-    if row is None:
-        raise NotFound(f"no terrain named {name!r}", field="terrain")
-    return Terrain(int(row[0]), name, int(row[1]), float(row[2]))
+    """The terrain to load into; the look-up's read transaction is ended, so that the
+    load's batches each start their own."""
+    try:
+        return find_terrain(conn, name)
+    finally:
+        conn.rollback()
 
 
 def file_format(path: Path) -> str:

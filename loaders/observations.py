@@ -18,6 +18,7 @@ from typing import Any, NamedTuple
 import psycopg
 
 from service.errors import LoadError
+from service.terrains import route_config_id
 
 #: Samples handed to COPY per statement; a shorter run is COPYed with other runs.
 CHUNK_ROWS = 20_000
@@ -157,18 +158,15 @@ class RunWriter:
         if not name:
             return None
         if name not in self._configs:
-            row = self.conn.execute(
-                "SELECT id FROM iia.route_config WHERE terrain_id = %s AND name = %s",
-                (self.terrain_id, name),
-            ).fetchone()
-            if row is None:
+            found = route_config_id(self.conn, self.terrain_id, name)
+            if found is None:
                 raise LoadError(
                     self.file,
                     f"no route configuration named {name!r} on this terrain",
                     line=line,
                     field="config",
                 )
-            self._configs[name] = int(row[0])
+            self._configs[name] = found
         return self._configs[name]
 
     def write(
@@ -288,31 +286,31 @@ def stored_run_with_hash(conn: psycopg.Connection, terrain_id: int, sha: str) ->
 def load_into_run(
     conn: psycopg.Connection, run_id: int, file: str, rows: Iterable[Row]
 ) -> RunOutcome:
-    """Load one run's samples into the existing, empty run `run_id` (one transaction).
+    """Load one run's samples into the existing, empty run `run_id`, all or nothing.
 
     NotFound for an unknown run, Conflict when it has observations already or when the
     terrain stores the same samples as another run; LoadError for a bad row.
     """
     from loaders.observation_checks import coverage_warnings, other_category
-    from service.errors import Conflict, NotFound
+    from service.db import atomic
+    from service.errors import Conflict
+    from service.runs import no_run
 
-    run = conn.execute(
-        "SELECT r.terrain_id, t.srid, r.category FROM iia.run r"
-        " JOIN iia.terrain t ON t.id = r.terrain_id WHERE r.id = %s FOR UPDATE OF r",
-        (run_id,),
-    ).fetchone()
-    if run is None:
-        conn.rollback()
-        raise NotFound(f"no run with id {run_id}", field="run_id")
-    terrain_id, srid = int(run[0]), int(run[1])
-    if conn.execute(
-        "SELECT 1 FROM iia.observation WHERE run_id = %s LIMIT 1", (run_id,)
-    ).fetchone():
-        conn.rollback()
-        raise Conflict(f"run {run_id} has observations already", run_id=run_id)
-    writer = RunWriter(conn, terrain_id, srid, file)
-    it = iter(rows)
-    try:
+    with atomic(conn):  # all or nothing
+        run = conn.execute(
+            "SELECT r.terrain_id, t.srid, r.category FROM iia.run r"
+            " JOIN iia.terrain t ON t.id = r.terrain_id WHERE r.id = %s FOR UPDATE OF r",
+            (run_id,),
+        ).fetchone()
+        if run is None:
+            raise no_run(run_id)
+        terrain_id, srid = int(run[0]), int(run[1])
+        if conn.execute(
+            "SELECT 1 FROM iia.observation WHERE run_id = %s LIMIT 1", (run_id,)
+        ).fetchone():
+            raise Conflict(f"run {run_id} has observations already", run_id=run_id)
+        writer = RunWriter(conn, terrain_id, srid, file)
+        it = iter(rows)
         first = next(it, None)
         if first is None:
             raise LoadError(file, "no observations")
@@ -332,9 +330,5 @@ def load_into_run(
             raise Conflict(f"{message}; {note}" if note else message, run_id=other)
         conn.execute("UPDATE iia.run SET content_sha256 = %s WHERE id = %s", (sha, run_id))
         warnings = coverage_warnings(conn, [run_id]).get(run_id)
-        conn.commit()
-    except BaseException:
-        conn.rollback()
-        raise
     return RunOutcome(file=file, key=None, status="loaded", run_id=run_id, observations=n,
                       category=run[2], warnings=warnings)  # fmt: skip

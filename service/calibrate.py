@@ -38,6 +38,7 @@ from service.calibration.space import (
     walk_values,
 )
 from service.calibration.walks import HoldoutBy, Walk, load_walks, split_walks, usable
+from service.db import end_read
 from service.errors import InvalidInput
 from service.planner.params import IIAParams
 from service.realism_stats import compare, human_ceiling, matrix
@@ -324,7 +325,7 @@ def calibration_start(
         stored = usable_profile(conn, profile, tid)
         params = merge_params(stored, IIAParams())
         loco, sens = profile_walk(stored)
-    conn.commit()
+    end_read(conn)
     loco = loco or default_locomotion(real_world(int(own[0])))
     gps = any(real_world(s) for s in srids)
     if sensor is True or (sensor is None and sens is None and profile is None and gps):

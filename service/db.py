@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 
 import psycopg
 from psycopg import errors as pgerr
+from psycopg.pq import TransactionStatus
 
 from service.errors import Conflict, DomainError, Forbidden, InvalidInput, Unavailable
 from service.settings import Settings
@@ -25,6 +26,33 @@ def _configure(conn: psycopg.Connection, statement_timeout_ms: int) -> None:
     )
     conn.execute("SET client_min_messages = warning")
     conn.commit()
+
+
+def end_read(conn: psycopg.Connection) -> None:
+    """End the connection's transaction when it has only read (no transaction id assigned),
+    so a long computation that follows holds no snapshot and no locks; a transaction with
+    writes is left to its boundary (the request, the CLI command, the loader's batch),
+    which alone commits or rolls back (docs/architecture.md, "Transactions"). An aborted
+    transaction is rolled back: nothing in it can be committed any more."""
+    status = conn.info.transaction_status
+    if status == TransactionStatus.INERROR:
+        conn.rollback()
+        return
+    if status != TransactionStatus.INTRANS:
+        return
+    row = conn.execute("SELECT pg_current_xact_id_if_assigned() IS NULL").fetchone()
+    if row is not None and row[0]:
+        conn.rollback()
+
+
+@contextmanager
+def atomic(conn: psycopg.Connection) -> Iterator[None]:
+    """An all-or-nothing unit of a service function: `conn.transaction()` after `end_read`,
+    so it commits at its end when the caller had only read, and is a savepoint of the
+    caller's transaction (which its boundary commits) when the caller has written."""
+    end_read(conn)
+    with conn.transaction():
+        yield
 
 
 def make_pool(settings: Settings, url: str | None = None, name: str = "iia") -> ConnectionPool:

@@ -23,7 +23,9 @@ from typing import Literal
 
 import psycopg
 
-from service.errors import Conflict, NotFound
+from service.db import end_read
+from service.errors import Conflict
+from service.runs import no_run
 
 Format = Literal["csv", "ndjson"]
 MEDIA_TYPES: dict[str, str] = {"csv": "text/csv", "ndjson": "application/x-ndjson"}
@@ -73,22 +75,8 @@ def export_state(conn: psycopg.Connection, run_id: int) -> tuple[int, str, int]:
         (run_id,),
     ).fetchone()
     if row is None:
-        raise NotFound(f"no run with id {run_id}", field="run_id")
+        raise no_run(run_id)
     return int(row[0]), str(row[1]), int(row[2])
-
-
-def no_observations_hint(conn: psycopg.Connection, run_id: int) -> str:
-    """Why a run has nothing to export, and how to give it observations."""
-    row = conn.execute("SELECT source FROM iia.run WHERE id = %s", (run_id,)).fetchone()
-    if row is not None and row[0] in ("iia", "astar"):
-        return (
-            f"run {run_id} has no observations: it is a planned route that was never followed;"
-            f" `iia follow --run {run_id}` (POST /runs/{run_id}/follow) samples it"
-        )
-    return (
-        f"run {run_id} has no observations yet: load its log with `iia load observations`"
-        f" (POST /runs/{run_id}/observations)"
-    )
 
 
 def _num(v: float | int | None) -> str:
@@ -123,7 +111,7 @@ def observation_pages(
         with connection() as conn:
             rows = conn.execute(_PAGE, {"run": run_id, "lo": lo, "hi": hi}).fetchall()
             now = rows[0][0] if rows else _version(conn, run_id)
-            conn.rollback()
+            end_read(conn)
         if now != version:
             raise RunChanged(f"run {run_id} changed while it was exported", run_id=run_id)
         if rows:
@@ -146,7 +134,7 @@ def observation_chunks(conn: psycopg.Connection, run_id: int, fmt: Format) -> It
             while rows := cur.fetchmany(BATCH):
                 yield _text(rows, fmt)
     finally:
-        conn.rollback()
+        end_read(conn)
 
 
 def _version(conn: psycopg.Connection, run_id: int) -> str | None:

@@ -20,9 +20,10 @@ from typing import Any
 import numpy as np
 import psycopg
 from psycopg.types.json import Jsonb
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from loaders.observations import Row, RunWriter
+from service.db import atomic
 from service.errors import InvalidInput, NotFound
 from service.locomotion import (
     MAX_SAMPLES,
@@ -34,14 +35,14 @@ from service.locomotion import (
 from service.measure.trace import Trace
 from service.profiles import get_profile, profile_walk, usable_profile
 from service.route_geometry import smooth_corners
+from service.runs import no_run
 from service.sensor import SensorParams, sense
 from service.terrains import real_world
 
 __all__ = [
     "MAX_SAMPLES",
-    "FollowRequest",
+    "FollowParams",
     "FollowStats",
-    "follow_request",
     "follow_run",
     "sample_route",
     "smooth_corners",
@@ -49,8 +50,10 @@ __all__ = [
 ]
 
 
-class FollowRequest(BaseModel):
-    """How to walk a planned route (the body of POST /runs/{id}/follow)."""
+class FollowParams(BaseModel):
+    """How to walk a planned route: the one declaration of the follow parameters, for the
+    body of POST /runs/{id}/follow, `iia follow`'s options, `follow_run`'s keywords, the
+    calibration's walker and what a followed run records."""
 
     model_config = ConfigDict(extra="forbid")
 
@@ -87,21 +90,26 @@ class FollowRequest(BaseModel):
 
 @dataclass
 class FollowStats:
+    """What a follow stored: the samples' number, length and duration, the (mean) speed
+    walked, the parameters, the walker's model, whether a sensor recorded it and the
+    profile whose walk it used."""
+
     run_id: int
     observations: int
     path_length: float
     duration_ms: int
     speed: float
-    dt_ms: int
-    jitter_ms: float
-    smooth_radius: float
-    seed: int
+    params: FollowParams
     model: str
     sensor: bool
     profile: str | None
 
     def as_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        out = asdict(self)
+        del out["params"]
+        p = self.params
+        out.update(p.model_dump(include={"dt_ms", "jitter_ms", "smooth_radius", "seed"}))
+        return out
 
 
 @dataclass(frozen=True)
@@ -126,7 +134,7 @@ def _run(conn: psycopg.Connection, run_id: int) -> _Run:
         (run_id,),
     ).fetchone()
     if row is None:
-        raise NotFound(f"no run with id {run_id}", field="run_id")
+        raise no_run(run_id)
     pts = row[5] or row[6]
     if not pts or len(pts) < 2:
         raise InvalidInput(
@@ -169,7 +177,7 @@ def resolve_walk(
     conn: psycopg.Connection,
     terrain_id: int,
     srid: int,
-    req: FollowRequest,
+    req: FollowParams,
     run_profile: str | None = None,
 ) -> tuple[LocomotionParams, SensorParams | None, str | None]:
     """The walker, the sensor, and the profile they came from (None: inline or default)."""
@@ -200,7 +208,7 @@ def walk_route(
     pts: np.ndarray,
     loco: LocomotionParams,
     sensor: SensorParams | None,
-    req: FollowRequest,
+    req: FollowParams,
     unit_m: float,
     walk_speed: float,
 ) -> tuple[Trace, float, float]:
@@ -231,42 +239,17 @@ def walk_route(
 
 
 def follow_run(
-    conn: psycopg.Connection,
-    run_id: int,
-    *,
-    speed: float | None = None,
-    dt_ms: int = 250,
-    jitter_ms: float = 0,
-    smooth_radius: float = 0,
-    seed: int = 0,
-    locomotion: LocomotionParams | None = None,
-    sensor: SensorParams | None = None,
-    profile: str | None = None,
+    conn: psycopg.Connection, run_id: int, params: FollowParams | None = None, **options: Any
 ) -> FollowStats:
-    """Follow run `run_id`'s planned route and store the samples as its observations."""
-    if dt_ms < 1 or jitter_ms < 0 or smooth_radius < 0 or (speed is not None and speed <= 0):
-        raise InvalidInput("dt_ms >= 1, jitter_ms >= 0, smooth_radius >= 0 and speed > 0")
-    req = FollowRequest.model_construct(
-        speed=speed,
-        dt_ms=dt_ms,
-        jitter_ms=jitter_ms,
-        smooth_radius=smooth_radius,
-        seed=seed,
-        locomotion=locomotion,
-        sensor=sensor,
-        profile=profile,
-    )
-    return follow_request(conn, run_id, req)
-
-
-def follow_request(conn: psycopg.Connection, run_id: int, req: FollowRequest) -> FollowStats:
-    """`follow_run` with its options as a (validated) FollowRequest."""
-    dt_ms, jitter_ms, smooth_radius, seed = req.dt_ms, req.jitter_ms, req.smooth_radius, req.seed
-    try:
-        run = _run(conn, run_id)
-        loco, sense_with, used = resolve_walk(conn, run.terrain_id, run.srid, req, run.profile)
-        tr, length, v = walk_route(run.points, loco, sense_with, req, run.unit_m, run.walk_speed)
-        samples = trace_rows(tr)
+    """Follow run `run_id`'s planned route and store the samples as its observations
+    (replacing earlier ones): with `params`, else with FollowParams of the keyword `options`
+    (InvalidInput naming a bad one)."""
+    req = params if params is not None else _params(options)
+    run = _run(conn, run_id)
+    loco, sense_with, used = resolve_walk(conn, run.terrain_id, run.srid, req, run.profile)
+    tr, length, v = walk_route(run.points, loco, sense_with, req, run.unit_m, run.walk_speed)
+    samples = trace_rows(tr)
+    with atomic(conn):  # the old observations are replaced all or nothing
         conn.execute("SELECT 1 FROM iia.run WHERE id = %s FOR UPDATE", (run_id,))
         conn.execute("DELETE FROM iia.observation WHERE run_id = %s", (run_id,))
         rows = (Row(k + 1, None, None, rec) for k, rec in enumerate(samples))
@@ -280,20 +263,14 @@ def follow_request(conn: psycopg.Connection, run_id: int, req: FollowRequest) ->
             length,
             samples[-1][0] - samples[0][0],
             v,
-            dt_ms,
-            jitter_ms,
-            smooth_radius,
-            seed,
+            req,
             loco.model,
             sense_with is not None,
             used,
         )
         record = {
             "speed": v,
-            "dt_ms": dt_ms,
-            "jitter_ms": jitter_ms,
-            "smooth_radius": smooth_radius,
-            "seed": seed,
+            **req.model_dump(include={"dt_ms", "jitter_ms", "smooth_radius", "seed"}),
             "locomotion": loco.model_dump(),
             "sensor": sense_with.model_dump() if sense_with is not None else None,
             "profile": used,
@@ -303,8 +280,13 @@ def follow_request(conn: psycopg.Connection, run_id: int, req: FollowRequest) ->
             " WHERE id = %s",
             (Jsonb(record), run_id),
         )
-        conn.commit()
-    except BaseException:
-        conn.rollback()
-        raise
     return stats
+
+
+def _params(options: dict[str, Any]) -> FollowParams:
+    try:
+        return FollowParams.model_validate(options)
+    except ValidationError as exc:
+        e = exc.errors()[0]
+        where = ".".join(str(p) for p in e["loc"]) or "params"
+        raise InvalidInput(f"{where}: {e['msg']}", field=where) from exc

@@ -16,7 +16,9 @@ import math
 
 import psycopg
 
-from service.errors import InvalidInput, NotFound
+from service.db import end_read
+from service.errors import InvalidInput
+from service.runs import no_run
 
 #: The largest sampling interval a follow request may ask for (FollowParams.dt_ms).
 MAX_DT_MS = 60_000
@@ -45,9 +47,9 @@ def check_follow_cost(
     if dt_ms < 1 or (speed is not None and speed <= 0):
         return  # out of range: following refuses it with its own message
     row = conn.execute(_ROUTE, (run_id,)).fetchone()
-    conn.rollback()
+    end_read(conn)
     if row is None:
-        raise NotFound(f"no run with id {run_id}", field="run_id")
+        raise no_run(run_id)
     if row[1] is None:
         return  # no planned route: following says so itself
     length, v = float(row[1]), float(speed if speed is not None else row[0])

@@ -15,7 +15,9 @@ from typing import Any
 import psycopg
 from psycopg.rows import dict_row
 
-from service.errors import InvalidInput, NotFound
+from service.db import atomic
+from service.errors import InvalidInput
+from service.runs import require_run
 from service.terrains import terrain_id
 from service.units import CCD_JITTER_DEG as CCD_JITTER_DEG  # the defaults, re-exported
 from service.units import HRL_JITTER_DEG as HRL_JITTER_DEG
@@ -65,10 +67,8 @@ def metrics_of_run(
             )
         row = cur.fetchone()
     if row is None:
-        exists = conn.execute("SELECT 1 FROM iia.run WHERE id = %s", (run_id,)).fetchone()
-        if exists is None:
-            raise NotFound(f"no run with id {run_id}", field="run_id")
-        raise NotFound(f"run {run_id} has no observations yet", field="run_id")
+        require_run(conn, run_id, observed=True)
+        raise InvalidInput(f"run {run_id} has no metrics", field="run_id")  # too few samples
     out = _clean(row)
     out["params"] = p.__dict__
     return out
@@ -98,16 +98,17 @@ def metrics_of_terrain(
 def refresh_metrics(conn: psycopg.Connection, terrain: str | None = None) -> int:
     """Recompute the stored metrics of every run (of `terrain`), e.g. of runs loaded before
     the table existed; one transaction. Returns the number of runs with metrics."""
-    if terrain is None:
-        row = conn.execute(
-            "SELECT iia.refresh_run_metrics(ARRAY(SELECT id FROM iia.run))"
-        ).fetchone()
-    else:
-        row = conn.execute(
-            "SELECT iia.refresh_run_metrics(ARRAY(SELECT id FROM iia.run WHERE terrain_id = %s))",
-            (terrain_id(conn, terrain),),
-        ).fetchone()
-    conn.commit()
+    with atomic(conn):
+        if terrain is None:
+            row = conn.execute(
+                "SELECT iia.refresh_run_metrics(ARRAY(SELECT id FROM iia.run))"
+            ).fetchone()
+        else:
+            row = conn.execute(
+                "SELECT iia.refresh_run_metrics(ARRAY(SELECT id FROM iia.run"
+                " WHERE terrain_id = %s))",
+                (terrain_id(conn, terrain),),
+            ).fetchone()
     return int(row[0]) if row else 0
 
 
@@ -121,8 +122,8 @@ def refresh_metrics_parallel(
 ) -> int:
     """Recompute the stored metrics of every run (of `terrain`) on `jobs` connections at once.
 
-    The runs are split into chunks of `chunk` run ids, each recomputed and committed on its
-    own (a failure leaves the chunks done so far recomputed and the others as they were), so
+    It opens its own connections, so it is their boundary: the runs are split into chunks
+    of `chunk` run ids, each recomputed and committed on its own (a failure leaves the chunks done so far recomputed and the others as they were), so
     the work spreads over the server's cores. Returns the number of runs with metrics.
     """
     with psycopg.connect(url) as conn:

@@ -27,11 +27,13 @@ from service.calibration.inmemory import Measurer, RouteWalker, Walker, constant
 from service.calibration.objective import comparable
 from service.calibration.pairs import Pair, pairs_for
 from service.calibration.walks import Walk, load_walks, recording_interval, usable
+from service.db import end_read
 from service.errors import InvalidInput
 from service.planner.params import IIAParams
 from service.profiles import get_profile
 from service.realism_stats import FEATURES, compare, human_ceiling, inside_shares, matrix
 from service.stats.bands import Band, bands_from_values
+from service.terrains import terrain_by_id
 
 Rows = Sequence[Mapping[str, float]]
 #: The dissertation's IIA*: its defaults and no patience (on every terrain).
@@ -85,7 +87,7 @@ def profile_generator(
     stored = usable_profile(conn, name, factory.tid)
     params = merge_params(stored, IIAParams())
     loco, sensor = profile_walk(stored)
-    conn.commit()
+    end_read(conn)
     if walker is None:
         walker = RouteWalker(loco or default_locomotion(factory.real_world), sensor)
     return Generator(f"profile {name}", factory.resolve(params), walker)
@@ -94,7 +96,7 @@ def profile_generator(
 def heldout_walks(conn: psycopg.Connection, profile: str) -> list[int]:
     """The run ids of the walks a calibrated profile held out (InvalidInput if none)."""
     fit = get_profile(conn, profile).get("fit") or {}
-    conn.commit()
+    end_read(conn)
     held = fit.get("walks_heldout") or []
     if not held:
         raise InvalidInput(f"profile {profile!r} has no held-out walks", field="heldout_of")
@@ -216,8 +218,7 @@ def stored_samples(
     """The comparable metrics of a terrain's stored human runs and of its stored generated
     runs by generator (BOT as A*; IIA by the profile it was planned with); None when there
     are fewer than 2 human runs or no generated ones."""
-    unit = conn.execute("SELECT unit_m FROM iia.terrain WHERE id = %s", (tid,)).fetchone()
-    assert unit is not None
+    unit_m = terrain_by_id(conn, tid).unit_m
     with conn.cursor(row_factory=dict_row) as cur:
         rows = cur.execute(
             "SELECT m.*, r.params->>'profile' AS profile FROM iia.run_metrics m"
@@ -227,7 +228,7 @@ def stored_samples(
     human: list[dict[str, float]] = []
     groups: dict[str, list[dict[str, float]]] = {}
     for r in rows:
-        values = comparable(r, float(unit[0]))
+        values = comparable(r, unit_m)
         if r["category"] in humans:
             human.append(values)
         elif r["category"] in ("BOT", "IIA"):

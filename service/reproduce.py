@@ -22,13 +22,14 @@ import psycopg
 from service.calibration.factory import Generator, RunFactory
 from service.calibration.inmemory import RouteWalker
 from service.calibration.pairs import config_pairs
+from service.db import atomic, end_read
 from service.errors import Conflict, InvalidInput, NotConnected
 from service.locomotion import YAW_UNITS_PER_DEG, LocomotionParams
 from service.planner.params import IIAParams
 from service.stats.assess import assess_values
 from service.stats.bands import BAND_METRICS, VALIDATED_METRICS, published_profile
 from service.stats.published import PUBLISHED_SHARES
-from service.terrains import UT2004_UNIT_M, terrain_id
+from service.terrains import UT2004_UNIT_M, find_terrain
 
 #: The UT2004 bot's walking speed (uu/s) and the pawn's default yaw rotation rate
 #: (RotationRate.Yaw, rotation units per second; 65536 units per turn).
@@ -102,9 +103,8 @@ class Pair:
 
 def ut2004_terrain(conn: psycopg.Connection, terrain: str) -> tuple[int, float]:
     """The terrain's id and unit_m; an error unless it is in UT2004 units."""
-    tid = terrain_id(conn, terrain)
-    row = conn.execute("SELECT unit_m FROM iia.terrain WHERE id = %s", (tid,)).fetchone()
-    unit_m = float(row[0]) if row else math.nan
+    found = find_terrain(conn, terrain)
+    tid, unit_m = found.id, found.unit_m
     if not math.isclose(unit_m, UT2004_UNIT_M, rel_tol=1e-9):
         raise InvalidInput(
             f"terrain {terrain!r} is not a UT2004 map: its unit is {unit_m:g} m, a UT2004 unit"
@@ -172,31 +172,30 @@ def store_configs(
     with the same ends); also the ids of those created now."""
     pairs: list[Pair] = []
     created: list[int] = []
-    for i, (s, d, dist) in enumerate(drawn, start=1):
-        name = f"{opts.category_prefix}ut2004-{opts.seed}-{i:02d}"
-        row = conn.execute(
-            "INSERT INTO iia.route_config (terrain_id, name, start_id, dest_id)"
-            " VALUES (%s, %s, %s, %s) ON CONFLICT (terrain_id, name) DO NOTHING RETURNING id",
-            (tid, name, s, d),
-        ).fetchone()
-        if row is not None:
-            created.append(int(row[0]))
-        same = conn.execute(
-            "SELECT c.start_id = %s AND c.dest_id = %s, a.ext_id, b.ext_id FROM iia.route_config c"
-            " JOIN iia.navpoint a ON a.id = c.start_id JOIN iia.navpoint b ON b.id = c.dest_id"
-            " WHERE c.terrain_id = %s AND c.name = %s",
-            (s, d, tid, name),
-        ).fetchone()
-        assert same is not None
-        if not same[0]:
-            conn.rollback()
-            raise Conflict(
-                f"route configuration {name!r} exists with other ends; use another"
-                " --seed or --category-prefix",
-                field="seed",
-            )
-        pairs.append(Pair(name, s, d, str(same[1]), str(same[2]), dist))
-    conn.commit()
+    with atomic(conn):  # all the configurations or none
+        for i, (s, d, dist) in enumerate(drawn, start=1):
+            name = f"{opts.category_prefix}ut2004-{opts.seed}-{i:02d}"
+            row = conn.execute(
+                "INSERT INTO iia.route_config (terrain_id, name, start_id, dest_id)"
+                " VALUES (%s, %s, %s, %s) ON CONFLICT (terrain_id, name) DO NOTHING RETURNING id",
+                (tid, name, s, d),
+            ).fetchone()
+            if row is not None:
+                created.append(int(row[0]))
+            same = conn.execute(
+                "SELECT c.start_id = %s AND c.dest_id = %s, a.ext_id, b.ext_id FROM iia.route_config c"
+                " JOIN iia.navpoint a ON a.id = c.start_id JOIN iia.navpoint b ON b.id = c.dest_id"
+                " WHERE c.terrain_id = %s AND c.name = %s",
+                (s, d, tid, name),
+            ).fetchone()
+            assert same is not None
+            if not same[0]:
+                raise Conflict(
+                    f"route configuration {name!r} exists with other ends; use another"
+                    " --seed or --category-prefix",
+                    field="seed",
+                )
+            pairs.append(Pair(name, s, d, str(same[1]), str(same[2]), dist))
     return pairs, created
 
 
@@ -245,7 +244,7 @@ def reproduce_ut2004(
     opts.check()
     tid, unit_m = ut2004_terrain(conn, terrain)
     ids, xy = largest_component(conn, tid)
-    conn.commit()
+    end_read(conn)
     lo, hi = clip_window(xy, opts.min_distance, opts.max_distance)
     drawn = draw_pairs(ids, xy, opts.pairs, opts.seed, lo, hi) if lo <= hi else []
     if lo > hi:
@@ -289,13 +288,12 @@ def reproduce_ut2004(
     finally:
         factory.close()
         if not opts.keep:
-            conn.rollback()
             every = [i for ids in stored.values() for i in ids]
-            if every:
-                conn.execute("DELETE FROM iia.run WHERE id = ANY(%s)", (every,))
-            if created:
-                conn.execute("DELETE FROM iia.route_config WHERE id = ANY(%s)", (created,))
-            conn.commit()
+            with atomic(conn):  # after rolling back an aborted transaction
+                if every:
+                    conn.execute("DELETE FROM iia.run WHERE id = ANY(%s)", (every,))
+                if created:
+                    conn.execute("DELETE FROM iia.route_config WHERE id = ANY(%s)", (created,))
     results: dict[str, Any] = {}
     for base in ("IIA", "BOT"):
         rows = [rows_of[i] for i in stored[base] if i in rows_of]
@@ -346,7 +344,7 @@ def _metric_rows(conn: psycopg.Connection, run_ids: Sequence[int]) -> dict[int, 
         rows = cur.execute(
             "SELECT * FROM iia.run_metrics WHERE run_id = ANY(%s)", (list(run_ids),)
         ).fetchall()
-    conn.commit()
+    end_read(conn)
     return {int(r["run_id"]): r for r in rows}
 
 

@@ -11,6 +11,8 @@ from __future__ import annotations
 import psycopg
 from psycopg import sql
 
+from service.db import atomic
+
 SCHEMAS = ("iia", "iia_meta")
 
 
@@ -41,8 +43,8 @@ def readonly_role_sql(role: str, password: str, database: str) -> list[sql.Compo
 
 
 def create_readonly_role(conn: psycopg.Connection, role: str, password: str) -> None:
-    """Create `role` (or refresh its grants) in the connection's database; commits."""
+    """Create `role` (or refresh its grants) in the connection's database, all or nothing."""
     database = conn.info.dbname
-    for statement in readonly_role_sql(role, password, database):
-        conn.execute(statement)
-    conn.commit()
+    with atomic(conn):
+        for statement in readonly_role_sql(role, password, database):
+            conn.execute(statement)

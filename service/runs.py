@@ -1,11 +1,11 @@
-"""Stored runs: writing a planned route (run + run_segment rows), reading runs back, deleting
-them."""
+"""Stored runs: the one check that a run exists (`require_run`), creating an empty run,
+writing a planned route (run + run_segment rows), reading runs back, deleting them."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import psycopg
 from psycopg import sql
@@ -13,7 +13,76 @@ from psycopg.rows import dict_row
 from psycopg.types.json import Jsonb
 
 from service.errors import InvalidInput, NotFound
-from service.planner.iia import Plan
+from service.terrains import find_terrain, route_config_id
+
+if TYPE_CHECKING:
+    from service.planner.iia import Plan
+
+
+def no_run(run_id: int) -> NotFound:
+    """The error of an unknown run id (raise it where a query found no run)."""
+    return NotFound(f"no run with id {run_id}", field="run_id")
+
+
+def no_observations_hint(conn: psycopg.Connection, run_id: int) -> str:
+    """Why a run has no observations, and how to give it some."""
+    row = conn.execute("SELECT source FROM iia.run WHERE id = %s", (run_id,)).fetchone()
+    if row is not None and row[0] in ("iia", "astar"):
+        return (
+            f"run {run_id} has no observations: it is a planned route that was never followed;"
+            f" `iia follow --run {run_id}` (POST /runs/{run_id}/follow) samples it"
+        )
+    return (
+        f"run {run_id} has no observations yet: load its log with `iia load observations`"
+        f" (POST /runs/{run_id}/observations)"
+    )
+
+
+def require_run(conn: psycopg.Connection, run_id: int, *, observed: bool = False) -> int:
+    """The terrain id of run `run_id`; NotFound when there is no such run and, with
+    `observed`, also when it has no observations (a 404 for whatever is measured of it:
+    its metrics, its assessment, its export)."""
+    row = conn.execute(
+        "SELECT r.terrain_id, EXISTS (SELECT 1 FROM iia.observation o WHERE o.run_id = r.id)"
+        " FROM iia.run r WHERE r.id = %s",
+        (run_id,),
+    ).fetchone()
+    if row is None:
+        raise no_run(run_id)
+    if observed and not row[1]:
+        raise NotFound(no_observations_hint(conn, run_id), field="run_id")
+    return int(row[0])
+
+
+def create_empty_run(
+    conn: psycopg.Connection,
+    terrain: str,
+    *,
+    category: str,
+    subject: str | None = None,
+    config: str | None = None,
+    source: str = "human",
+    ext_key: str | None = None,
+    notes: str | None = None,
+) -> int:
+    """Create an empty run (its observations are stored afterwards) on `terrain`, optionally
+    of its route configuration `config`; returns its id. NotFound naming `name` or `config`."""
+    tid = find_terrain(conn, terrain, field="name").id
+    config_id = None
+    if config is not None:
+        config_id = route_config_id(conn, tid, config)
+        if config_id is None:
+            raise NotFound(
+                f"no route configuration named {config!r} on {terrain!r}", field="config"
+            )
+    row = conn.execute(
+        "INSERT INTO iia.run (terrain_id, route_config_id, category, subject, source, ext_key,"
+        " notes) VALUES (%s, %s, %s, %s, %s, %s, %s) RETURNING id",
+        (tid, config_id, category, subject, source, ext_key, notes),
+    ).fetchone()
+    assert row is not None
+    return int(row[0])
+
 
 _INSERT_RUN = """
 INSERT INTO iia.run (terrain_id, route_config_id, category, source, params, seed, start_id,
@@ -212,7 +281,7 @@ def get_run(conn: psycopg.Connection, run_id: int) -> dict[str, Any]:
     with conn.cursor(row_factory=dict_row) as cur:
         run = cur.execute(_RUN, (run_id,)).fetchone()
         if run is None:
-            raise NotFound(f"no run with id {run_id}", field="run_id")
+            raise no_run(run_id)
         segments = cur.execute(_SEGMENTS, (run_id,)).fetchall()
     ids: set[int] = set(run["navpoints"] or [])
     ids.update(i for i in (run["start_id"], run["dest_id"]) if i is not None)

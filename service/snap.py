@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import psycopg
 
 from service.errors import InvalidInput, NotFound
+from service.terrains import terrain_by_id
 
 #: The default limit is never below this many metres (in terrain units: / unit_m).
 FLOOR_M = 100.0
@@ -37,13 +38,9 @@ class SnapLimit:
     """
 
     def __init__(self, conn: psycopg.Connection, terrain_id: int, given: float | None) -> None:
-        row = conn.execute(
-            "SELECT unit_m, srid FROM iia.terrain WHERE id = %s", (terrain_id,)
-        ).fetchone()
-        if row is None:
-            raise NotFound(f"no terrain with id {terrain_id}", field="terrain")
+        terrain = terrain_by_id(conn, terrain_id)
         self.conn, self.terrain_id, self.given = conn, terrain_id, given
-        self.unit_m, self.srid = float(row[0]), int(row[1])
+        self.unit_m, self.srid = terrain.unit_m, terrain.srid
         self._default: float | None = None
 
     def value(self) -> float:

@@ -249,3 +249,25 @@ def test_cli_and_api_assessment(world: World, database_url: str) -> None:
         assert cls.status_code == 200 and len(cls.json()) > 0
     r = CliRunner().invoke(app, ["assess", "--run", "999999999", "--json"])
     assert r.exit_code == 2 and "no run" in r.output
+
+
+def test_a_run_without_observations_is_404_from_metrics_and_assessment(
+    world: World, database_url: str
+) -> None:
+    """Nothing is measured of a run without samples: both endpoints answer the same 404,
+    saying how to give it observations."""
+    _, t, _ = world
+    with TestClient(create_app(Settings(database_url=database_url))) as client:  # type: ignore[arg-type]
+        made = client.post(f"/terrains/{t.name}/runs", json={"category": "H1"})
+        assert made.status_code == 201
+        rid = made.json()["run_id"]
+        try:
+            metrics = client.get(f"/runs/{rid}/metrics")
+            assessment = client.get(f"/runs/{rid}/assessment")
+            assert metrics.status_code == assessment.status_code == 404
+            assert metrics.json()["error"] == assessment.json()["error"]
+            assert "has no observations yet" in metrics.json()["error"]["message"]
+            missing = client.get("/runs/999999999/metrics").json()["error"]["message"]
+            assert missing == "no run with id 999999999"
+        finally:
+            assert client.delete(f"/runs/{rid}").status_code == 200

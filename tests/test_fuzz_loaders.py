@@ -192,7 +192,7 @@ def obs_terrain(conn: psycopg.Connection) -> Terrain:
         (name,),
     ).fetchone()[0]  # type: ignore[index]
     conn.commit()
-    return Terrain(int(tid), name, 32632, 1.0)
+    return Terrain(int(tid), name, 32632, 1.0, 1.4)
 
 
 def _load_log(conn: psycopg.Connection, t: Terrain, path: Path) -> tuple[int, int, int]:

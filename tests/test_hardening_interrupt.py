@@ -37,7 +37,7 @@ def _terrain(url: str) -> Terrain:
             " RETURNING id",
             (name,),
         ).fetchone()[0]  # type: ignore[index]
-    return Terrain(int(tid), name, 0, 1.0)
+    return Terrain(int(tid), name, 0, 1.0, 440.0)
 
 
 def _killer(url: str, tid: int, after: int, done: threading.Event) -> threading.Thread:

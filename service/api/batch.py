@@ -6,11 +6,11 @@ import json
 from collections.abc import Iterator
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Path, Request
+from fastapi import APIRouter, Depends, Request
 from fastapi.responses import StreamingResponse
 from psycopg_pool import ConnectionPool
 
-from service.api.deps import WriteAccess, get_settings
+from service.api.deps import TerrainName, WriteAccess, get_settings
 from service.batch import BatchRequest, check_size, plan_batch
 from service.db import translate_errors
 from service.settings import Settings
@@ -47,7 +47,7 @@ def post_route_batch(
     request: Request,
     batch: BatchRequest,
     settings: Annotated[Settings, Depends(get_settings)],
-    name: str = Path(min_length=1, max_length=200, description="The terrain's unique name."),
+    name: TerrainName,
 ) -> Any:
     """Plan up to `IIA_BATCH_MAX_ROUTES` routes (each item the body of POST
     /terrains/{name}/routes) and store them as runs, committed in chunks of 64.

@@ -8,7 +8,7 @@ from collections.abc import Iterator
 from typing import Annotated
 
 import psycopg
-from fastapi import Depends, Header, Request, Response
+from fastapi import Depends, Header, Path, Request, Response
 
 from service.db import translate_errors
 from service.errors import Unauthorized
@@ -65,3 +65,9 @@ Conn = Annotated[psycopg.Connection, Depends(get_conn)]
 #: Reads of terrain, runs, metrics and statistics: a replica's connection when one is fit.
 ReadConn = Annotated[psycopg.Connection, Depends(get_read_conn)]
 WriteAccess = Depends(require_api_key)
+
+#: Path parameters: a run's id and a terrain's name, with the bounds every endpoint applies.
+RunId = Annotated[int, Path(ge=1, le=2**63 - 1, description="The run's id.")]
+TerrainName = Annotated[
+    str, Path(min_length=1, max_length=200, description="The terrain's unique name.")
+]

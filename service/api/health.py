@@ -7,6 +7,7 @@ from psycopg_pool import PoolTimeout
 
 from service.db import pool_exhausted, translate_errors
 from service.errors import Unavailable
+from service.migrate import current_version
 from service.replicas import ReadRouter
 
 router = APIRouter(tags=["health"])
@@ -29,9 +30,7 @@ def ready(request: Request) -> dict[str, object]:
     timeout = min(2.0, request.app.state.settings.pool_timeout_s)
     try:
         with translate_errors(pool), pool.connection(timeout=timeout) as conn:
-            row = conn.execute(
-                "SELECT coalesce(max(version), 0) FROM iia_meta.schema_migration"
-            ).fetchone()
+            version = current_version(conn)
             lsn = (
                 conn.execute("SELECT pg_current_wal_lsn()::text").fetchone()
                 if router.replicas
@@ -41,7 +40,7 @@ def ready(request: Request) -> dict[str, object]:
         if isinstance(exc.__cause__, PoolTimeout) and (why := pool_exhausted(pool)):
             raise Unavailable(f"the connection pool is exhausted: {why}", retry_after=2) from exc
         raise
-    if not row or row[0] == 0:
+    if version == 0:
         raise Unavailable("the database is not migrated; run `iia migrate`")
     replicas = router.status(str(lsn[0])) if lsn else []
-    return {"status": "ready", "schema_version": int(row[0]), "replicas": replicas}
+    return {"status": "ready", "schema_version": version, "replicas": replicas}

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, Path, Query
+from fastapi import APIRouter, Query
 
-from service.api.deps import ReadConn
+from service.api.deps import ReadConn, RunId, TerrainName
 from service.metrics import (
     CCD_JITTER_DEG,
     HRL_JITTER_DEG,
@@ -32,7 +32,7 @@ HrlJitter = Query(HRL_JITTER_DEG, ge=0, le=180, description="HRL jitter threshol
 @router.get("/runs/{run_id}/metrics")
 def get_run_metrics(
     conn: ReadConn,
-    run_id: int = Path(ge=1, le=2**63 - 1),
+    run_id: RunId,
     v_min: float = VMin,
     ccd_jitter_deg: float = CcdJitter,
     hrl_jitter_deg: float = HrlJitter,
@@ -45,7 +45,7 @@ def get_run_metrics(
 @router.get("/terrains/{name}/metrics")
 def get_terrain_metrics(
     conn: ReadConn,
-    name: str = Path(min_length=1, max_length=200),
+    name: TerrainName,
     v_min: float = VMin,
     ccd_jitter_deg: float = CcdJitter,
     hrl_jitter_deg: float = HrlJitter,

@@ -8,24 +8,23 @@ from contextlib import AbstractContextManager
 from typing import Any, Literal
 
 import psycopg
-from fastapi import APIRouter, Path, Query, Request, status
+from fastapi import APIRouter, Query, Request, status
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, Field
 
 from loaders.observation_formats import csv_rows, ndjson_rows
 from loaders.observations import load_into_run
-from service.api.deps import Conn, WriteAccess
+from service.api.deps import Conn, RunId, TerrainName, WriteAccess
 from service.api.streaming import DeadlineStreamingResponse
 from service.db import translate_errors
-from service.errors import InvalidInput, NotFound, PayloadTooLarge
+from service.errors import InvalidInput
 from service.export import MEDIA_TYPES, Format, export_state, observation_pages
-from service.follow import FollowRequest, follow_request
+from service.follow import FollowParams, follow_run
 from service.follow_limits import check_follow_cost
+from service.runs import create_empty_run
 
 router = APIRouter(tags=["observations"])
-RunId = Path(ge=1, le=2**63 - 1, description="The run's id.")
-TerrainName = Path(min_length=1, max_length=200, description="The terrain's unique name.")
 BODY_TYPES = {"text/csv": "csv", "application/x-ndjson": "ndjson", "application/ndjson": "ndjson"}
 #: Request bodies above this size are spooled to a temporary file while they arrive.
 SPOOL_BYTES = 8 << 20
@@ -44,37 +43,15 @@ class NewRun(BaseModel):
     notes: str | None = Field(default=None, max_length=10_000)
 
 
-FollowParams = FollowRequest
-
-
 @router.post(
     "/terrains/{name}/runs", status_code=status.HTTP_201_CREATED, dependencies=[WriteAccess]
 )
-def create_run(conn: Conn, body: NewRun, name: str = TerrainName) -> dict[str, Any]:
+def create_run(conn: Conn, body: NewRun, name: TerrainName) -> dict[str, Any]:
     """Create an empty run; then POST its samples to /runs/{id}/observations."""
-    row = conn.execute("SELECT id FROM iia.terrain WHERE name = %s", (name,)).fetchone()
-    if row is None:
-        raise NotFound(f"no terrain named {name!r}", field="name")
-    config_id = None
-    if body.config is not None:
-        rc = conn.execute(
-            "SELECT id FROM iia.route_config WHERE terrain_id = %s AND name = %s",
-            (row[0], body.config),
-        ).fetchone()
-        if rc is None:
-            raise NotFound(
-                f"no route configuration named {body.config!r} on {name!r}", field="config"
-            )
-        config_id = rc[0]
-    new = conn.execute(
-        "INSERT INTO iia.run (terrain_id, route_config_id, category, subject, source, ext_key,"
-        " notes) VALUES (%s, %s, %s, %s, %s, %s, %s) RETURNING id",
-        (row[0], config_id, body.category, body.subject, body.source, body.ext_key, body.notes),
-    ).fetchone()
-    conn.commit()
-    assert new is not None
+    run_id = create_empty_run(conn, name, **body.model_dump())
+    conn.commit()  # the boundary: the client may post the samples at once
     return {
-        "run_id": int(new[0]),
+        "run_id": run_id,
         "terrain": name,
         "category": body.category,
         "subject": body.subject,
@@ -105,7 +82,7 @@ def create_run(conn: Conn, body: NewRun, name: str = TerrainName) -> dict[str, A
         422: {"description": "a bad line"},
     },
 )
-async def post_observations(request: Request, conn: Conn, run_id: int = RunId) -> dict[str, Any]:
+async def post_observations(request: Request, conn: Conn, run_id: RunId) -> dict[str, Any]:
     """Store the samples of the body (CSV or NDJSON, streamed) as the run's observations.
 
     All or nothing: a bad line is a 422 naming the line, field and reason; nothing is stored.
@@ -118,14 +95,9 @@ async def post_observations(request: Request, conn: Conn, run_id: int = RunId) -
         raise InvalidInput(
             "Content-Type must be text/csv or application/x-ndjson", field="content-type"
         )
-    limit = request.app.state.settings.max_body_bytes
     spool = tempfile.SpooledTemporaryFile(max_size=SPOOL_BYTES)
-    try:
-        size = 0
+    try:  # the body's size is bounded by the BodyLimit middleware (service/api/limits.py)
         async for chunk in request.stream():
-            size += len(chunk)
-            if size > limit:
-                raise PayloadTooLarge(f"the body exceeds {limit} bytes")
             spool.write(chunk)
         spool.seek(0)
         parse = csv_rows if fmt == "csv" else ndjson_rows
@@ -154,7 +126,7 @@ async def post_observations(request: Request, conn: Conn, run_id: int = RunId) -
 )
 def get_observations(
     request: Request,
-    run_id: int = RunId,
+    run_id: RunId,
     fmt: Format = Query("csv", alias="format", description="csv or ndjson."),
 ) -> StreamingResponse:
     """The run's stored samples (`timestamp_ms, x, y, z, vx, vy, vz, yaw`), streamed: a
@@ -188,7 +160,7 @@ def get_observations(
 
 @router.post("/runs/{run_id}/follow", dependencies=[WriteAccess])
 def post_follow(
-    request: Request, conn: Conn, params: FollowParams | None = None, run_id: int = RunId
+    request: Request, conn: Conn, run_id: RunId, params: FollowParams | None = None
 ) -> dict[str, Any]:
     """Walk the run's planned route and store the samples as its observations (replacing):
     with `locomotion` and `sensor` given, else those of `profile` or of the profile the run
@@ -198,4 +170,4 @@ def post_follow(
     p = params or FollowParams()
     limit = request.app.state.settings.follow_max_samples
     check_follow_cost(conn, run_id, p.speed, p.dt_ms, limit)
-    return follow_request(conn, run_id, p).as_dict()
+    return follow_run(conn, run_id, p).as_dict()

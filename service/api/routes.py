@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Header, Path, Response
+from fastapi import APIRouter, Depends, Header, Response
 
-from service.api.deps import Conn, ReadConn, WriteAccess, get_settings
+from service.api.deps import Conn, ReadConn, TerrainName, WriteAccess, get_settings
 from service.idempotency import KEY_PATTERN
 from service.routing import RouteRequest, plan_and_store
 from service.settings import Settings
@@ -21,7 +21,7 @@ def post_route(
     request: RouteRequest,
     response: Response,
     settings: Annotated[Settings, Depends(get_settings)],
-    name: str = Path(min_length=1, max_length=200, description="The terrain's unique name."),
+    name: TerrainName,
     idempotency_key: str | None = Header(
         None,
         alias="Idempotency-Key",

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, Path, Query
+from fastapi import APIRouter, Query
 
-from service.api.deps import Conn, ReadConn, WriteAccess
+from service.api.deps import Conn, ReadConn, RunId, WriteAccess
 from service.runs import delete_runs, get_run, list_runs
 from service.terrains import terrain_id
 
@@ -33,9 +33,7 @@ def get_runs(
 
 
 @router.get("/runs/{run_id}")
-def get_one_run(
-    conn: ReadConn, run_id: int = Path(ge=1, le=2**63 - 1, description="The run's id.")
-) -> dict[str, Any]:
+def get_one_run(conn: ReadConn, run_id: RunId) -> dict[str, Any]:
     """One stored run: parameters, seed, navpoint sequence, GeoJSON path, segments."""
     return get_run(conn, run_id)
 
@@ -45,9 +43,7 @@ def get_one_run(
     dependencies=[WriteAccess],
     responses={404: {"description": "no such run"}},
 )
-def delete_one_run(
-    conn: Conn, run_id: int = Path(ge=1, le=2**63 - 1, description="The run's id.")
-) -> dict[str, Any]:
+def delete_one_run(conn: Conn, run_id: RunId) -> dict[str, Any]:
     """Delete a run with its observations, IIA* segments and stored metrics, in one
     transaction; answers what was deleted (counts). 404 for an unknown run."""
     return {"run_id": run_id, "deleted": delete_runs(conn, [run_id])}

@@ -5,9 +5,9 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal
 
 import psycopg
-from fastapi import APIRouter, Path, Query
+from fastapi import APIRouter, Query
 
-from service.api.deps import Conn
+from service.api.deps import Conn, RunId
 from service.measure.store import ensure_for_run, ensure_measured
 from service.stats.assess import assess_run, classification_table
 from service.stats.bands import HUMAN_CATEGORIES, get_profile
@@ -140,7 +140,7 @@ def get_classification(
 @router.get("/runs/{run_id}/assessment")
 def get_assessment(
     conn: Conn,
-    run_id: Annotated[int, Path(ge=1, le=2**63 - 1)],
+    run_id: RunId,
     profile: Profile = "published",
     bands_terrain: OptTerrains = None,
     categories: Humans = _HUMANS,

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, Path
+from fastapi import APIRouter
 
-from service.api.deps import ReadConn
+from service.api.deps import ReadConn, TerrainName
 from service.terrains import list_terrains, terrain_info
 
 router = APIRouter(tags=["terrains"])
-TerrainName = Path(min_length=1, max_length=200, description="The terrain's unique name.")
 
 
 @router.get("/terrains")
@@ -20,6 +19,6 @@ def get_terrains(conn: ReadConn) -> list[dict[str, Any]]:
 
 
 @router.get("/terrains/{name}")
-def get_terrain(conn: ReadConn, name: str = TerrainName) -> dict[str, Any]:
+def get_terrain(conn: ReadConn, name: TerrainName) -> dict[str, Any]:
     """One terrain: counts, extent, units, connected components."""
     return terrain_info(conn, name)

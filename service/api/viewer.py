@@ -10,7 +10,7 @@ from fastapi import APIRouter, FastAPI, Path, Query, Response
 from fastapi.responses import FileResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 
-from service.api.deps import ReadConn
+from service.api.deps import ReadConn, RunId, TerrainName
 from service.terrains import terrain_id
 from service.viewer.geometry import MAX_TRACK_POINTS, run_segments, run_track, terrain_view
 from service.viewer.tiles import MAX_ZOOM, TileGrid, render_tile
@@ -19,12 +19,10 @@ STATIC_DIR = FsPath(__file__).resolve().parent.parent / "static" / "viewer"
 MVT_MEDIA_TYPE = "application/vnd.mapbox-vector-tile"
 
 router = APIRouter(tags=["viewer"])
-TerrainName = Path(min_length=1, max_length=200, description="The terrain's unique name.")
-RunId = Path(ge=1, le=2**63 - 1, description="The run's id.")
 
 
 @router.get("/terrains/{name}/view")
-def get_view(conn: ReadConn, name: str = TerrainName) -> dict[str, Any]:
+def get_view(conn: ReadConn, name: TerrainName) -> dict[str, Any]:
     """What the viewer needs to draw a terrain: counts, extent, `srid` and `proj4` (when
     georeferenced), `unit_m`, the tile grid and URL template with the per-tile caps, the
     route configurations with their ends' coordinates, and the run categories."""
@@ -38,7 +36,7 @@ def get_view(conn: ReadConn, name: str = TerrainName) -> dict[str, Any]:
 )
 def get_tile(
     conn: ReadConn,
-    name: str = TerrainName,
+    name: TerrainName,
     z: int = Path(ge=0, le=MAX_ZOOM),
     x: int = Path(ge=0, le=2**MAX_ZOOM - 1),
     y: int = Path(ge=0, le=2**MAX_ZOOM - 1),
@@ -67,7 +65,7 @@ def get_tile(
 @router.get("/runs/{run_id}/track")
 def get_track(
     conn: ReadConn,
-    run_id: int = RunId,
+    run_id: RunId,
     max_points: int = Query(MAX_TRACK_POINTS, ge=2, le=MAX_TRACK_POINTS),
 ) -> dict[str, Any]:
     """The run as a 2-D GeoJSON line: its samples (`kind` observed; thinned evenly to
@@ -76,7 +74,7 @@ def get_track(
 
 
 @router.get("/runs/{run_id}/segments")
-def get_segments(conn: ReadConn, run_id: int = RunId) -> dict[str, Any]:
+def get_segments(conn: ReadConn, run_id: RunId) -> dict[str, Any]:
     """The IIA* segments of a run with coordinates: the visible box of each step, the
     walker's position and heading, the chosen target, the segment's path and walked part."""
     return run_segments(conn, run_id)

@@ -1,6 +1,6 @@
 """The database evaluation of a calibration before the in-memory one: every run stored,
-followed into `iia.observation` (`service.follow.follow_run`, whose commit computes the
-metrics by SQL), read back from `iia.run_metrics` and deleted again.
+followed into `iia.observation` (`service.follow.follow_run`; the commit of each run's
+unit computes its metrics by SQL), read back from `iia.run_metrics` and deleted again.
 
 Kept as the baseline of bench/bench_calibrate.py (the ratio of the in-memory evaluation to
 this one) and as a cross-check: on the same pairs, seeds and constant-speed walker it gives
@@ -20,6 +20,7 @@ from service.calibration.factory import RunFactory
 from service.calibration.inmemory import Measurer, RouteWalker
 from service.calibration.objective import comparable
 from service.calibration.pairs import Pair, run_seed
+from service.db import atomic
 from service.planner.params import ResolvedParams
 from service.runs import store_run
 
@@ -59,28 +60,21 @@ def db_evaluate(
             stored: dict[str, Any] = {"algorithm": "astar" if params is None else "iia"}
             if params is not None:
                 stored.update(params.as_dict())
-            run_id = store_run(
-                conn,
-                terrain_id=factory.tid,
-                srid=factory.db.frame.srid,
-                category=TEMP_CATEGORY,
-                source="astar" if params is None else "iia",
-                route_config_id=p.config_id,
-                params=stored,
-                seed=None if params is None else run_seed(seed, p.key),
-                plan=plan,
-            )
-            ids.append(run_id)
-            t1 = time.perf_counter()
-            follow_run(
-                conn,
-                run_id,
-                dt_ms=walker.dt_ms,
-                jitter_ms=walker.jitter_ms,
-                seed=run_seed(seed, "walk/" + p.key),
-                locomotion=walker.locomotion,
-                sensor=walker.sensor,
-            )
+            with atomic(conn):  # committed: the deferred trigger measures the run
+                run_id = store_run(
+                    conn,
+                    terrain_id=factory.tid,
+                    srid=factory.db.frame.srid,
+                    category=TEMP_CATEGORY,
+                    source="astar" if params is None else "iia",
+                    route_config_id=p.config_id,
+                    params=stored,
+                    seed=None if params is None else run_seed(seed, p.key),
+                    plan=plan,
+                )
+                ids.append(run_id)
+                t1 = time.perf_counter()
+                follow_run(conn, run_id, walker.params(run_seed(seed, "walk/" + p.key)))
             t2 = time.perf_counter()
             sec["planning"] = sec.get("planning", 0.0) + t1 - t0
             sec["following"] = sec.get("following", 0.0) + t2 - t1
@@ -89,20 +83,19 @@ def db_evaluate(
         if name != "raw":
             from service.measure.store import measure_runs
 
-            measure_runs(conn, name, ids, measurement.spec if measurement else None)
-        with conn.cursor(row_factory=dict_row) as cur:
+            with atomic(conn):
+                measure_runs(conn, name, ids, measurement.spec if measurement else None)
+        with atomic(conn), conn.cursor(row_factory=dict_row) as cur:
             if name == "raw":
                 rows = cur.execute(_RAW, (ids,)).fetchall()
             else:
                 rows = cur.execute(_MEASURED, (ids, name)).fetchall()
-        conn.commit()
         sec["metrics"] = sec.get("metrics", 0.0) + time.perf_counter() - t0
     finally:
         if ids:
             t0 = time.perf_counter()
-            conn.rollback()
-            conn.execute("DELETE FROM iia.run WHERE id = ANY(%s)", (ids,))
-            conn.commit()
+            with atomic(conn):  # after rolling back an aborted transaction
+                conn.execute("DELETE FROM iia.run WHERE id = ANY(%s)", (ids,))
             sec["cleanup"] = sec.get("cleanup", 0.0) + time.perf_counter() - t0
     by_id = {int(r["run_id"]): r for r in rows}
     unit = factory.units.unit_m

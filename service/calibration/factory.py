@@ -30,7 +30,7 @@ from service.planner.iia import Plan, plan_astar, plan_iia
 from service.planner.params import IIAParams, ResolvedParams, resolve
 from service.planner.queries import PlannerDb
 from service.runs import store_run
-from service.terrains import terrain_id
+from service.terrains import find_terrain
 
 #: Plans kept in the cache (polylines; the oldest are dropped first).
 CACHE_PLANS = 50_000
@@ -64,13 +64,10 @@ class RunFactory:
     ) -> None:
         self.conn = conn
         self.terrain = terrain
-        self.tid = terrain_id(conn, terrain)
+        found = find_terrain(conn, terrain)
+        self.tid = found.id
         self.db = PlannerDb(conn, self.tid)
-        row = conn.execute(
-            "SELECT walk_speed FROM iia.terrain WHERE id = %s", (self.tid,)
-        ).fetchone()
-        assert row is not None
-        self.units = TerrainUnits(self.db.frame.unit_m, float(row[0]))
+        self.units = TerrainUnits(self.db.frame.unit_m, found.walk_speed)
         self.real_world = self.db.frame.real_world
         conn.commit()
         self.workers = max(1, workers if connect is not None else 1)

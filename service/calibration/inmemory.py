@@ -15,11 +15,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import psycopg
 
+from service.db import end_read
 from service.locomotion import LocomotionParams
 from service.measure.metrics import batch_metrics, row_of
 from service.measure.preprocess import apply_profile
@@ -27,6 +28,9 @@ from service.measure.profiles import BUILTIN, RAW
 from service.measure.spec import MeasurementSpec
 from service.measure.trace import Trace
 from service.sensor import SensorParams
+
+if TYPE_CHECKING:
+    from service.follow import FollowParams
 
 XYZ = tuple[float, float, float]
 Ends = tuple[XYZ, XYZ]
@@ -65,15 +69,28 @@ class RouteWalker:
     jitter_ms: float = 0.0
 
     def __call__(self, path: np.ndarray, terrain: TerrainUnits, seed: int) -> Trace:
-        from service.follow import FollowRequest, walk_route
+        from service.follow import walk_route
 
-        req = FollowRequest.model_construct(
-            speed=None, dt_ms=self.dt_ms, jitter_ms=self.jitter_ms, smooth_radius=0.0, seed=seed
-        )
+        req = self.params(seed)
         trace, _, _ = walk_route(
             path, self.locomotion, self.sensor, req, terrain.unit_m, terrain.walk_speed
         )
         return trace
+
+    def params(self, seed: int) -> FollowParams:
+        """The follow parameters of a walk with `seed` (as `iia follow` takes them)."""
+        from service.follow import FollowParams
+
+        return FollowParams.model_construct(
+            speed=None,
+            smooth_radius=0.0,
+            profile=None,
+            dt_ms=self.dt_ms,
+            jitter_ms=self.jitter_ms,
+            seed=seed,
+            locomotion=self.locomotion,
+            sensor=self.sensor,
+        )
 
     def describe(self) -> dict[str, Any]:
         return {
@@ -144,5 +161,5 @@ def measurer(conn: psycopg.Connection, name: str) -> Measurer:
     from service.measure.profiles import get_measurement
 
     spec = get_measurement(conn, name)
-    conn.commit()
+    end_read(conn)
     return Measurer(name, spec)

@@ -27,6 +27,7 @@ import numpy as np
 import psycopg
 
 from service.calibration.walks import Walk
+from service.db import end_read
 from service.errors import InvalidInput
 from service.planner.queries import XYZ, PlannerDb
 
@@ -84,7 +85,7 @@ def _navpoints(conn: psycopg.Connection, db: PlannerDb) -> tuple[np.ndarray, np.
         " WHERE c.terrain_id = %(t)s AND (%(s)s = 1 OR n.id %% %(s)s = 0) ORDER BY n.id",
         {"t": tid, "s": stride},
     ).fetchall()
-    conn.commit()
+    end_read(conn)
     ids = np.array([int(r[0]) for r in rows], dtype=np.int64)
     xyz = np.array([[float(r[1]), float(r[2]), float(r[3])] for r in rows]).reshape(-1, 3)
     return ids, xyz
@@ -156,7 +157,7 @@ def pairs_for(
                 unmatched.append(w)
                 continue
         pairs.extend(made)
-    conn.commit()
+    end_read(conn)
     return pairs, unmatched
 
 
@@ -190,5 +191,5 @@ def config_pairs(
             Pair(None, f"config:{name}", r, int(s), int(d), a, b, int(cid), str(name))
             for r in range(runs)
         ]
-    conn.commit()
+    end_read(conn)
     return out

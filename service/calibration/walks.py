@@ -25,6 +25,7 @@ import psycopg
 
 from service.calibration.inmemory import Measurer
 from service.calibration.objective import comparable
+from service.db import end_read
 from service.errors import InvalidInput
 from service.measure.trace import load_traces
 from service.terrains import terrain_id
@@ -135,7 +136,7 @@ def _measured(
     configuration or start/destination navpoints: its straight line is from the first to
     the last sample of the measured trace, as `iia measure` takes it)."""
     traces = load_traces(conn, [int(r[0]) for r in rows])
-    conn.commit()
+    end_read(conn)
     walks = []
     for r in rows:
         trace = traces[int(r[0])]

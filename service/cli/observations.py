@@ -121,7 +121,8 @@ def export_cmd(
 ) -> None:
     """Write a run's observations (timestamp_ms, x, y, z, vx, vy, vz, yaw) as CSV or NDJSON.
     A run without observations writes nothing and exits 1, saying how to get some."""
-    from service.export import check_run, no_observations_hint, observation_chunks
+    from service.export import check_run, observation_chunks
+    from service.runs import no_observations_hint
 
     if fmt not in ("csv", "ndjson"):
         fail(f"--format must be csv or ndjson, not {fmt!r}")
@@ -168,13 +169,13 @@ def follow_cmd(
     """Turn a planned route into observations of its run (replacing earlier ones)."""
     from pydantic import ValidationError
 
-    from service.follow import FollowRequest, follow_request
+    from service.follow import FollowParams, follow_run
     from service.locomotion import LocomotionParams
     from service.sensor import SensorParams
 
     opts = {"speed": speed, "dt_ms": dt_ms, "jitter_ms": jitter_ms, "seed": seed}
     try:
-        req = FollowRequest.model_validate(
+        req = FollowParams.model_validate(
             {**opts, "smooth_radius": smooth_radius, "profile": profile}
         )
     except ValidationError as exc:
@@ -187,7 +188,7 @@ def follow_cmd(
 
     with cli_connection() as conn:
         check_follow_cost(conn, run, speed, dt_ms, Settings().follow_max_samples)
-        stats = follow_request(conn, run, req)
+        stats = follow_run(conn, run, req)
     print_json(stats.as_dict())
 
 

@@ -18,6 +18,7 @@ import numpy as np
 import psycopg
 from psycopg import sql
 
+from service.db import atomic
 from service.errors import Conflict, InvalidInput
 from service.measure.metrics import INT_KEYS, METRIC_KEYS, SlPoints, batch_metrics
 from service.measure.preprocess import apply_profile_batch
@@ -183,11 +184,10 @@ def ensure_measured(
     *,
     terrain_ids: Sequence[int] | None = None,
     run_ids: Sequence[int] | None = None,
-    commit: bool = True,
 ) -> str:
     """Make profile `name`'s measurements of the runs current before a statistic reads them:
     compute the missing ones (at most MAX_ON_DEMAND_SAMPLES samples; more is a Conflict that
-    names the `iia measure` command) and commit them. `raw` needs nothing. Returns `name`."""
+    names the `iia measure` command), in a unit of their own (`service.db.atomic`). `raw` needs nothing. Returns `name`."""
     if name == RAW:
         return name
     spec = get_measurement(conn, name)
@@ -210,11 +210,10 @@ def ensure_measured(
             f" reads: {hint}",
             field="measurement",
         )
-    conn.execute("SELECT pg_advisory_xact_lock(hashtext('iia.measure'), hashtext(%s))", (name,))
-    todo, _ = missing_runs(conn, name, spec.digest(), run_ids=todo)  # another may have done it
-    measure_runs(conn, name, todo, spec)
-    if commit:
-        conn.commit()
+    with atomic(conn):
+        conn.execute("SELECT pg_advisory_xact_lock(hashtext('iia.measure'), hashtext(%s))", (name,))
+        todo, _ = missing_runs(conn, name, spec.digest(), run_ids=todo)  # another did them?
+        measure_runs(conn, name, todo, spec)
     return name
 
 

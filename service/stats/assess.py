@@ -12,7 +12,8 @@ import psycopg
 from psycopg import sql
 from psycopg.rows import dict_row
 
-from service.errors import InvalidInput, NotFound
+from service.errors import InvalidInput
+from service.runs import require_run
 from service.stats.bands import (
     BAND_METRICS,
     HUMAN_CATEGORIES,
@@ -69,19 +70,17 @@ def run_metric_row(
     conn: psycopg.Connection, run_id: int, measurement: str = "raw"
 ) -> dict[str, Any]:
     """A run's metrics as measurement profile `measurement` measures them."""
-    tid = conn.execute("SELECT terrain_id FROM iia.run WHERE id = %s", (run_id,)).fetchone()
-    if tid is None:
-        raise NotFound(f"no run with id {run_id}", field="run_id")
+    tid = require_run(conn, run_id, observed=True)
     with conn.cursor(row_factory=dict_row) as cur:
         # a constant terrain array, not a sub-select, so the function is inlined and the
         # run_id condition reaches its tables
         cur.execute(
             "SELECT * FROM iia.terrain_run_metrics(ARRAY[%s]::int[], %s) WHERE run_id = %s",
-            (tid[0], measurement, run_id),
+            (tid, measurement, run_id),
         )
         row = cur.fetchone()
-    if row is None:
-        raise InvalidInput(f"run {run_id} has no metrics (no observations?)", field="run_id")
+    if row is None:  # observed, but too few samples to measure
+        raise InvalidInput(f"run {run_id} has no metrics", field="run_id")
     return dict(row)
 
 

@@ -10,7 +10,7 @@ from typing import Any
 import psycopg
 from psycopg.rows import dict_row
 
-from service.errors import NotFound
+from service.runs import no_run
 from service.terrains import terrain_id, terrain_info
 from service.viewer.tiles import DETAIL_EXTENT, MAX_ZOOM, TileCaps, TileGrid
 
@@ -118,7 +118,7 @@ def run_track(
         (run_id,),
     ).fetchone()
     if row is None:
-        raise NotFound(f"no run with id {run_id}", field="run_id")
+        raise no_run(run_id)
     _, _, last, n, planned, planned_n = row
     if n:
         step = max(1, math.ceil(int(n) / max(2, max_points - 1)))
@@ -170,7 +170,7 @@ def run_segments(conn: psycopg.Connection, run_id: int) -> dict[str, Any]:
     A* path and the part of it walked."""
     exists = conn.execute("SELECT source FROM iia.run WHERE id = %s", (run_id,)).fetchone()
     if exists is None:
-        raise NotFound(f"no run with id {run_id}", field="run_id")
+        raise no_run(run_id)
     with conn.cursor(row_factory=dict_row) as cur:
         rows = cur.execute(_SEGMENTS, (run_id,)).fetchall()
     segments = []
