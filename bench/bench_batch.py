@@ -23,9 +23,11 @@ import psycopg
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bench.benchlib import live_service, machine, throwaway_database, write_section  # noqa: E402
+from bench.benchlib import machine, write_section  # noqa: E402
 from loaders.osm import load_osm  # noqa: E402
 from service.planner.queries import PlannerDb  # noqa: E402
+from tests.support.database import fresh_database  # noqa: E402
+from tests.support.service import live_service  # noqa: E402
 
 ALTONA = ROOT / "data" / "osm" / "altona-walkable.overpass.json"
 ROUTES = 32  # per client
@@ -114,7 +116,7 @@ def floor_ms(conn: psycopg.Connection, tid: int, run_ids: list[int]) -> tuple[fl
 
 
 def main() -> None:
-    with throwaway_database() as url:
+    with fresh_database("iia_bench") as url:
         with psycopg.connect(url) as conn:
             load_osm(conn, "altona", ALTONA)
             conn.commit()

@@ -33,9 +33,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import service.planner.queries as queries
 from bench.bench_load_navgraph import SPACING, write_graph
-from bench.benchlib import machine, throwaway_database, write_section
+from bench.benchlib import machine, write_section
 from loaders.navgraph import load_navgraph
 from service.planner.queries import PlannerDb, square
+from tests.support.database import fresh_database
 
 MARK = "box_queries"
 HALF = 2500.0  # box half-width (uu): rl 1500 + a reach of 1000, as in an IIA* segment
@@ -141,7 +142,7 @@ def main() -> None:
     parser.add_argument("--boxes", type=int, default=300)
     args = parser.parse_args()
     results: dict[str, Any] = {"load": os.getloadavg()}
-    with tempfile.TemporaryDirectory() as tmp, throwaway_database() as url:
+    with tempfile.TemporaryDirectory() as tmp, fresh_database("iia_bench") as url:
         nav, n, m = write_graph(Path(tmp), args.side)
         results.update(n=n, m=m)
         with psycopg.connect(url, autocommit=True) as conn:

@@ -27,14 +27,15 @@ import psycopg
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.benchlib import ROOT, machine, throwaway_database, write_section
+from bench.benchlib import ROOT, machine, write_section
 from service.calibrate import Calibration, CalibrationOptions, calibrate, calibration_start
 from service.calibration.db_evaluation import db_evaluate
-from service.calibration.factory import Generator, run_factory
+from service.calibration.factory import RunSpec, run_factory
 from service.calibration.inmemory import constant_walker, measurer
 from service.calibration.pairs import pairs_for
 from service.calibration.walks import load_walks
 from service.planner.params import IIAParams
+from tests.support.database import fresh_database
 
 TERRAIN = "altona-bench"
 WALKS = ("hamburg", "luebeck", "stockholm")
@@ -80,7 +81,7 @@ def walk_values(result: Calibration) -> dict[str, float]:
 
 
 def main(budget: int) -> None:
-    with throwaway_database() as url, psycopg.connect(url) as conn:
+    with fresh_database("iia_bench") as url, psycopg.connect(url) as conn:
         t0 = time.perf_counter()
         walk_terrains = load(conn)
         t_load = time.perf_counter() - t0
@@ -93,7 +94,7 @@ def main(budget: int) -> None:
             pairs, _ = pairs_for(conn, factory.db, walks, 1, 0)
             params = factory.resolve(PROBE)
             t0 = time.perf_counter()
-            memory = factory.measure(Generator("probe", params, bot), pairs, 0, gps)
+            memory = factory.measure(RunSpec("probe", params, bot), pairs, 0, gps)
             t_memory = time.perf_counter() - t0
             mem_sec = dict(factory.seconds)
         with run_factory(conn, TERRAIN) as factory:

@@ -25,8 +25,9 @@ import psycopg
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bench.benchlib import machine, throwaway_database, write_section  # noqa: E402
+from bench.benchlib import machine, write_section  # noqa: E402
 from loaders.navgraph import load_navgraph  # noqa: E402
+from tests.support.database import fresh_database  # noqa: E402
 
 MARK = "cli_startup"
 PY = sys.executable
@@ -62,7 +63,7 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=15)
     args = parser.parse_args()
     r: dict[str, Any] = {"load": os.getloadavg()}
-    with throwaway_database() as url:
+    with fresh_database("iia_bench") as url:
         with psycopg.connect(url) as conn:
             load_navgraph(conn, "mini-mout", ROOT / "data" / "examples" / "mini-mout.navgraph.json")
         env = dict(os.environ, IIA_DATABASE_URL=url, PYTHONPATH=str(ROOT))

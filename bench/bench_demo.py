@@ -22,15 +22,16 @@ import psycopg
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.benchlib import machine, throwaway_database, write_section
+from bench.benchlib import machine, write_section
 from service.demo import DemoOptions, run_demo
 from service.planner.params import IIAParams
 from service.settings import Settings
+from tests.support.database import fresh_database
 
 
 def main() -> None:
     load = os.getloadavg()[0]
-    with throwaway_database() as url, tempfile.TemporaryDirectory() as tmp:
+    with fresh_database("iia_bench") as url, tempfile.TemporaryDirectory() as tmp:
         settings = Settings(database_url=url)  # type: ignore[arg-type]
         with psycopg.connect(url) as conn:
             t0 = time.perf_counter()

@@ -17,9 +17,10 @@ import psycopg
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.benchlib import ROOT, machine, throwaway_database, write_section
+from bench.benchlib import ROOT, machine, write_section
 from loaders.hexgrid import build_hexgrid
 from loaders.osm import load_osm
+from tests.support.database import fresh_database
 
 MARK = "hexgrid"
 HELSINKI = ROOT / "data" / "osm" / "helsinki-centre.osm.pbf"
@@ -47,7 +48,7 @@ def timed(conn: psycopg.Connection, query: str, params: dict[str, Any]) -> tuple
 
 def main() -> None:
     r: dict[str, Any] = {}
-    with throwaway_database() as url, psycopg.connect(url) as conn:
+    with fresh_database("iia_bench") as url, psycopg.connect(url) as conn:
         start = time.perf_counter()
         load = load_osm(conn, "helsinki", HELSINKI)
         r["load"] = time.perf_counter() - start

@@ -27,7 +27,9 @@ import psycopg
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.benchlib import machine, spawn_service, stop_service, throwaway_database
+from bench.benchlib import machine
+from tests.support.database import fresh_database
+from tests.support.service import spawn_service, stop_service
 
 SECTION = "limits"
 GRID = 40
@@ -88,10 +90,10 @@ def main() -> None:
     ap.add_argument("--slow", type=int, default=24)
     ap.add_argument("--write", action="store_true")
     args = ap.parse_args()
-    from bench.hostile import slow_readers
+    from tests.support.hostile import slow_readers
 
     rows: list[tuple[str, str, int, float, float, int]] = []
-    with throwaway_database() as url:
+    with fresh_database("iia_bench") as url:
         big = seed(url, args.samples)
         proc, base = spawn_service(url, ready="/ready")
         try:

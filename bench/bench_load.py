@@ -24,7 +24,9 @@ import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.benchlib import live_service, machine, throwaway_database, write_section
+from bench.benchlib import machine, write_section
+from tests.support.database import fresh_database
+from tests.support.service import live_service
 
 SECTION = "load"
 GRID = 30  # 30 × 30 grid terrain, 10 units apart
@@ -136,7 +138,7 @@ def main() -> None:
     ap.add_argument("--clients", type=int, default=32)
     ap.add_argument("--write", action="store_true")
     args = ap.parse_args()
-    with throwaway_database() as url:
+    with fresh_database("iia_bench") as url:
         seed(url)
         env = {"IIA_POOL_MAX_SIZE": "16", "IIA_POOL_TIMEOUT_S": "10"}
         with live_service(url, **env) as base:

@@ -28,10 +28,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import loaders.observation_metrics as om
 from bench.bench_observations import raw_copy, write_log
-from bench.benchlib import machine, throwaway_database, write_section
+from bench.benchlib import machine, write_section
 from loaders.observation_files import Job, load_jobs, terrain
 from loaders.observations import RunMeta
 from service.measure.metrics import METRIC_KEYS
+from tests.support.database import fresh_database
 
 SHIPPED = om.store_loaded_metrics
 PATCH = vars(om)  # the loader calls om.store_loaded_metrics: switched off for "sql"
@@ -71,7 +72,7 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=2_000)
     args = ap.parse_args()
     with (
-        throwaway_database() as url,
+        fresh_database("iia_bench") as url,
         tempfile.TemporaryDirectory() as tmp,
         psycopg.connect(url) as conn,
     ):

@@ -24,9 +24,10 @@ import psycopg
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.benchlib import machine, throwaway_database, write_section
+from bench.benchlib import machine, write_section
 from loaders.copy import CHUNK
 from loaders.navgraph import load_navgraph
+from tests.support.database import fresh_database
 
 MARK = "load_navgraph"
 SPACING = 200.0  # uu between grid neighbours
@@ -124,7 +125,7 @@ def main() -> None:
     parser.add_argument("--side", type=int, default=1000, help="grid side (1000: 1M navpoints)")
     args = parser.parse_args()
     results: dict[str, Any] = {"load": os.getloadavg()}
-    with tempfile.TemporaryDirectory() as tmp, throwaway_database() as url:
+    with tempfile.TemporaryDirectory() as tmp, fresh_database("iia_bench") as url:
         start = time.perf_counter()
         nav, n, m = write_graph(Path(tmp), args.side)
         results.update(n=n, m=m, generate=time.perf_counter() - start)
@@ -142,7 +143,7 @@ def main() -> None:
             # force the loader's choice between the row-wise and the bulk path
             with (
                 mock.patch("loaders.graph.is_bulk", return_value=bulk),
-                throwaway_database() as url,
+                fresh_database("iia_bench") as url,
             ):
                 results["small"][mode] = run_loader(url, "small", small)
                 if bulk:

@@ -31,7 +31,7 @@ from psycopg.rows import dict_row
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.bench_observations import write_log
-from bench.benchlib import machine, throwaway_database, write_section
+from bench.benchlib import machine, write_section
 from loaders.observation_files import Job, load_jobs, terrain
 from loaders.observations import RunMeta
 from service.measure.metrics import METRIC_KEYS, batch_metrics
@@ -40,6 +40,7 @@ from service.measure.store import measure_traces, run_contexts
 from service.measure.trace import Trace, load_traces
 from service.metrics import V_MIN
 from service.terrains import UT2004_UNIT_M
+from tests.support.database import fresh_database
 
 MARK = "metrics_numpy"
 #: Runs per load_traces call (bounds the client's memory).
@@ -75,7 +76,7 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3, help="timed calls of each; best")
     args = parser.parse_args()
     r: dict[str, Any] = {"load": os.getloadavg()}
-    with tempfile.TemporaryDirectory() as tmp, throwaway_database() as url:
+    with tempfile.TemporaryDirectory() as tmp, fresh_database("iia_bench") as url:
         log = Path(tmp) / "log.csv"
         write_log(log, args.observations, args.runs)
         with psycopg.connect(url) as conn:

@@ -2,7 +2,7 @@
 the previous planner that tested every candidate of the box before drawing (the baseline, in
 the same run, on the same database).
 
-A generated 40 × 40 navmesh (UT2004 units, cells of 750 uu, 12 % holes; tests/navmesh_maps.py)
+A generated 40 × 40 navmesh (UT2004 units, cells of 750 uu, 12 % holes; tests/support/navmesh_maps.py)
 is loaded with `load_navmesh`; start–destination pairs are polygon navpoints 12,000–20,000 uu
 apart. Both planners run the same pairs and seeds; their routes differ (the random stream
 differs, docs/algorithm.md §3), so the ratio is taken per segment as well as per route.
@@ -26,13 +26,14 @@ import psycopg
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bench.benchlib import machine, throwaway_database, write_section  # noqa: E402
+from bench.benchlib import machine, write_section  # noqa: E402
 from loaders.navmesh import NavmeshOptions, load_navmesh  # noqa: E402
 from service.planner import iia, queries  # noqa: E402
 from service.planner.iia import plan_iia  # noqa: E402
 from service.planner.params import IIAParams, resolve  # noqa: E402
 from service.planner.queries import XYZ, Candidate, PlannerDb  # noqa: E402
-from tests.navmesh_maps import grid_mesh, write_pogamut  # noqa: E402
+from tests.support.database import fresh_database  # noqa: E402
+from tests.support.navmesh_maps import grid_mesh, write_pogamut  # noqa: E402
 
 MARK = "navmesh_iia"
 
@@ -150,7 +151,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--pairs", type=int, default=4)
     args = parser.parse_args()
-    with throwaway_database() as url:
+    with fresh_database("iia_bench") as url:
         lines = run(url, args.pairs)
     write_section(MARK, lines)
     print("\n".join(lines))

@@ -32,8 +32,9 @@ import psycopg
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.bench_load_navgraph import SPACING, write_graph
-from bench.benchlib import machine, throwaway_database, write_section
+from bench.benchlib import machine, write_section
 from loaders.navgraph import load_navgraph
+from tests.support.database import fresh_database
 
 MARK = "nearest"
 
@@ -103,7 +104,7 @@ def main() -> None:
     # far outside (as longitude/latitude sent to a UTM terrain is): every navpoint of the
     # terrain lies within the first candidate's distance box
     far = [(rnd.uniform(-1e6, -9e5), rnd.uniform(-1e6, -9e5)) for _ in range(args.points // 10)]
-    with tempfile.TemporaryDirectory() as tmp, throwaway_database() as url:
+    with tempfile.TemporaryDirectory() as tmp, fresh_database("iia_bench") as url:
         nav, n, _ = write_graph(Path(tmp), args.side)
         r["n"] = n
         with psycopg.connect(url, autocommit=True) as conn:

@@ -33,25 +33,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from loaders.observation_files import Job, load_jobs, terrain
 from loaders.observations import RunMeta, ewkb_prefix
 from service.metrics import refresh_metrics_parallel
-from service.migrate import migrate
-from service.settings import Settings
+from tests.support.database import fresh_database
 
 ROOT = Path(__file__).resolve().parent.parent
 SECTION = "observations"
-
-
-def admin_url() -> str:
-    if url := os.environ.get("IIA_TEST_ADMIN_URL"):
-        return url
-    from service.localdb import LocalCluster
-
-    return LocalCluster(Settings().state_dir).url("postgres")
-
-
-def with_db(url: str, name: str) -> str:
-    from psycopg.conninfo import make_conninfo
-
-    return make_conninfo(url, dbname=name)
 
 
 def write_log(path: Path, n_obs: int, n_runs: int, seed: int = 1) -> None:
@@ -185,19 +170,8 @@ def main() -> None:
     ap.add_argument("--jobs-observations", type=int, default=2_000_000)
     ap.add_argument("--jobs-runs", type=int, default=4_000)
     args = ap.parse_args()
-    admin = admin_url()
-    name = f"iia_bench_obs_{uuid.uuid4().hex[:8]}"
-    with psycopg.connect(admin, autocommit=True) as c:
-        c.execute(sql.SQL("CREATE DATABASE {}").format(sql.Identifier(name)))
-    url = with_db(admin, name)
-    try:
-        migrate(url)
+    with fresh_database("iia_bench_obs") as url:
         res = run(url, args)
-    finally:
-        with psycopg.connect(admin, autocommit=True) as c:
-            c.execute(
-                sql.SQL("DROP DATABASE IF EXISTS {} WITH (FORCE)").format(sql.Identifier(name))
-            )
     write_section(res, args)
 
 

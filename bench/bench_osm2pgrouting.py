@@ -29,8 +29,9 @@ from psycopg.conninfo import conninfo_to_dict
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bench.benchlib import machine, throwaway_database, write_section  # noqa: E402
+from bench.benchlib import machine, write_section  # noqa: E402
 from loaders.osm import load_osm, walkable  # noqa: E402
+from tests.support.database import fresh_database  # noqa: E402
 
 PBF = ROOT / "data" / "osm" / "helsinki-centre.osm.pbf"
 MAPCONFIG = Path("/usr/share/osm2pgrouting/mapconfig_for_pedestrian.xml")
@@ -87,12 +88,12 @@ def count(conn: psycopg.Connection, query: str, *args: object) -> int:
 
 def main() -> None:
     res: dict[str, float] = {}
-    with tempfile.TemporaryDirectory() as tmp, throwaway_database() as ours_url:
+    with tempfile.TemporaryDirectory() as tmp, fresh_database("iia_bench") as ours_url:
         osm = Path(tmp) / "helsinki.osm"
         t0 = time.perf_counter()
         subprocess.run(["osmium", "cat", str(PBF), "-o", str(osm)], check=True, timeout=600)
         res["osmium_s"] = time.perf_counter() - t0
-        with throwaway_database(migrated=False) as theirs_url:
+        with fresh_database("iia_bench", migrated=False) as theirs_url:
             res["theirs_s"] = osm2pgrouting(theirs_url, osm)
             with psycopg.connect(ours_url) as ours, psycopg.connect(theirs_url) as theirs:
                 t0 = time.perf_counter()

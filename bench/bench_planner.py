@@ -17,10 +17,8 @@ import re
 import statistics
 import sys
 import time
-import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import contextmanager
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -28,42 +26,21 @@ from typing import Any
 import httpx
 import networkx as nx
 import psycopg
-from psycopg import sql
-from psycopg.conninfo import make_conninfo
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bench.benchlib import live_service  # noqa: E402
 from loaders.osm import load_osm  # noqa: E402
-from service.localdb import LocalCluster  # noqa: E402
-from service.migrate import migrate  # noqa: E402
 from service.planner.astar import shortest_path  # noqa: E402
 from service.planner.params import astar_margin  # noqa: E402
 from service.planner.queries import PlannerDb  # noqa: E402
-from service.settings import Settings  # noqa: E402
-from tests.graphs import graph, insert_grid  # noqa: E402
+from tests.support.database import fresh_database  # noqa: E402
+from tests.support.graphs import graph, insert_grid  # noqa: E402
+from tests.support.service import live_service  # noqa: E402
 
 ALTONA = ROOT / "data" / "osm" / "altona-walkable.overpass.json"
 MARK = "planner"
 CLIENTS = (1, 4, 16)
-
-
-@contextmanager
-def throwaway_database() -> Iterator[str]:
-    admin = os.environ.get("IIA_TEST_ADMIN_URL") or LocalCluster(Settings().state_dir).url(
-        "postgres"
-    )
-    name = f"iia_bench_{uuid.uuid4().hex[:10]}"
-    with psycopg.connect(admin, autocommit=True) as conn:
-        conn.execute(sql.SQL("CREATE DATABASE {}").format(sql.Identifier(name)))
-    try:
-        yield make_conninfo(admin, dbname=name)
-    finally:
-        with psycopg.connect(admin, autocommit=True) as conn:
-            conn.execute(
-                sql.SQL("DROP DATABASE IF EXISTS {} WITH (FORCE)").format(sql.Identifier(name))
-            )
 
 
 def pct(values: list[float], q: float) -> float:
@@ -189,8 +166,7 @@ def grid_bodies(off: int, n: int) -> list[dict[str, Any]]:
 
 def main() -> None:
     results: dict[str, Any] = {}
-    with throwaway_database() as url:
-        migrate(url)
+    with fresh_database("iia_bench") as url:
         with psycopg.connect(url) as conn:
             load_osm(conn, "altona", ALTONA)
             conn.commit()

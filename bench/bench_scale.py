@@ -1,7 +1,7 @@
 """Scale benchmark: IIA* routes/s over HTTP with 1, 2 and 4 service workers and with 0 and 1
 read replicas, with the CPU each process used (service, primary, replica, the load client).
 
-Runs on a throwaway primary and its `pg_basebackup -R` hot standby (tests/replica_cluster.py:
+Runs on a throwaway primary and its `pg_basebackup -R` hot standby (tests/support/replica_cluster.py:
 own ports under /var/tmp, never a shared cluster) with the Altona OSM terrain; every
 configuration plans the same routes (same pairs, same seeds) with the same number of
 concurrent clients, in interleaved rounds, so each ratio is against the 1-worker/0-replica
@@ -31,10 +31,11 @@ from psycopg import sql
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bench.benchlib import machine, spawn_service, stop_service, write_section  # noqa: E402
+from bench.benchlib import machine, write_section  # noqa: E402
 from loaders.osm import load_osm  # noqa: E402
 from service.migrate import migrate  # noqa: E402
-from tests.replica_cluster import ReplicaPair, Server, replica_pair  # noqa: E402
+from tests.support.replica_cluster import ReplicaPair, Server, replica_pair  # noqa: E402
+from tests.support.service import spawn_service, stop_service  # noqa: E402
 
 ALTONA = ROOT / "data" / "osm" / "altona-walkable.overpass.json"
 DB = "iia_scale"

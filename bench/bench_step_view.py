@@ -25,9 +25,10 @@ import psycopg
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.bench_observations import write_log
-from bench.benchlib import machine, throwaway_database, write_section
+from bench.benchlib import machine, write_section
 from loaders.observation_files import Job, load_jobs, terrain
 from loaders.observations import RunMeta
+from tests.support.database import fresh_database
 
 MARK = "step_view"
 NEW = """SELECT count(*), sum(step_length), sum(heading_rad) FILTER (WHERE moving)
@@ -52,7 +53,7 @@ def main() -> None:
     parser.add_argument("--sample", type=int, default=5, help="runs read each way")
     args = parser.parse_args()
     r: dict[str, Any] = {"load": os.getloadavg()}
-    with tempfile.TemporaryDirectory() as tmp, throwaway_database() as url:
+    with tempfile.TemporaryDirectory() as tmp, fresh_database("iia_bench") as url:
         log = Path(tmp) / "log.csv"
         write_log(log, args.observations, args.runs)
         with psycopg.connect(url) as conn:

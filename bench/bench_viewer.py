@@ -26,8 +26,10 @@ import psycopg
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bench.benchlib import live_service, machine, throwaway_database, write_section  # noqa: E402
-from tests.graphs import insert_grid  # noqa: E402
+from bench.benchlib import machine, write_section  # noqa: E402
+from tests.support.database import fresh_database  # noqa: E402
+from tests.support.graphs import insert_grid  # noqa: E402
+from tests.support.service import live_service  # noqa: E402
 
 MARK = "viewer"
 N = 317  # 317 × 316 = 100,172 navpoints
@@ -86,7 +88,7 @@ def fetch_viewport(
 
 
 def main() -> None:
-    with throwaway_database() as url:
+    with fresh_database("iia_bench") as url:
         with psycopg.connect(url) as conn:
             t0 = time.perf_counter()
             grid = insert_grid(conn, "bench-viewer", N, N - 1, spacing=200.0)

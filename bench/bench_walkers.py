@@ -27,7 +27,7 @@ import psycopg
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.benchlib import machine, throwaway_database, write_section
+from bench.benchlib import machine, write_section
 from service.demo_data import ensure_demo_terrains
 from service.locomotion import LocomotionParams, walk
 from service.planner.geometry import distance
@@ -35,6 +35,7 @@ from service.planner.iia import plan_iia
 from service.planner.params import IIAParams, resolve
 from service.planner.queries import PlannerDb
 from service.sensor import SensorParams, sense
+from tests.support.database import fresh_database
 
 MARK = "walkers"
 
@@ -84,7 +85,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=30)
     args = ap.parse_args()
     load = os.getloadavg()
-    with throwaway_database() as url, psycopg.connect(url) as conn:
+    with fresh_database("iia_bench") as url, psycopg.connect(url) as conn:
         ensure_demo_terrains(conn, ("altona",))
         tid = conn.execute("SELECT id FROM iia.terrain WHERE name = 'altona'").fetchone()
         assert tid is not None

@@ -36,7 +36,7 @@ import psycopg
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.benchlib import machine, throwaway_database
+from bench.benchlib import machine
 from service.calibrate import CalibrationOptions, calibrate
 from service.calibration.inmemory import RouteWalker, measurer
 from service.calibration.walks import Walk, load_walks
@@ -51,6 +51,7 @@ from service.demo_data import (
 from service.planner.params import IIAParams
 from service.profiles import ProfileBody, save_profile
 from service.realism import realism_markdown
+from tests.support.database import fresh_database
 
 ROOT = Path(__file__).resolve().parent.parent
 TERRAIN = "altona"
@@ -206,7 +207,7 @@ def main() -> None:
     )
     args = ap.parse_args()
     t0 = time.perf_counter()
-    with throwaway_database() as url, psycopg.connect(url) as conn:
+    with fresh_database("iia_bench") as url, psycopg.connect(url) as conn:
         walks = load(conn)
         legs = [
             w for t in walks for w in load_walks(conn, t, LEG_CATEGORY, measurer(conn, MEASUREMENT))

@@ -16,19 +16,23 @@ same seed gives the same profile. Whole walks are held out and the fit reported 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 import psycopg
-from scipy.optimize import differential_evolution
-from scipy.stats import qmc
 
-from service.calibration.factory import Connect, Generator, RunFactory, run_factory
+from service.calibration.factory import Connect, RunFactory, RunSpec, run_factory
 from service.calibration.inmemory import Measurer, RouteWalker, Walker, constant_walker
-from service.calibration.objective import COMPARED_METRICS, ks_distances, objective_value
+from service.calibration.objective import (
+    COMPARED_METRICS,
+    Evaluator,
+    held_out_realism,
+    objective_value,
+)
 from service.calibration.pairs import Pair, pairs_for
+from service.calibration.search import Progress, search_stage, stage_evaluations
 from service.calibration.space import (
     Stage,
     route_dims,
@@ -41,9 +45,6 @@ from service.calibration.walks import HoldoutBy, Walk, load_walks, split_walks, 
 from service.db import end_read
 from service.errors import InvalidInput
 from service.planner.params import IIAParams
-from service.realism_stats import compare, human_ceiling, matrix
-
-Progress = Callable[[int, int, float], None]
 
 
 @dataclass(frozen=True)
@@ -76,95 +77,6 @@ class Calibration:
     fit: dict[str, Any]
     seconds: dict[str, float] = field(default_factory=dict)
     walker: Walker | None = None
-
-
-def population_size(budget: int) -> int:
-    """Differential evolution's population for a budget (scipy needs at least 5)."""
-    if budget < 5:
-        raise InvalidInput("the budget must be at least 5 evaluations", field="budget")
-    return 10 if budget >= 30 else 5
-
-
-def _search(
-    stage: Stage, seed: int, trace: list[float], progress: Progress | None, total: int
-) -> np.ndarray:
-    """Differential evolution over one stage from a seeded Latin hypercube whose first
-    member is the stage's start; the best vector."""
-    pop = population_size(stage.budget)
-    generations = (stage.budget - pop) // pop
-
-    def objective(x: np.ndarray) -> float:
-        value = stage.objective(x)
-        trace.append(value)
-        if progress is not None:
-            progress(len(trace), total, min(trace))
-        return value
-
-    lo = [b[0] for b in stage.bounds]
-    hi = [b[1] for b in stage.bounds]
-    unit = qmc.LatinHypercube(d=len(stage.dims), rng=np.random.default_rng(seed)).random(pop)
-    result = differential_evolution(
-        objective,
-        stage.bounds,
-        maxiter=generations,
-        init=qmc.scale(unit, lo, hi),
-        x0=np.clip(stage.x0, lo, hi),
-        rng=np.random.default_rng(seed),
-        polish=False,
-        tol=0.0,
-        atol=-1.0,  # never "converged": KS is quantised, a population often ties on a plateau
-        updating="immediate",
-    )
-    return np.asarray(result.x, dtype=float)
-
-
-def stage_evaluations(budget: int) -> int:
-    """The evaluations differential evolution makes for a stage's budget."""
-    pop = population_size(budget)
-    return pop * ((budget - pop) // pop + 1)
-
-
-class Evaluator:
-    """Scores generators against walks: metrics of the pairs beside the walks, KS sums."""
-
-    def __init__(self, factory: RunFactory, opts: CalibrationOptions, pairs: Sequence[Pair]):
-        self.factory = factory
-        self.opts = opts
-        self.pairs = list(pairs)
-        self.by_walk: dict[int, list[Pair]] = {}
-        for p in self.pairs:
-            assert p.walk is not None
-            self.by_walk.setdefault(p.walk, []).append(p)
-
-    def generated(self, gen: Generator, walks: Sequence[Walk]) -> list[dict[str, float]]:
-        pairs = [p for w in walks for p in self.by_walk[w.run_id]]
-        return self.factory.measure(gen, pairs, self.opts.seed, self.opts.measurer)
-
-    def distances(self, gen: Generator, walks: Sequence[Walk]) -> dict[str, float]:
-        human = [w.metrics for w in walks]
-        return ks_distances(human, self.generated(gen, walks), self.opts.metrics)
-
-
-def held_out_realism(
-    ev: Evaluator, held: Sequence[Walk], fitted: Generator, first: Generator, seed: int
-) -> dict[str, Any] | None:
-    """The realism report's numbers on the held-out walks for the calibrated parameters and
-    the start: classifier AUC with its interval, the giveaway metric, KS and AD per metric,
-    the share inside all tolerance bands, and the humans' own ceiling."""
-    if len(held) < 2:
-        return None
-    human = matrix([w.metrics for w in held])
-    out: dict[str, Any] = {"walks": len(held), "ceiling": human_ceiling(human)["leave_one_out_all"]}
-    for gen in (fitted, first):
-        found = compare(human, matrix(ev.generated(gen, held)), seed=seed, repeats=5)
-        out[gen.label] = {
-            "auc": found["auc"],
-            "giveaway": found["giveaway"],
-            "ks": {m: v["ks"] for m, v in found["metrics"].items()},
-            "ad": {m: v["ad"] for m, v in found["metrics"].items()},
-            "in_all_tolerance_bands": found["in_all_tolerance_bands"],
-        }
-    return out
 
 
 def prepare(
@@ -213,13 +125,13 @@ def calibrate(
     t_start = time.perf_counter()
     with run_factory(conn, terrain, connect=connect, workers=opts.workers) as factory:
         train, held, pairs, left_out = prepare(conn, factory, opts, terrain)
-        ev = Evaluator(factory, opts, pairs)
+        ev = Evaluator(factory, pairs, seed=opts.seed, measurer=opts.measurer, metrics=opts.metrics)
         defaults = factory.resolve(IIAParams(max_segments=opts.max_segments))
         start = replace(factory.resolve(opts.start), max_segments=opts.max_segments)
         dims = route_dims(defaults, start)
 
         def route_objective(x: np.ndarray) -> float:
-            gen = Generator("candidate", route_params(start, dims, x), opts.walker)
+            gen = RunSpec("candidate", route_params(start, dims, x), opts.walker)
             return objective_value(ev.distances(gen, train))
 
         walker = opts.walker
@@ -228,22 +140,22 @@ def calibrate(
         stages = [Stage("route", dims, budgets[0], route_objective)]
         total = sum(stage_evaluations(b) for b in budgets)
         trace: list[float] = []
-        best = route_params(start, dims, _search(stages[0], opts.seed, trace, progress, total))
+        best = route_params(start, dims, search_stage(stages[0], opts.seed, trace, progress, total))
         if wdims:
             assert isinstance(walker, RouteWalker)
             base = walker
 
             def walk_objective(x: np.ndarray) -> float:
-                gen = Generator("candidate", best, base.with_values(walk_values(wdims, x)))
+                gen = RunSpec("candidate", best, base.with_values(walk_values(wdims, x)))
                 return objective_value(ev.distances(gen, train))
 
             stages.append(Stage("walk", wdims, budgets[1], walk_objective))
             walker = base.with_values(
-                walk_values(wdims, _search(stages[1], opts.seed, trace, progress, total))
+                walk_values(wdims, search_stage(stages[1], opts.seed, trace, progress, total))
             )
 
-        fitted = Generator("calibrated", best, walker)
-        first = Generator("start", start, opts.walker)
+        fitted = RunSpec("calibrated", best, walker)
+        first = RunSpec("start", start, opts.walker)
         ks_train = ev.distances(fitted, train)
         ks_held = ev.distances(fitted, held) if held else {}
         ks_start_held = ev.distances(first, held) if held else {}
@@ -333,25 +245,3 @@ def calibration_start(
     elif sensor is False:
         sens = None
     return params, RouteWalker(loco, sens)
-
-
-def generate_population(
-    conn: psycopg.Connection,
-    terrain: str,
-    params: IIAParams,
-    runs_per_config: int,
-    *,
-    category: str = "H1",
-    seed: int = 0,
-    configs: Sequence[str] | None = None,
-    walker: Walker | None = None,
-) -> int:
-    """Store walked IIA* runs with known parameters as category `category` (a stand-in
-    population when there are no real human runs); the number of runs stored."""
-    from service.calibration.pairs import config_pairs
-
-    with run_factory(conn, terrain) as factory:
-        pairs = config_pairs(conn, factory.db, runs_per_config, configs)
-        gen = Generator("stand-in", factory.resolve(params), walker or constant_walker())
-        ids = factory.store(gen, pairs, seed, category=category, extra={"stand_in": True})
-    return len(ids)

@@ -33,7 +33,8 @@ def end_read(conn: psycopg.Connection) -> None:
     so a long computation that follows holds no snapshot and no locks; a transaction with
     writes is left to its boundary (the request, the CLI command, the loader's batch),
     which alone commits or rolls back (docs/architecture.md, "Transactions"). An aborted
-    transaction is rolled back: nothing in it can be committed any more."""
+    transaction is rolled back: nothing in it can be committed any more. What a read-only
+    transaction holds beside its snapshot (an advisory xact lock, SET LOCAL) ends with it."""
     status = conn.info.transaction_status
     if status == TransactionStatus.INERROR:
         conn.rollback()

@@ -76,7 +76,7 @@ def realism_against_walks(
     its wandering routes cost seconds each to plan, so it gets no runs of its own here).
     The legs, the metric rows by generator and `compare_generators`' result; None without
     walks."""
-    from service.calibration.factory import Generator, run_factory
+    from service.calibration.factory import RunSpec, run_factory
     from service.realism import beside, load_humans, profile_generator
 
     if not walks:
@@ -88,7 +88,7 @@ def realism_against_walks(
         conn, opts.terrain, connect=lambda: psycopg.connect(url), workers=opts.workers
     ) as factory:
         gens = [
-            Generator("A*", None, constant_walker(opts.bot_dt_ms)),
+            RunSpec("A*", None, constant_walker(opts.bot_dt_ms)),
             profile_generator(conn, factory, opts.profile),
         ]
         humans, rows, _ = beside(conn, factory, legs, gens, RUNS_PER_LEG, opts.base_seed, gps)

@@ -79,13 +79,13 @@ def export_state(conn: psycopg.Connection, run_id: int) -> tuple[int, str, int]:
     return int(row[0]), str(row[1]), int(row[2])
 
 
-def _num(v: float | int | None) -> str:
+def _csv_number(v: float | int | None) -> str:
     return "" if v is None else repr(v)
 
 
 def _text(rows: list[tuple[object, ...]], fmt: Format) -> str:
     if fmt == "csv":
-        return "".join(",".join(map(_num, r)) + "\n" for r in rows)  # type: ignore[arg-type]
+        return "".join(",".join(map(_csv_number, r)) + "\n" for r in rows)  # type: ignore[arg-type]
     return "".join(
         json.dumps(dict(zip(COLUMNS, r, strict=True)), separators=(",", ":")) + "\n" for r in rows
     )

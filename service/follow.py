@@ -33,7 +33,7 @@ from service.locomotion import (
     walk_constant,
 )
 from service.measure.trace import Trace
-from service.profiles import get_profile, profile_walk, usable_profile
+from service.profiles import get_param_profile, profile_walk, usable_profile
 from service.route_geometry import smooth_corners
 from service.runs import no_run
 from service.sensor import SensorParams, sense
@@ -186,7 +186,7 @@ def resolve_walk(
         profile = usable_profile(conn, req.profile, terrain_id)
     elif req.locomotion is None and run_profile is not None:
         try:
-            profile = get_profile(conn, run_profile)
+            profile = get_param_profile(conn, run_profile)
         except NotFound:  # deleted since the run was planned: the terrain's walker
             profile = None
     p_loco, p_sensor = profile_walk(profile) if profile is not None else (None, None)

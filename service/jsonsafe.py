@@ -222,3 +222,12 @@ def bounded(value: Any, *, max_depth: int, max_bytes: int, root: str = "") -> An
     if size > max_bytes:
         raise JsonProblem(f"{size} bytes as JSON; at most {max_bytes}", path=root or None)
     return value
+
+
+def json_float(v: Any) -> float | None:
+    """A number as a JSON-safe float: None for None and for NaN (which JSON cannot hold:
+    an undefined statistic, a metric of too few samples)."""
+    if v is None:
+        return None
+    f = float(v)
+    return None if math.isnan(f) else f

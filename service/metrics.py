@@ -48,7 +48,8 @@ class MetricParams:
         return self.as_tuple() == (V_MIN, CCD_JITTER_DEG, HRL_JITTER_DEG)
 
 
-def _clean(row: dict[str, Any]) -> dict[str, Any]:
+def _plain_ints(row: dict[str, Any]) -> dict[str, Any]:
+    """The metric row with its int-valued columns as plain `int`."""
     return {k: (int(v) if isinstance(v, int) else v) for k, v in row.items()}
 
 
@@ -69,7 +70,7 @@ def metrics_of_run(
     if row is None:
         require_run(conn, run_id, observed=True)
         raise InvalidInput(f"run {run_id} has no metrics", field="run_id")  # too few samples
-    out = _clean(row)
+    out = _plain_ints(row)
     out["params"] = p.__dict__
     return out
 
@@ -92,7 +93,7 @@ def metrics_of_terrain(
                 " ORDER BY run_id",
                 (tid, *p.as_tuple()),
             )
-        return [_clean(r) for r in cur.fetchall()]
+        return [_plain_ints(r) for r in cur.fetchall()]
 
 
 def refresh_metrics(conn: psycopg.Connection, terrain: str | None = None) -> int:

@@ -119,7 +119,7 @@ def save_profile(conn: psycopg.Connection, name: str, body: ProfileBody) -> dict
             "sensor": _jsonb(body.sensor),
         },
     )
-    return get_profile(conn, name)
+    return get_param_profile(conn, name)
 
 
 def _jsonb(model: BaseModel | None) -> Jsonb | None:
@@ -154,10 +154,10 @@ def save_walk(
             "sensor": None if sensor is None else Jsonb(sensor.model_dump()),
         },
     )
-    return get_profile(conn, name)
+    return get_param_profile(conn, name)
 
 
-def get_profile(conn: psycopg.Connection, name: str) -> dict[str, Any]:
+def get_param_profile(conn: psycopg.Connection, name: str) -> dict[str, Any]:
     """One stored profile: name, terrain (None: global), params, description, fit,
     locomotion, sensor, times."""
     with conn.cursor(row_factory=dict_row) as cur:
@@ -220,7 +220,7 @@ def merge_params(profile: dict[str, Any], explicit: IIAParams) -> IIAParams:
 
 def usable_profile(conn: psycopg.Connection, name: str, tid: int) -> dict[str, Any]:
     """Profile `name` if terrain `tid` may use it (404 unknown, 422 of another terrain)."""
-    profile = get_profile(conn, name)
+    profile = get_param_profile(conn, name)
     if profile["terrain"] is not None and terrain_id(conn, profile["terrain"]) != tid:
         raise InvalidInput(
             f"parameter profile {name!r} belongs to terrain {profile['terrain']!r}",

@@ -22,7 +22,7 @@ from typing import Any
 import psycopg
 from psycopg.rows import dict_row
 
-from service.calibration.factory import Connect, Generator, RunFactory, run_factory
+from service.calibration.factory import Connect, RunFactory, RunSpec, run_factory
 from service.calibration.inmemory import Measurer, RouteWalker, Walker, constant_walker
 from service.calibration.objective import comparable
 from service.calibration.pairs import Pair, pairs_for
@@ -30,7 +30,7 @@ from service.calibration.walks import Walk, load_walks, recording_interval, usab
 from service.db import end_read
 from service.errors import InvalidInput
 from service.planner.params import IIAParams
-from service.profiles import get_profile
+from service.profiles import get_param_profile
 from service.realism_stats import FEATURES, compare, human_ceiling, inside_shares, matrix
 from service.stats.bands import Band, bands_from_values
 from service.terrains import terrain_by_id
@@ -77,7 +77,7 @@ def compare_generators(
 
 def profile_generator(
     conn: psycopg.Connection, factory: RunFactory, name: str, walker: Walker | None = None
-) -> Generator:
+) -> RunSpec:
     """The generator of a stored parameter profile: its IIA* parameters on the factory's
     terrain, walked by `walker`, else by the profile's locomotion and sensor (the terrain's
     walker when it has none), as `iia follow` walks the profile's runs."""
@@ -90,12 +90,12 @@ def profile_generator(
     end_read(conn)
     if walker is None:
         walker = RouteWalker(loco or default_locomotion(factory.real_world), sensor)
-    return Generator(f"profile {name}", factory.resolve(params), walker)
+    return RunSpec(f"profile {name}", factory.resolve(params), walker)
 
 
 def heldout_walks(conn: psycopg.Connection, profile: str) -> list[int]:
     """The run ids of the walks a calibrated profile held out (InvalidInput if none)."""
-    fit = get_profile(conn, profile).get("fit") or {}
+    fit = get_param_profile(conn, profile).get("fit") or {}
     end_read(conn)
     held = fit.get("walks_heldout") or []
     if not held:
@@ -124,7 +124,7 @@ def beside(
     conn: psycopg.Connection,
     factory: RunFactory,
     humans: Sequence[Walk],
-    gens: Sequence[Generator],
+    gens: Sequence[RunSpec],
     runs_per_walk: int,
     seed: int,
     measurer: Measurer,
@@ -174,8 +174,8 @@ def realism_report(
         found = load_humans(conn, terrains, category, measurer, configs=configs, walks=walks)
         dissertation = constant_walker(recording_interval(found))
         gens = [
-            Generator("A*", None, dissertation),
-            Generator("IIA* (dissertation)", factory.resolve(DISSERTATION), dissertation),
+            RunSpec("A*", None, dissertation),
+            RunSpec("IIA* (dissertation)", factory.resolve(DISSERTATION), dissertation),
         ]
         gens += [profile_generator(conn, factory, name, walker) for name in profiles]
         humans, generated, pairs = beside(conn, factory, found, gens, runs_per_walk, seed, measurer)

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import psycopg
 
-from service.calibration.factory import Generator, RunFactory
+from service.calibration.factory import RunFactory, RunSpec
 from service.calibration.inmemory import RouteWalker
 from service.calibration.pairs import config_pairs
 from service.db import atomic, end_read
@@ -271,14 +271,14 @@ def reproduce_ut2004(
     stored: dict[str, list[int]] = {"IIA": [], "BOT": []}
     try:
         stored["IIA"] = factory.store(
-            Generator("IIA", params, walker),
+            RunSpec("IIA", params, walker),
             config_pairs(conn, factory.db, opts.seeds, names),
             opts.seed,
             category=opts.category("IIA"),
             extra=extra,
         )
         stored["BOT"] = factory.store(
-            Generator("BOT", None, walker),
+            RunSpec("BOT", None, walker),
             config_pairs(conn, factory.db, 1, names),
             opts.seed,
             category=opts.category("BOT"),

@@ -1,23 +1,21 @@
-"""Test fixtures: a disposable, migrated database per test session (per xdist worker).
-
-The server is IIA_TEST_ADMIN_URL when set (any PostGIS + pgRouting server, with a role that
-may create databases), else the project's local cluster, started on demand. The database is
-created fresh with a random name and dropped at the end: never a developer's data.
-"""
+"""Test fixtures: a disposable, migrated database per test session (per xdist worker,
+`tests.support.database.fresh_database`), its settings and connections, and the shared
+fixtures of tests/support/fixtures.py (`client`, `db`)."""
 
 from __future__ import annotations
 
 import os
-import uuid
 from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 import psycopg
 import pytest
 
-from service.migrate import migrate
 from service.settings import Settings
+from tests.support.database import fresh_database
+from tests.support.fixtures import client, db
+
+__all__ = ["client", "db", "fresh_database"]  # the shared fixtures, registered here
 
 # Tests read only the repository: the demo data in data/, the dissertation's tables in
 # tests/fixtures/dissertation/ (tests/fixtures/README.md). tests/open_guard.py fails the
@@ -26,42 +24,6 @@ pytest_plugins = ["tests.open_guard"]
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT / "data"
 DISSERTATION = ROOT / "tests" / "fixtures" / "dissertation"
-
-
-def _admin_url() -> str:
-    if url := os.environ.get("IIA_TEST_ADMIN_URL"):
-        return url
-    from service.localdb import LocalCluster
-
-    cluster = LocalCluster(Settings().state_dir)
-    cluster.start()
-    return cluster.url("postgres")
-
-
-def _with_db(url: str, dbname: str) -> str:
-    from psycopg.conninfo import make_conninfo
-
-    return make_conninfo(url, dbname=dbname)
-
-
-@contextmanager
-def fresh_database(prefix: str = "iia_test") -> Iterator[str]:
-    """A new, migrated database with a random name on the test server; dropped afterwards."""
-    admin = _admin_url()
-    name = f"{prefix}_{uuid.uuid4().hex[:12]}"
-    with psycopg.connect(admin, autocommit=True) as conn:
-        conn.execute(psycopg.sql.SQL("CREATE DATABASE {}").format(psycopg.sql.Identifier(name)))
-    url = _with_db(admin, name)
-    try:
-        migrate(url)
-        yield url
-    finally:
-        with psycopg.connect(admin, autocommit=True) as conn:
-            conn.execute(
-                psycopg.sql.SQL("DROP DATABASE IF EXISTS {} WITH (FORCE)").format(
-                    psycopg.sql.Identifier(name)
-                )
-            )
 
 
 @pytest.fixture(scope="session")

@@ -10,15 +10,12 @@ from typer.testing import CliRunner
 from service.app import create_app
 from service.cli.main import app as cli
 from service.settings import Settings
+from tests.support.terrains import insert_terrain
 
 
 def _make_terrain(url: str, name: str) -> None:
     with psycopg.connect(url) as conn:
-        tid = conn.execute(
-            "INSERT INTO iia.terrain (name, unit_m, walk_speed, source) VALUES (%s, 1, 1.4, 'test')"
-            " RETURNING id",
-            (name,),
-        ).fetchone()[0]  # type: ignore[index]
+        tid, _ = insert_terrain(conn, name, unit_m=1.0, source="test")
         ids = []
         for i, (x, y) in enumerate([(0, 0), (10, 0), (10, 10), (50, 50)]):
             row = conn.execute(

@@ -9,7 +9,6 @@ import os
 import socket
 import subprocess
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
@@ -20,16 +19,10 @@ from pyproj import Transformer
 
 from service.app import create_app
 from service.settings import Settings
-from tests.graphs import Grid, ensure_grid
+from tests.support.graphs import Grid, ensure_grid
 
 ROOT = Path(__file__).resolve().parent.parent
 GEO_ORIGIN = (565_000.0, 5_933_000.0)  # EPSG:32632, Hamburg
-
-
-@pytest.fixture(scope="module")
-def client(settings: Settings) -> Iterator[TestClient]:
-    with TestClient(create_app(settings)) as c:
-        yield c
 
 
 @pytest.fixture(scope="module")

@@ -22,7 +22,7 @@ from service.stats import intervals as iv
 from service.stats.assess import assess_run, assess_values, classification_table
 from service.stats.bands import bands_from_values, published_profile, reference_profile
 from tests.conftest import DISSERTATION
-from tests.stats_support import Terrain, add_run, create_terrain, drop_terrain, populate
+from tests.support.stats import Terrain, add_run, create_terrain, drop_terrain, populate
 
 VALIDATED = ("cd", "ccd", "nrd_r", "hrl")
 

@@ -23,7 +23,7 @@ from service.planner.iia import plan_iia
 from service.planner.params import IIAParams, resolve
 from service.planner.queries import PlannerDb, square
 from service.settings import Settings
-from tests.graphs import Grid, ensure_grid
+from tests.support.graphs import Grid, ensure_grid
 
 # Fields that differ between two stored copies of the same route.
 VOLATILE = {"run_id", "created_at", "timings", "index"}

@@ -23,14 +23,14 @@ from typer.testing import CliRunner
 
 from service.calibrate import CalibrationOptions, calibrate
 from service.calibration.db_evaluation import db_evaluate
-from service.calibration.factory import Generator, run_factory
+from service.calibration.factory import RunSpec, run_factory
 from service.calibration.inmemory import Measurer
 from service.calibration.objective import weighted_ks
 from service.calibration.pairs import config_pairs, pairs_for
 from service.calibration.walks import Walk, load_walks, split_walks
 from service.cli.main import app as cli
 from service.planner.params import IIAParams
-from tests.calibration_support import (
+from tests.support.calibration import (
     GRID_UNIT_M,
     TRACE_ONLY,
     TRUE_PARAMS,
@@ -73,7 +73,7 @@ def test_in_memory_evaluation_equals_the_database_evaluation(
         before = _runs(conn)
         pairs = config_pairs(conn, factory.db, 2, ["c1", "c3"])
         for params in (None, factory.resolve(TRUE_PARAMS)):
-            gen = Generator("g", params, WALKER)
+            gen = RunSpec("g", params, WALKER)
             memory = factory.measure(gen, pairs, 5, Measurer())
             stored = db_evaluate(factory, pairs, params, 5, WALKER)
             assert len(memory) == len(stored) == 4

@@ -67,7 +67,7 @@ def test_terrain_list_is_a_plain_aligned_table(database_url: str) -> None:
     from typer.testing import CliRunner
 
     from service.cli.main import app
-    from tests.graphs import ensure_grid
+    from tests.support.graphs import ensure_grid
 
     ensure_grid(database_url, "startup-grid", 4, 3)
     out = CliRunner().invoke(app, ["terrain", "list"]).stdout.splitlines()

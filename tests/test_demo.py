@@ -12,7 +12,7 @@ from service.calibration.inmemory import measurer
 from service.calibration.walks import runs_as_walks
 from service.demo import DemoOptions, run_demo
 from service.settings import Settings
-from tests.conftest import fresh_database
+from tests.support.database import fresh_database
 
 
 def _metrics(conn: psycopg.Connection, terrain: str) -> list[tuple[object, ...]]:

@@ -14,7 +14,7 @@ import pytest
 from loaders.navmesh import load_navmesh
 from service.planner.draw import drawn_order
 from service.planner.queries import XYZ, Candidate, PlannerDb, square
-from tests.navmesh_maps import write_pogamut
+from tests.support.navmesh_maps import write_pogamut
 
 SEEDS = 3000
 

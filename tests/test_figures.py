@@ -18,8 +18,8 @@ from matplotlib.text import Text
 
 from service.report import figures
 from service.stats.bands import published_profile
-from tests.graphs import ensure_grid
-from tests.stats_support import Terrain, add_run
+from tests.support.graphs import ensure_grid
+from tests.support.stats import Terrain, add_run
 
 UNIT_M = 0.01905
 

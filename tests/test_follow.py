@@ -3,31 +3,21 @@
 from __future__ import annotations
 
 import math
-import uuid
-from collections.abc import Iterator
 
 import psycopg
 import pytest
 
 from service.follow import follow_run
 from service.metrics import metrics_of_run
+from tests.support.terrains import insert_terrain
 
 #: An L-shaped route over a 100-unit grid: 4 legs east, 3 north; planned 700, SL 500.
 ROUTE = [(100.0 * i, 0.0, 0.0) for i in range(5)] + [(400.0, 100.0 * j, 0.0) for j in (1, 2, 3)]
 
 
-@pytest.fixture
-def db(database_url: str) -> Iterator[psycopg.Connection]:
-    with psycopg.connect(database_url) as c:
-        yield c
-
-
 def planned_run(db: psycopg.Connection, route: list[tuple[float, float, float]] = ROUTE) -> int:
     """A small grid terrain and an A* run whose navpoints and geom are the route."""
-    tid = db.execute(
-        "INSERT INTO iia.terrain (name, unit_m, walk_speed) VALUES (%s, 0.01905, 440) RETURNING id",
-        (f"follow-{uuid.uuid4().hex[:8]}",),
-    ).fetchone()[0]  # type: ignore[index]
+    tid, _ = insert_terrain(db, prefix="follow")
     ids = []
     for gx in range(5):
         for gy in range(4):

@@ -14,7 +14,6 @@ import pytest
 from fastapi.testclient import TestClient
 from typer.testing import CliRunner
 
-from service.app import create_app
 from service.cli.main import app as cli
 from service.errors import InvalidInput
 from service.follow import follow_run
@@ -23,8 +22,7 @@ from service.measure.trace import load_traces
 from service.profiles import ProfileBody, save_profile
 from service.routing import RouteRequest, plan_and_store
 from service.sensor import SensorParams
-from service.settings import Settings
-from tests.graphs import Grid, ensure_grid, ensure_utm_grid
+from tests.support.graphs import Grid, ensure_grid, ensure_utm_grid
 
 #: A 20 m grid in UTM 32N (a real-world terrain) and the same in a game's frame (srid 0).
 REAL, GAME = "walk-utm", "walk-game"
@@ -41,12 +39,6 @@ def grids(database_url: str) -> tuple[Grid, Grid]:
 @pytest.fixture
 def conn(database_url: str) -> Iterator[psycopg.Connection]:
     with psycopg.connect(database_url) as c:
-        yield c
-
-
-@pytest.fixture(scope="module")
-def client(settings: Settings) -> Iterator[TestClient]:
-    with TestClient(create_app(settings)) as c:
         yield c
 
 

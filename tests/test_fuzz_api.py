@@ -1,5 +1,5 @@
 """Smoke fuzz of the whole API: schemathesis, and every hand-written hostile case of issue
-19 (bench/hostile.py) with slow readers against a live server. The ≥ 5,000-request run is
+19 (tests/support/hostile.py) with slow readers against a live server. The ≥ 5,000-request run is
 `bench/fuzz_api.py`; here the sizes are IIA_FUZZ_PER_OPERATION (default 12) and one pass
 of the hostile classes."""
 
@@ -10,7 +10,10 @@ import os
 import pytest
 from fastapi.testclient import TestClient
 
-from bench.fuzz_api import (
+from service.app import create_app
+from service.settings import Settings
+from tests.support.database import fresh_database
+from tests.support.fuzz import (
     API_KEY,
     FuzzResult,
     check_response,
@@ -21,10 +24,7 @@ from bench.fuzz_api import (
     seed_database,
     still_serving,
 )
-from service.app import create_app
-from service.settings import Settings
-from tests.conftest import fresh_database
-from tests.reliability_support import serve_in_thread
+from tests.support.reliability import serve_in_thread
 
 PER_OPERATION = int(os.environ.get("IIA_FUZZ_PER_OPERATION", "12"))  # × 22 operations
 

@@ -20,9 +20,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from loaders.navgraph import load_navgraph
-from loaders.observation_files import Job, Terrain, load_jobs
+from loaders.observation_files import Job, load_jobs
 from loaders.observations import RunMeta
 from service.errors import DomainError, LoadError
+from service.terrains import Terrain
 from tests.conftest import DATA
 
 TABLES = ("terrain", "navpoint", "reachspec", "obstacle", "route_config", "run", "observation")

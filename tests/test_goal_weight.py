@@ -13,7 +13,7 @@ import pytest
 
 from service.planner.geometry import reference_heading
 from service.routing import RouteRequest, plan_and_store
-from tests.graphs import Grid, ensure_grid, graph, navpoint_ids
+from tests.support.graphs import Grid, ensure_grid, graph, navpoint_ids
 
 A, B = Grid.ext(2, 3), Grid.ext(27, 25)
 

@@ -18,9 +18,9 @@ from pathlib import Path
 import psycopg
 import pytest
 
-from bench.benchlib import live_service
 from service import PROJECT_DIR
-from tests.conftest import fresh_database
+from tests.support.database import fresh_database
+from tests.support.service import live_service
 
 GUIDE = PROJECT_DIR / "docs" / "guide.md"
 DOC_URL = "http://127.0.0.1:8000"

@@ -16,12 +16,12 @@ import pytest
 from fastapi.testclient import TestClient
 from psycopg.types.json import Jsonb
 
-from bench.fuzz_api import seed_database
 from service.app import create_app
 from service.localdb import free_port
 from service.settings import Settings
-from tests.hardening_support import deep, raw_request
-from tests.reliability_support import serve_in_thread
+from tests.support.fuzz import seed_database
+from tests.support.hardening import deep, raw_request
+from tests.support.reliability import serve_in_thread
 
 TERRAIN = "harden-grid"
 KEY = "s3cret-Key_12"

@@ -10,10 +10,10 @@ import psycopg
 import pytest
 from fastapi.testclient import TestClient
 
-from bench.fuzz_api import seed_database
 from service.app import create_app
 from service.settings import Settings
-from tests.reliability_support import serve_in_thread
+from tests.support.fuzz import seed_database
+from tests.support.reliability import serve_in_thread
 
 TERRAIN = "costs-grid"
 COSTLY = {"config": "c1", "seed": 3, "params": {"td": 1, "rl": 1, "inc": 0, "max_segments": 1000}}

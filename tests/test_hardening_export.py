@@ -15,9 +15,9 @@ import httpx
 import psycopg
 import pytest
 
-from bench.benchlib import live_service
-from bench.fuzz_api import seed_database
 from service.export import RunChanged, export_state, observation_pages
+from tests.support.fuzz import seed_database
+from tests.support.service import live_service
 
 TERRAIN = "export-grid"
 SAMPLES = 300_000  # about 10 MB of CSV: more than twice what the socket buffers hold

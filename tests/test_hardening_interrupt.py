@@ -7,15 +7,16 @@ from __future__ import annotations
 
 import threading
 import time
-import uuid
 from pathlib import Path
 
 import psycopg
 import pytest
 
 from loaders import observation_parallel
-from loaders.observation_files import Job, Terrain, load_jobs
+from loaders.observation_files import Job, load_jobs
 from loaders.observations import LoadResult, RunMeta
+from service.terrains import Terrain
+from tests.support.terrains import insert_terrain
 
 RUNS, ROWS = 100, 1500
 APP = "iia-hl-interrupt"
@@ -30,14 +31,9 @@ def _log(path: Path) -> Path:
 
 
 def _terrain(url: str) -> Terrain:
-    name = f"hl-int-{uuid.uuid4().hex[:8]}"
     with psycopg.connect(url) as conn:
-        tid = conn.execute(
-            "INSERT INTO iia.terrain (name, srid, unit_m, walk_speed) VALUES (%s, 0, 1, 1.4)"
-            " RETURNING id",
-            (name,),
-        ).fetchone()[0]  # type: ignore[index]
-    return Terrain(int(tid), name, 0, 1.0, 440.0)
+        tid, name = insert_terrain(conn, prefix="hl-int", unit_m=1.0)
+    return Terrain(tid, name, 0, 1.0, 1.4)
 
 
 def _killer(url: str, tid: int, after: int, done: threading.Event) -> threading.Thread:

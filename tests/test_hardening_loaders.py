@@ -17,12 +17,13 @@ from loaders.configs import load_configs
 from loaders.gpx import gpx_rows
 from loaders.jsonstream import stream_object
 from loaders.navgraph import load_navgraph
-from loaders.observation_files import Job, Terrain, load_jobs
+from loaders.observation_files import Job, load_jobs
 from loaders.observations import RunMeta
 from service.app import create_app
 from service.errors import LoadError
 from service.settings import Settings
-from tests.hardening_support import deep
+from service.terrains import Terrain
+from tests.support.hardening import deep
 from tests.test_fuzz_loaders import NAVGRAPH, OBS_CSV, counts, obs_terrain
 
 __all__ = ["obs_terrain"]  # the fixture
@@ -58,7 +59,7 @@ def test_an_unknown_srid_is_refused_at_load(conn: psycopg.Connection, tmp_path: 
 
 
 def test_a_terrain_with_an_unknown_srid_still_serves_its_runs(database_url: str) -> None:
-    from bench.fuzz_api import seed_database
+    from tests.support.fuzz import seed_database
 
     seed_database(database_url, "hl-bad-srid")
     with psycopg.connect(database_url) as conn:

@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 
 from service.cli.main import app as cli
 from service.legs import LegOptions, cut_points
-from tests.graphs import ensure_grid
+from tests.support.graphs import ensure_grid
 
 START_UTM = (590_000.0, 5_970_000.0)  # EPSG:32632, in Lübeck
 

@@ -4,7 +4,6 @@ configuration (with the distances), and samples stored already as another catego
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
 from pathlib import Path
 
 import psycopg
@@ -12,10 +11,8 @@ import pytest
 from fastapi.testclient import TestClient
 from typer.testing import CliRunner
 
-from service.app import create_app
 from service.cli.main import app
-from service.settings import Settings
-from tests.graphs import Grid, ensure_grid
+from tests.support.graphs import Grid, ensure_grid
 
 runner = CliRunner()
 
@@ -94,12 +91,6 @@ def test_samples_stored_as_another_category_say_so(line: Grid, tmp_path: Path) -
     [run] = json.loads(out)["runs"]
     assert run["status"] == "duplicate" and run["category"] == "H4"
     assert run["warnings"][0].startswith(f"run {first} is of category 'H1', not 'H4'")
-
-
-@pytest.fixture(scope="module")
-def client(settings: Settings) -> Iterator[TestClient]:
-    with TestClient(create_app(settings)) as c:
-        yield c
 
 
 def test_the_http_upload_warns_too(client: TestClient, line: Grid, tmp_path: Path) -> None:

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import math
 import random
-import uuid
 from pathlib import Path
 
 import psycopg
@@ -20,26 +19,22 @@ from loaders.observations import RunMeta
 from service.measure.metrics import METRIC_KEYS, batch_metrics, row_of
 from service.measure.store import run_contexts
 from service.measure.trace import load_traces
+from tests.support.terrains import insert_terrain
 from tests.test_metrics_numpy import assert_same
 
 
 def _terrain(conn: psycopg.Connection, unit_m: float) -> str:
-    name = f"lm-{uuid.uuid4().hex[:10]}"
-    tid = conn.execute(
-        "INSERT INTO iia.terrain (name, unit_m, walk_speed) VALUES (%s, %s, 440) RETURNING id",
-        (name, unit_m),
-    ).fetchone()
-    assert tid is not None
+    tid, name = insert_terrain(conn, prefix="lm", unit_m=unit_m, walk_speed=440.0)
     conn.execute(
         "INSERT INTO iia.navpoint (terrain_id, ext_id, geom) VALUES"
         " (%s, 'a', ST_MakePoint(3, -1, 0)), (%s, 'b', ST_MakePoint(900, 400, 2))",
-        (tid[0], tid[0]),
+        (tid, tid),
     )
     conn.execute(
         "INSERT INTO iia.route_config (terrain_id, name, start_id, dest_id)"
         " SELECT %s, 'ab', a.id, b.id FROM iia.navpoint a, iia.navpoint b"
         " WHERE a.terrain_id = %s AND b.terrain_id = %s AND a.ext_id = 'a' AND b.ext_id = 'b'",
-        (tid[0], tid[0], tid[0]),
+        (tid, tid, tid),
     )
     conn.commit()
     return name

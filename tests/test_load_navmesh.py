@@ -15,8 +15,8 @@ from loaders.navmesh import NavmeshOptions, load_navmesh
 from service.errors import Conflict, LoadError
 from service.planner.iia import plan_astar
 from service.planner.queries import PlannerDb
-from tests.graphs import graph, navpoint_ids, navpoint_positions
-from tests.navmesh_maps import write_pogamut
+from tests.support.graphs import graph, navpoint_ids, navpoint_positions
+from tests.support.navmesh_maps import write_pogamut
 
 Poly = list[tuple[float, float, float]]
 

@@ -18,10 +18,10 @@ from service.follow import follow_run
 from service.locomotion import LocomotionParams, walk
 from service.locomotion_fit import LocomotionFit, fit_locomotion
 from service.measure.trace import Trace
-from service.profiles import ProfileBody, get_profile, save_profile
+from service.profiles import ProfileBody, get_param_profile, save_profile
 from service.routing import RouteRequest, plan_and_store
 from service.sensor import SensorParams, sense
-from tests.graphs import Grid, ensure_utm_grid
+from tests.support.graphs import Grid, ensure_utm_grid
 
 TRUTH = LocomotionParams(
     speed_m_s=1.3,
@@ -144,7 +144,7 @@ def test_iia_fit_locomotion_stores_the_walk_in_the_profile(humans: Grid, databas
     assert out.exit_code == 0, out.output
     assert "fitted from 6 runs of WALKERS" in out.output and "samples" in out.output
     with psycopg.connect(database_url) as conn:
-        stored = get_profile(conn, "fitted")
+        stored = get_param_profile(conn, "fitted")
     assert stored["params"] == {"fov_deg": 70} and stored["description"] == "mine"
     loco = LocomotionParams.model_validate(stored["locomotion"])
     assert loco.speed_m_s == pytest.approx(1.3, abs=0.2) and stored["sensor"] is None
@@ -155,6 +155,6 @@ def test_iia_fit_locomotion_stores_the_walk_in_the_profile(humans: Grid, databas
     report = json.loads(js.output)
     assert report["fit"]["runs"] == 6 and "speed_m_s" in report["fit"]["fitted"]
     with psycopg.connect(database_url) as conn:
-        assert get_profile(conn, "fitted-new")["terrain"] == humans.name
+        assert get_param_profile(conn, "fitted-new")["terrain"] == humans.name
     missing = CliRunner().invoke(cli, [*args[:5], "NOBODY", "--profile", "x"])
     assert missing.exit_code == 2 and "no runs of category 'NOBODY'" in missing.output

@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import math
 import uuid
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -19,7 +18,6 @@ from fastapi.testclient import TestClient
 from psycopg.rows import dict_row
 from typer.testing import CliRunner
 
-from service.app import create_app
 from service.cli.main import app as cli
 from service.measure.metrics import METRIC_KEYS, trace_metrics
 from service.measure.preprocess import apply_profile
@@ -27,24 +25,11 @@ from service.measure.profiles import BUILTIN, save_measurement
 from service.measure.spec import MeasurementSpec
 from service.measure.store import load_measured, run_contexts
 from service.measure.trace import load_traces
-from service.settings import Settings
 from service.stats.descriptive import Group, category_statistics
 from tests.test_metrics import new_terrain, store_trace
 from tests.test_preprocess import noisy, polyline, with_stops
 
 runner = CliRunner()
-
-
-@pytest.fixture
-def db(database_url: str) -> Iterator[psycopg.Connection]:
-    with psycopg.connect(database_url) as c:
-        yield c
-
-
-@pytest.fixture(scope="module")
-def client(settings: Settings) -> Iterator[TestClient]:
-    with TestClient(create_app(settings)) as c:
-        yield c
 
 
 def gps_terrain(db: psycopg.Connection, runs: int = 3) -> tuple[str, list[int]]:

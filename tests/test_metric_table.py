@@ -9,8 +9,6 @@ duplicate load leaves none either; `iia metrics --refresh` rebuilds a lost row.
 from __future__ import annotations
 
 import math
-import uuid
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +22,7 @@ from loaders.observation_formats import csv_rows
 from loaders.observations import RunMeta, load_into_run
 from service.cli.main import app as cli
 from service.follow import follow_run
+from tests.support.terrains import insert_terrain
 from tests.test_follow import planned_run
 
 COLUMNS = [
@@ -33,12 +32,6 @@ COLUMNS = [
     "nrd_r", "nrd_circular_variance", "nrd_angular_deviation", "nrd_skew", "nrd_kurtosis",
     "hrl", "fcd", "heading_runs",
 ]  # fmt: skip
-
-
-@pytest.fixture
-def db(database_url: str) -> Iterator[psycopg.Connection]:
-    with psycopg.connect(database_url) as c:
-        yield c
 
 
 def stored(db: psycopg.Connection, rid: int) -> dict[str, Any] | None:
@@ -81,10 +74,7 @@ def zigzag_csv(path: Path, n: int, phase: float = 0.0) -> Path:
 
 
 def new_terrain(db: psycopg.Connection) -> str:
-    name = f"mt-{uuid.uuid4().hex[:10]}"
-    db.execute(
-        "INSERT INTO iia.terrain (name, unit_m, walk_speed) VALUES (%s, 0.01905, 440)", (name,)
-    )
+    _, name = insert_terrain(db, prefix="mt")
     db.commit()
     return name
 

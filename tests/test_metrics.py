@@ -13,7 +13,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tests.metrics_reference import reference_metrics
+from tests.support.metrics_reference import reference_metrics
+from tests.support.terrains import insert_terrain
 
 KEYS = [
     "cd",
@@ -37,12 +38,7 @@ KEYS = [
 
 
 def new_terrain(conn: psycopg.Connection, unit_m: float = 0.01905) -> int:
-    row = conn.execute(
-        "INSERT INTO iia.terrain (name, unit_m, walk_speed) VALUES (%s, %s, 440) RETURNING id",
-        (f"m-{uuid.uuid4().hex[:10]}", unit_m),
-    ).fetchone()
-    assert row is not None
-    return int(row[0])
+    return insert_terrain(conn, prefix="m", unit_m=unit_m, walk_speed=440.0)[0]
 
 
 def store_trace(

@@ -9,7 +9,7 @@ import psycopg
 import pytest
 
 from service.routing import RouteRequest, plan_and_store
-from tests.graphs import Grid, ensure_grid
+from tests.support.graphs import Grid, ensure_grid
 
 WIDENED = ("widened_box", "relaxed_turn")
 # The dissertation's listing: FOV 10, no increment.

@@ -6,7 +6,6 @@ import csv
 import json
 import math
 import uuid
-from collections.abc import Iterator
 from pathlib import Path
 
 import psycopg
@@ -17,23 +16,14 @@ from loaders.observation_files import Job, load_jobs, terrain
 from loaders.observations import LoadResult, RunMeta
 from service.cli.main import app as cli
 from tests.conftest import DATA, DISSERTATION
+from tests.support.terrains import insert_terrain
 
 SAMPLE = DISSERTATION / "sample_trace.csv"
 HEADER = "timestamp_ms,x,y,z,vx,vy\n"
 
 
-@pytest.fixture
-def db(database_url: str) -> Iterator[psycopg.Connection]:
-    with psycopg.connect(database_url) as c:
-        yield c
-
-
 def make_terrain(db: psycopg.Connection, srid: int = 0) -> str:
-    name = f"obs-{uuid.uuid4().hex[:10]}"
-    db.execute(
-        "INSERT INTO iia.terrain (name, srid, unit_m, walk_speed) VALUES (%s, %s, %s, %s)",
-        (name, srid, 1.0 if srid else 0.01905, 1.4 if srid else 440),
-    )
+    _, name = insert_terrain(db, prefix="obs", srid=srid, unit_m=1.0 if srid else 0.01905)
     db.commit()
     return name
 
@@ -175,7 +165,7 @@ def test_overlong_run_metadata_rejects_its_run_with_the_field(
 def test_a_batch_the_server_refuses_is_redone_run_by_run(tmp_path: Path) -> None:
     """The combined write of a batch fails (here: a trigger refuses one run); each run is then
     written in its own savepoint, so only that run is rejected and the others load."""
-    from tests.conftest import fresh_database
+    from tests.support.database import fresh_database
 
     with fresh_database("iia_batch") as url, psycopg.connect(url) as conn:
         conn.execute(

@@ -3,34 +3,21 @@
 from __future__ import annotations
 
 import json
-import uuid
-from collections.abc import Iterator
 
 import psycopg
 import pytest
 from fastapi.testclient import TestClient
 
-from service.app import create_app
-from service.settings import Settings
 from tests.conftest import DISSERTATION
+from tests.support.terrains import insert_terrain
 
 SAMPLE = (DISSERTATION / "sample_trace.csv").read_bytes()
 
 
 @pytest.fixture
-def client(settings: Settings) -> Iterator[TestClient]:
-    with TestClient(create_app(settings)) as c:
-        yield c
-
-
-@pytest.fixture
 def terrain(database_url: str) -> str:
-    name = f"api-{uuid.uuid4().hex[:8]}"
     with psycopg.connect(database_url) as c:
-        c.execute(
-            "INSERT INTO iia.terrain (name, unit_m, walk_speed) VALUES (%s, 0.01905, 440)", (name,)
-        )
-    return name
+        return insert_terrain(c, prefix="api")[1]
 
 
 def new_run(client: TestClient, terrain: str) -> int:

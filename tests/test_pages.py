@@ -13,7 +13,7 @@ from fastapi.testclient import TestClient
 
 from service.app import create_app
 from service.settings import Settings
-from tests.graphs import ensure_grid
+from tests.support.graphs import ensure_grid
 
 ODD = "pages <b>&amp; co"  # HTML and URL specials in a terrain name
 

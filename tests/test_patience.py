@@ -16,7 +16,7 @@ from service.planner.iia import Plan, plan_astar, plan_iia
 from service.planner.params import REAL_WORLD_PATIENCE, IIAParams, resolve
 from service.planner.queries import PlannerDb
 from service.routing import RouteRequest, plan_and_store
-from tests.graphs import UTM_ORIGIN, Grid, ensure_grid, ensure_utm_grid, graph, navpoint_ids
+from tests.support.graphs import UTM_ORIGIN, Grid, ensure_grid, ensure_utm_grid, graph, navpoint_ids
 
 SPACING = 20.0
 #: A wanderer: any turn, no pull to the destination, the destination seen only from close by.

@@ -18,7 +18,7 @@ from shapely import wkt as shapely_wkt
 from service.errors import NotConnected
 from service.planner.params import IIAParams, resolve
 from service.routing import RouteRequest, plan_and_store
-from tests.graphs import Grid, ensure_grid, graph, navpoint_ids
+from tests.support.graphs import Grid, ensure_grid, graph, navpoint_ids
 
 WALL = "POLYGON((1900 -100, 2100 -100, 2100 3300, 1900 3300, 1900 -100))"  # a gap at the top
 OBSTACLES = [

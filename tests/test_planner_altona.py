@@ -14,7 +14,7 @@ import pytest
 
 from service.routing import RouteRequest, plan_and_store
 from tests.conftest import DATA
-from tests.graphs import ensure_altona, graph, navpoint_ids
+from tests.support.graphs import ensure_altona, graph, navpoint_ids
 
 ALTONA_NAME = "altona-planner"
 

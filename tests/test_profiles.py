@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
 
 import psycopg
 import pytest
@@ -13,16 +12,10 @@ from typer.testing import CliRunner
 from service.app import create_app
 from service.cli.main import app as cli
 from service.settings import Settings
-from tests.graphs import Grid, ensure_grid
+from tests.support.graphs import Grid, ensure_grid
 
 A, B = Grid.ext(1, 1), Grid.ext(18, 14)
 PARAMS = {"fov_deg": 70.0, "goal_weight": 0.6, "td": 900.0, "rl": 700.0, "inc": 250.0}
-
-
-@pytest.fixture(scope="module")
-def client(settings: Settings) -> Iterator[TestClient]:
-    with TestClient(create_app(settings)) as c:
-        yield c
 
 
 @pytest.fixture(scope="module")

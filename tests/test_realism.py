@@ -18,7 +18,7 @@ from service.profiles import ProfileBody, save_profile
 from service.realism import realism_report
 from service.report import write_report
 from service.routing import RouteRequest, plan_and_store
-from tests.calibration_support import TRACE_ONLY, TRUE_PARAMS, calibration_grid, trace_only_humans
+from tests.support.calibration import TRACE_ONLY, TRUE_PARAMS, calibration_grid, trace_only_humans
 
 TERRAIN = "calib-grid"
 pytestmark = pytest.mark.slow  # every test generates and follows routes on the grid

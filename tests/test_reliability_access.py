@@ -15,11 +15,11 @@ from psycopg import sql
 from psycopg.conninfo import make_conninfo
 from typer.testing import CliRunner
 
-from bench.fuzz_api import seed_database
 from service.api.deps import require_api_key
 from service.app import create_app
 from service.roles import create_readonly_role
 from service.settings import Settings
+from tests.support.fuzz import seed_database
 
 TERRAIN = "access-grid"
 KEY = "k-" + uuid.uuid4().hex

@@ -16,8 +16,6 @@ import psycopg
 import pytest
 from fastapi.testclient import TestClient
 
-from bench.benchlib import spawn_service
-from bench.fuzz_api import seed_database
 from loaders.observation_batches import load_rows
 from loaders.observation_formats import csv_rows
 from loaders.observations import Row, RunMeta
@@ -27,7 +25,9 @@ from service.errors import DomainError
 from service.localdb import LocalCluster
 from service.migrate import migrate
 from service.settings import Settings
-from tests.reliability_support import chunked_upload, new_run
+from tests.support.fuzz import seed_database
+from tests.support.reliability import chunked_upload, new_run
+from tests.support.service import spawn_service
 
 ROWS = 30_000
 pytestmark = pytest.mark.slow  # each test starts its own cluster and service

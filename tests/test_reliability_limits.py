@@ -9,10 +9,10 @@ import psycopg
 import pytest
 from fastapi.testclient import TestClient
 
-from bench.fuzz_api import seed_database
 from service.app import create_app
 from service.settings import Settings
-from tests.reliability_support import chunked_upload, new_run, serve_in_thread, status_and_body
+from tests.support.fuzz import seed_database
+from tests.support.reliability import chunked_upload, new_run, serve_in_thread, status_and_body
 
 LIMIT = 64 * 1024
 TERRAIN = "limits-grid"

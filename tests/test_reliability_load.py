@@ -10,11 +10,11 @@ import httpx
 import psycopg
 from psycopg_pool import ConnectionPool
 
-from bench.fuzz_api import seed_database
 from service.app import create_app
 from service.db import make_pool
 from service.settings import Settings
-from tests.reliability_support import serve_in_thread
+from tests.support.fuzz import seed_database
+from tests.support.reliability import serve_in_thread
 
 TERRAIN = "load-grid"
 

@@ -1,5 +1,5 @@
 """Read replicas (service/replicas.py) on a real streaming hot standby of a throwaway primary
-(tests/replica_cluster.py, never the shared cluster): reads go to the replica, writes to the
+(tests/support/replica_cluster.py, never the shared cluster): reads go to the replica, writes to the
 primary, a run is found right after its POST although replay is paused, and a replica
 stopped under load costs no error and comes back into rotation."""
 
@@ -14,10 +14,10 @@ import psycopg
 import pytest
 from psycopg import sql
 
-from bench.benchlib import live_service
 from service.migrate import migrate
-from tests.graphs import ensure_grid
-from tests.replica_cluster import ReplicaPair, replica_pair
+from tests.support.graphs import ensure_grid
+from tests.support.replica_cluster import ReplicaPair, replica_pair
+from tests.support.service import live_service
 
 DB = "iia_replicas"
 ROUTE = {"start": "g0_0", "destination": "g11_9", "seed": 7}

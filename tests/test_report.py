@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 from service.cli.main import app
 from service.errors import InvalidInput
 from service.report import figures, write_report
-from tests.stats_support import Terrain, create_terrain, drop_terrain, populate
+from tests.support.stats import Terrain, create_terrain, drop_terrain, populate
 
 TABLES = (
     "summary",

@@ -22,7 +22,7 @@ from service.reproduce import ALL_FOUR, ReproduceOptions, reproduce_ut2004
 from service.stats.bands import BAND_METRICS
 from service.stats.published import PUBLISHED_SHARES
 from tests.conftest import DISSERTATION
-from tests.navmesh_maps import grid_mesh, write_pogamut
+from tests.support.navmesh_maps import grid_mesh, write_pogamut
 
 TERRAIN = "repro-grid15"
 runner = CliRunner()

@@ -16,7 +16,7 @@ from service.cli.main import app
 from service.follow import follow_run
 from service.routing import RouteRequest, plan_and_store
 from service.settings import Settings
-from tests.graphs import Grid, ensure_grid
+from tests.support.graphs import Grid, ensure_grid
 
 KEY = "delete-key-0123456789"
 PARTS = {

@@ -19,7 +19,7 @@ from service.app import create_app
 from service.cli.main import app
 from service.errors import LoadError
 from service.settings import Settings
-from tests.graphs import Grid, ensure_grid, insert_grid
+from tests.support.graphs import Grid, ensure_grid, insert_grid
 
 UTM = (565_000.0, 5_933_000.0)  # EPSG:32632, Hamburg
 NEAR = "SELECT ext_id, distance FROM iia.nearest_navpoint(%s, %s, %s)"

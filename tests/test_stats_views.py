@@ -15,7 +15,7 @@ from service.app import create_app
 from service.cli.main import app
 from service.settings import Settings
 from service.stats import intervals as iv
-from tests.stats_support import Terrain, create_terrain, drop_terrain, populate
+from tests.support.stats import Terrain, create_terrain, drop_terrain, populate
 
 #: A terrain with stored runs and the connection that made them.
 World = tuple[psycopg.Connection, Terrain]
@@ -169,7 +169,7 @@ def test_terrain_run_metrics_equals_the_contract_view_in_both_modes(world: World
     conn, t = world
     tiny = create_terrain(conn)
     try:
-        from tests.stats_support import add_run
+        from tests.support.stats import add_run
 
         add_run(conn, tiny, "H1", 0.5, seed=5)
         for tid in (tiny.id, t.id):  # a small share of all runs (run by run) and a large one

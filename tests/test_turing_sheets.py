@@ -17,13 +17,7 @@ from pydantic import SecretStr
 from service.app import create_app
 from service.settings import Settings
 from service.stats.turing import analyse, parse_turing_csv
-from tests.stats_support import Terrain, add_run, create_terrain, drop_terrain, populate
-
-
-@pytest.fixture(scope="module")
-def client(settings: Settings) -> Iterator[TestClient]:
-    with TestClient(create_app(settings)) as c:
-        yield c
+from tests.support.stats import Terrain, add_run, create_terrain, drop_terrain, populate
 
 
 @pytest.fixture(scope="module")

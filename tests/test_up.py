@@ -14,7 +14,7 @@ from service.app import create_app
 from service.cli.main import app as cli
 from service.cli.up import example_request
 from service.settings import Settings
-from tests.conftest import fresh_database
+from tests.support.database import fresh_database
 
 
 def test_up_loads_the_demo_terrains_once_and_the_example_request_works() -> None:

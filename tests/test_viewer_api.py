@@ -3,7 +3,6 @@ grid's own geometry), caps and generalisation, a run's track and segments, GET /
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from typing import Any
 
 import mapbox_vector_tile
@@ -11,18 +10,10 @@ import psycopg
 import pytest
 from fastapi.testclient import TestClient
 
-from service.app import create_app
-from service.settings import Settings
 from service.viewer.tiles import TileCaps, TileGrid, render_tile
-from tests.graphs import Grid, ensure_grid
+from tests.support.graphs import Grid, ensure_grid
 
 SPACING = 200.0
-
-
-@pytest.fixture(scope="module")
-def client(settings: Settings) -> Iterator[TestClient]:
-    with TestClient(create_app(settings)) as c:
-        yield c
 
 
 @pytest.fixture(scope="module")

@@ -16,10 +16,10 @@ import numpy as np
 import psycopg
 import pytest
 
-from bench.benchlib import live_service
 from service.stats.assess import assess_run
-from tests.graphs import Grid, ensure_grid
-from tests.stats_support import Terrain, add_run
+from tests.support.graphs import Grid, ensure_grid
+from tests.support.service import live_service
+from tests.support.stats import Terrain, add_run
 
 CHROMIUM = os.environ.get("IIA_CHROMIUM", "/usr/bin/chromium")
 ARGS = [

@@ -15,10 +15,10 @@ import psycopg
 import pytest
 from fastapi.testclient import TestClient
 
-from bench.benchlib import live_service
 from service.app import create_app
 from service.settings import Settings
-from tests.graphs import ensure_grid
+from tests.support.graphs import ensure_grid
+from tests.support.service import live_service
 
 WORKERS = 4
 CLIENTS = 8

@@ -11,7 +11,7 @@ from service.profiles import (
     NAME_PATTERN,
     ProfileBody,
     delete_profile,
-    get_profile,
+    get_param_profile,
     list_profiles,
     save_profile,
 )
@@ -36,7 +36,7 @@ def get_profiles(
 @router.get("/profiles/{name}")
 def get_one_profile(conn: Conn, name: str = _NAME) -> dict[str, Any]:
     """One parameter profile; 404 when there is none of that name."""
-    return get_profile(conn, name)
+    return get_param_profile(conn, name)
 
 
 @router.put("/profiles/{name}", dependencies=[WriteAccess])

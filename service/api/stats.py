@@ -10,7 +10,7 @@ from fastapi import APIRouter, Query
 from service.api.deps import Conn, RunId
 from service.measure.store import ensure_for_run, ensure_measured
 from service.stats.assess import assess_run, classification_table
-from service.stats.bands import HUMAN_CATEGORIES, get_profile
+from service.stats.bands import HUMAN_CATEGORIES, band_profile
 from service.stats.descriptive import (
     category_statistics,
     compare_groups,
@@ -115,7 +115,7 @@ def get_bands(
     tids = _tids(conn, terrain) if profile == "reference" or terrain else []
     if profile == "reference":
         ensure_measured(conn, measurement, terrain_ids=tids)
-    prof = get_profile(
+    prof = band_profile(
         conn, profile, tids, _split([categories]), confidence, approximation, measurement
     )
     return prof.as_dict()
@@ -133,7 +133,7 @@ def get_classification(
     tids = _tids(conn, terrain)
     btids = _tids(conn, bands_terrain) if bands_terrain else tids
     ensure_measured(conn, measurement, terrain_ids=list(dict.fromkeys([*tids, *btids])))
-    bands = get_profile(conn, profile, btids, measurement=measurement)
+    bands = band_profile(conn, profile, btids, measurement=measurement)
     return classification_table(conn, tids, bands, measurement=measurement)
 
 

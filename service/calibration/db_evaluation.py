@@ -11,18 +11,16 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from typing import Any
 
 import psycopg
 from psycopg.rows import dict_row
 
-from service.calibration.factory import RunFactory
+from service.calibration.factory import RunFactory, RunSpec
 from service.calibration.inmemory import Measurer, RouteWalker
 from service.calibration.objective import comparable
 from service.calibration.pairs import Pair, run_seed
 from service.db import atomic
 from service.planner.params import ResolvedParams
-from service.runs import store_run
 
 #: Category of the temporary runs of a database evaluation (deleted when it ends).
 TEMP_CATEGORY = "CALIBRATION"
@@ -57,21 +55,9 @@ def db_evaluate(
         for p in pairs:
             t0 = time.perf_counter()
             plan = factory.plan(p, params, seed)
-            stored: dict[str, Any] = {"algorithm": "astar" if params is None else "iia"}
-            if params is not None:
-                stored.update(params.as_dict())
+            spec = RunSpec("evaluated", params, walker)
             with atomic(conn):  # committed: the deferred trigger measures the run
-                run_id = store_run(
-                    conn,
-                    terrain_id=factory.tid,
-                    srid=factory.db.frame.srid,
-                    category=TEMP_CATEGORY,
-                    source="astar" if params is None else "iia",
-                    route_config_id=p.config_id,
-                    params=stored,
-                    seed=None if params is None else run_seed(seed, p.key),
-                    plan=plan,
-                )
+                run_id = factory.store_plan(spec, p, plan, seed, category=TEMP_CATEGORY)
                 ids.append(run_id)
                 t1 = time.perf_counter()
                 follow_run(conn, run_id, walker.params(run_seed(seed, "walk/" + p.key)))

@@ -5,7 +5,7 @@ worker; nothing is stored. Plans are cached by (start, destination, planning see
 parameters): a plan is a deterministic function of exactly these (and of the terrain), so a
 cache hit returns the very route a new plan would. The polyline is then walked by a walker
 and measured by a `Measurer` in memory (`service.calibration.inmemory`). `store` writes the
-runs of one generator (the final profile's) as stored runs with observations.
+runs of one run spec (the final profile's) as stored runs with observations.
 """
 
 from __future__ import annotations
@@ -38,9 +38,9 @@ Connect = Callable[[], psycopg.Connection]
 
 
 @dataclass(frozen=True)
-class Generator:
-    """What generates runs: A* (`params` None) or IIA* with resolved parameters, walked by
-    `walker`."""
+class RunSpec:
+    """How the factory makes a run (named `label` in reports): planned by A* (`params`
+    None) or by IIA* with resolved parameters, and walked by `walker`."""
 
     label: str
     params: ResolvedParams | None
@@ -154,7 +154,7 @@ class RunFactory:
             self._pool = ThreadPoolExecutor(self.workers, initializer=self._start_worker)
         return list(self._pool.map(lambda p: self.polyline(p, params, seed), pairs))
 
-    def traces(self, gen: Generator, pairs: Sequence[Pair], seed: int) -> list[Trace]:
+    def traces(self, gen: RunSpec, pairs: Sequence[Pair], seed: int) -> list[Trace]:
         """The walked traces of every pair (in memory)."""
         paths = self.polylines(pairs, gen.params, seed)
         t0 = time.perf_counter()
@@ -166,7 +166,7 @@ class RunFactory:
         return out
 
     def measure(
-        self, gen: Generator, pairs: Sequence[Pair], seed: int, measurer: Measurer
+        self, gen: RunSpec, pairs: Sequence[Pair], seed: int, measurer: Measurer
     ) -> list[dict[str, float]]:
         """The comparable metrics of every pair's run, followed and measured in memory."""
         traces = self.traces(gen, pairs, seed)
@@ -177,9 +177,38 @@ class RunFactory:
         self.seconds["measuring"] += time.perf_counter() - t0
         return out
 
+    def store_plan(
+        self,
+        gen: RunSpec,
+        pair: Pair,
+        plan: Plan,
+        seed: int,
+        *,
+        category: str,
+        extra: Mapping[str, Any] | None = None,
+    ) -> int:
+        """Store `plan`, the run of `gen` on `pair` (`self.plan`), as a run with its segments
+        and no observations, in the caller's transaction; the run id."""
+        params: dict[str, Any] = {"algorithm": "astar" if gen.params is None else "iia"}
+        if gen.params is not None:
+            params.update(gen.params.as_dict())
+        params.update(extra or {})
+        run_id = store_run(
+            self.conn,
+            terrain_id=self.tid,
+            srid=self.db.frame.srid,
+            category=category,
+            source="astar" if gen.params is None else "iia",
+            route_config_id=pair.config_id,
+            params=params,
+            seed=None if gen.params is None else run_seed(seed, pair.key),
+            plan=plan,
+        )
+        return run_id
+
     def store(
         self,
-        gen: Generator,
+        gen: RunSpec,
         pairs: Sequence[Pair],
         seed: int,
         *,
@@ -191,26 +220,12 @@ class RunFactory:
         from loaders.observations import Row, RunWriter
 
         ids = []
+        recorded = {**(extra or {}), "follow": gen.walker.describe()}
         for p in pairs:
             plan = self.plan(p, gen.params, seed)
             trace = gen.walker(_path(plan), self.units, run_seed(seed, "walk/" + p.key))
-            params: dict[str, Any] = {"algorithm": "astar" if gen.params is None else "iia"}
-            if gen.params is not None:
-                params.update(gen.params.as_dict())
-            params.update(extra or {})
-            params["follow"] = gen.walker.describe()
             with self.conn.transaction():
-                run_id = store_run(
-                    self.conn,
-                    terrain_id=self.tid,
-                    srid=self.db.frame.srid,
-                    category=category,
-                    source="astar" if gen.params is None else "iia",
-                    route_config_id=p.config_id,
-                    params=params,
-                    seed=None if gen.params is None else run_seed(seed, p.key),
-                    plan=plan,
-                )
+                run_id = self.store_plan(gen, p, plan, seed, category=category, extra=recorded)
                 rows = (Row(k + 1, None, None, rec) for k, rec in enumerate(_records(trace)))
                 writer = RunWriter(self.conn, self.tid, self.db.frame.srid, f"run {run_id}")
                 writer.write(rows, next(rows), run_id, lambda n: None)

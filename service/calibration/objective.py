@@ -6,15 +6,25 @@ straight-line distance, NRD R and HRL. The objective is the sum over the compare
 of the two-sample Kolmogorov–Smirnov distance between the human values and the generated
 ones. `weighted_ks` weighs groups (e.g. route configurations) equally; with one generated
 group per human walk (how the factory generates) the plain pooled KS is the same thing.
+`Evaluator` computes it for a run spec on the walks; `held_out_realism` reports the fit on
+the held-out walks.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from service.realism_stats import compare, human_ceiling, matrix
+
+if TYPE_CHECKING:
+    from service.calibration.factory import RunFactory, RunSpec
+    from service.calibration.inmemory import Measurer
+    from service.calibration.pairs import Pair
+    from service.calibration.walks import Walk
 
 #: The metrics the objective compares by default.
 COMPARED_METRICS: tuple[str, ...] = ("cd", "ccd_per_sl", "nrd_r", "hrl")
@@ -80,3 +90,56 @@ def ks_distances(
 def objective_value(distances: Mapping[str, float]) -> float:
     """The objective: the sum of the per-metric distances (each in [0, 1])."""
     return float(sum(distances.values()))
+
+
+class Evaluator:
+    """Scores run specs against walks: the metrics of the pairs beside the walks (generated
+    and measured in memory by the run factory with `seed` and `measurer`), KS distances
+    over `metrics`."""
+
+    def __init__(
+        self,
+        factory: RunFactory,
+        pairs: Sequence[Pair],
+        *,
+        seed: int,
+        measurer: Measurer,
+        metrics: Sequence[str] = COMPARED_METRICS,
+    ) -> None:
+        self.factory = factory
+        self.seed, self.measurer, self.metrics = seed, measurer, tuple(metrics)
+        self.pairs = list(pairs)
+        self.by_walk: dict[int, list[Pair]] = {}
+        for p in self.pairs:
+            assert p.walk is not None
+            self.by_walk.setdefault(p.walk, []).append(p)
+
+    def generated(self, gen: RunSpec, walks: Sequence[Walk]) -> list[dict[str, float]]:
+        pairs = [p for w in walks for p in self.by_walk[w.run_id]]
+        return self.factory.measure(gen, pairs, self.seed, self.measurer)
+
+    def distances(self, gen: RunSpec, walks: Sequence[Walk]) -> dict[str, float]:
+        human = [w.metrics for w in walks]
+        return ks_distances(human, self.generated(gen, walks), self.metrics)
+
+
+def held_out_realism(
+    ev: Evaluator, held: Sequence[Walk], fitted: RunSpec, first: RunSpec, seed: int
+) -> dict[str, Any] | None:
+    """The realism report's numbers on the held-out walks for the calibrated parameters and
+    the start: classifier AUC with its interval, the giveaway metric, KS and AD per metric,
+    the share inside all tolerance bands, and the humans' own ceiling."""
+    if len(held) < 2:
+        return None
+    human = matrix([w.metrics for w in held])
+    out: dict[str, Any] = {"walks": len(held), "ceiling": human_ceiling(human)["leave_one_out_all"]}
+    for gen in (fitted, first):
+        found = compare(human, matrix(ev.generated(gen, held)), seed=seed, repeats=5)
+        out[gen.label] = {
+            "auc": found["auc"],
+            "giveaway": found["giveaway"],
+            "ks": {m: v["ks"] for m, v in found["metrics"].items()},
+            "ad": {m: v["ad"] for m, v in found["metrics"].items()},
+            "in_all_tolerance_bands": found["in_all_tolerance_bands"],
+        }
+    return out

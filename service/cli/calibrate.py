@@ -47,10 +47,10 @@ def profile_list(
 @profile_app.command("show")
 def profile_show(name: str = typer.Argument(..., help="Profile name.")) -> None:
     """Print one parameter profile as JSON (params, terrain, description, fit statistics)."""
-    from service.profiles import get_profile
+    from service.profiles import get_param_profile
 
     with cli_connection() as conn:
-        print_json(get_profile(conn, name))
+        print_json(get_param_profile(conn, name))
 
 
 @profile_app.command("save")

@@ -196,7 +196,7 @@ def bands_cmd(
 ) -> None:
     """The human bands of a profile (reference: computed from the stored runs now)."""
     from service.measure.store import ensure_measured
-    from service.stats.bands import get_profile
+    from service.stats.bands import band_profile
     from service.stats.descriptive import terrain_ids as resolve
 
     with cli_connection() as conn:
@@ -204,7 +204,7 @@ def bands_cmd(
         tids = resolve(conn, names) if profile != "published" or names else []
         if profile == "reference":
             ensure_measured(conn, measurement, terrain_ids=tids)
-        prof = get_profile(
+        prof = band_profile(
             conn,
             profile,
             tids,
@@ -236,14 +236,14 @@ def classification_cmd(
     """Counts of runs assessed human / not human per category and metric (Tables 5.25–5.33)."""
     from service.measure.store import ensure_measured
     from service.stats.assess import classification_table
-    from service.stats.bands import get_profile
+    from service.stats.bands import band_profile
     from service.stats.descriptive import terrain_ids as resolve
 
     with cli_connection() as conn:
         tids = resolve(conn, _names(terrain))
         btids = resolve(conn, _names(bands_terrain)) if bands_terrain else tids
         ensure_measured(conn, measurement, terrain_ids=list(dict.fromkeys([*tids, *btids])))
-        bands = get_profile(conn, profile, btids, measurement=measurement)
+        bands = band_profile(conn, profile, btids, measurement=measurement)
         rows = classification_table(conn, tids, bands, measurement=measurement)
     if as_json:
         print_json(rows)

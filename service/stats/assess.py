@@ -13,13 +13,14 @@ from psycopg import sql
 from psycopg.rows import dict_row
 
 from service.errors import InvalidInput
+from service.jsonsafe import json_float
 from service.runs import require_run
 from service.stats.bands import (
     BAND_METRICS,
     HUMAN_CATEGORIES,
     VALIDATED_METRICS,
     BandProfile,
-    get_profile,
+    band_profile,
 )
 from service.stats.descriptive import category_sort_key
 from service.stats.intervals import Approximation
@@ -84,13 +85,6 @@ def run_metric_row(
     return dict(row)
 
 
-def _clean(v: Any) -> float | None:
-    if v is None:
-        return None
-    f = float(v)
-    return None if f != f else f
-
-
 def assess_run(
     conn: psycopg.Connection,
     run_id: int,
@@ -106,8 +100,8 @@ def assess_run(
     the run and the reference runs as measurement profile `measurement` measures them."""
     row = run_metric_row(conn, run_id, measurement)
     tids = list(terrain_ids) if terrain_ids else [int(row["terrain_id"])]
-    prof = get_profile(conn, profile, tids, categories, confidence, approximation, measurement)
-    values = {m: _clean(row.get(m)) for m in BAND_METRICS}
+    prof = band_profile(conn, profile, tids, categories, confidence, approximation, measurement)
+    values = {m: json_float(row.get(m)) for m in BAND_METRICS}
     out: dict[str, Any] = {
         "run_id": run_id,
         "terrain_id": row["terrain_id"],
@@ -152,7 +146,7 @@ def joint_assessment(
             "reason": "the published bands have no per-run data to widen; "
             "use the reference profile",
         }
-    wide = get_profile(conn, "reference", tids, categories, per_metric, approximation, measurement)
+    wide = band_profile(conn, "reference", tids, categories, per_metric, approximation, measurement)
     res = assess_values(values, wide)
     return {
         **base,
@@ -185,7 +179,7 @@ def classification_table(
         c[2 if inside is None else int(inside)] += 1
 
     for r in rows:
-        res = assess_values({m: _clean(r[m]) for m in BAND_METRICS}, profile)
+        res = assess_values({m: json_float(r[m]) for m in BAND_METRICS}, profile)
         cats = [r["category"]] + (["all_humans"] if r["category"] in human_categories else [])
         for cat in cats:
             for m in res["metrics"]:

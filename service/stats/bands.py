@@ -137,7 +137,7 @@ def reference_profile(
     )
 
 
-def get_profile(
+def band_profile(
     conn: psycopg.Connection,
     name: str,
     tids: Sequence[int],

@@ -12,7 +12,6 @@
 
 from __future__ import annotations
 
-import math
 import warnings
 from typing import Any
 
@@ -23,6 +22,7 @@ from statsmodels.stats.diagnostic import lilliefors as _lilliefors
 from statsmodels.stats.diagnostic import normal_ad
 
 from service.errors import InvalidInput
+from service.jsonsafe import json_float
 
 
 def _sample(values: ArrayLike, name: str, minimum: int) -> NDArray[np.float64]:
@@ -33,12 +33,6 @@ def _sample(values: ArrayLike, name: str, minimum: int) -> NDArray[np.float64]:
             f"{name} needs at least {minimum} finite values, got {x.size}", field=name
         )
     return x
-
-
-def _num(v: Any) -> float | None:
-    """A float for JSON: None where scipy gives nan (e.g. Welch t of two constant samples)."""
-    f = float(v)
-    return None if math.isnan(f) else f
 
 
 def mann_whitney(a: ArrayLike, b: ArrayLike) -> dict[str, Any]:
@@ -68,9 +62,9 @@ def welch_t(a: ArrayLike, b: ArrayLike) -> dict[str, Any]:
         "n_b": y.size,
         "mean_a": float(x.mean()),
         "mean_b": float(y.mean()),
-        "statistic": _num(res.statistic),
-        "df": _num(res.df),
-        "p_value": _num(res.pvalue),
+        "statistic": json_float(res.statistic),
+        "df": json_float(res.df),
+        "p_value": json_float(res.pvalue),
     }
 
 

@@ -8,11 +8,12 @@ are sampled every 250 ms at 440 uu/s with velocity and yaw, as a UT2004 log woul
 from __future__ import annotations
 
 import math
-import uuid
 from dataclasses import dataclass
 
 import numpy as np
 import psycopg
+
+from tests.support.terrains import insert_terrain
 
 SPEED = 440.0
 DT_MS = 250
@@ -29,14 +30,7 @@ def create_terrain(
     conn: psycopg.Connection, *, srid: int = 0, source: str = "synthetic"
 ) -> Terrain:
     """A terrain with two route configurations (committed)."""
-    name = f"stats-{uuid.uuid4().hex[:10]}"
-    row = conn.execute(
-        "INSERT INTO iia.terrain (name, srid, unit_m, walk_speed, source)"
-        " VALUES (%s, %s, 0.01905, 440, %s) RETURNING id",
-        (name, srid, source),
-    ).fetchone()
-    assert row is not None
-    tid = int(row[0])
+    tid, name = insert_terrain(conn, prefix="stats", srid=srid, source=source)
     points = [(0.0, 0.0), (6000.0, 0.0), (0.0, 3000.0), (5000.0, 5000.0)]
     ids = []
     for k, (x, y) in enumerate(points):

@@ -6,14 +6,16 @@ copied into a trace-only terrain in metres (no navigation graph)."""
 from __future__ import annotations
 
 import random
+from collections.abc import Sequence
 
 import psycopg
 
-from service.calibrate import generate_population
-from service.calibration.inmemory import constant_walker
+from service.calibration.factory import RunSpec, run_factory
+from service.calibration.inmemory import Walker, constant_walker
+from service.calibration.pairs import config_pairs
 from service.planner.params import IIAParams
 from service.terrains import UT2004_UNIT_M
-from tests.graphs import ensure_grid, navpoint_ids
+from tests.support.graphs import ensure_grid, navpoint_ids
 
 #: The "humans": goal-aware IIA* (distances in the grid's units; its defaults are td 1125,
 #: rl 375, inc 100 because a grid unit is 4 UT2004 units).
@@ -29,6 +31,26 @@ SINGLE_CONFIGS = 12
 WALKER = constant_walker(dt_ms=250)
 GRID_UNIT_M = 4 * UT2004_UNIT_M
 TRACE_ONLY = "calib-trace-only"
+
+
+def generate_population(
+    conn: psycopg.Connection,
+    terrain: str,
+    params: IIAParams,
+    runs_per_config: int,
+    *,
+    category: str = "H1",
+    seed: int = 0,
+    configs: Sequence[str] | None = None,
+    walker: Walker | None = None,
+) -> int:
+    """Store walked IIA* runs with known parameters as category `category` (a stand-in
+    population when there are no real human runs); the number of runs stored."""
+    with run_factory(conn, terrain) as factory:
+        pairs = config_pairs(conn, factory.db, runs_per_config, configs)
+        gen = RunSpec("stand-in", factory.resolve(params), walker or constant_walker())
+        ids = factory.store(gen, pairs, seed, category=category, extra={"stand_in": True})
+    return len(ids)
 
 
 def _insert_configs(
