@@ -36,7 +36,7 @@ from service.calibration.inmemory import (
     constant_walker,
 )
 from service.calibration.objective import comparable
-from service.db import connect
+from service.db import connect, end_read
 from service.demo_data import (
     DEMO_TERRAINS,
     REALISTIC_PROFILE,
@@ -152,7 +152,7 @@ class Measured:
             " WHERE r.id = %s",
             (run_id,),
         ).fetchone()
-        conn.commit()
+        end_read(conn)
         assert row is not None
         units = TerrainUnits(float(row[0]), float(row[1]))
         assert task.category in self.walkers
@@ -176,7 +176,7 @@ def plan_and_follow(
     run_id = int(run["run_id"])
     if task.category != run["category"]:
         conn.execute("UPDATE iia.run SET category = %s WHERE id = %s", (task.category, run_id))
-    conn.commit()
+    conn.commit()  # the demo's connection (its boundary): the run and the component cache
     if task.dissertation:
         follow_run(conn, run_id, seed=task.follow_seed, locomotion=CONSTANT, dt_ms=task.dt_ms)
     else:

@@ -25,6 +25,7 @@ import psycopg
 from service.calibration.inmemory import Measurer, TerrainUnits, Walker
 from service.calibration.objective import comparable
 from service.calibration.pairs import Pair, run_seed
+from service.db import end_read
 from service.measure.trace import Trace
 from service.planner.iia import Plan, plan_astar, plan_iia
 from service.planner.params import IIAParams, ResolvedParams, resolve
@@ -69,7 +70,7 @@ class RunFactory:
         self.db = PlannerDb(conn, self.tid)
         self.units = TerrainUnits(self.db.frame.unit_m, found.walk_speed)
         self.real_world = self.db.frame.real_world
-        conn.commit()
+        end_read(conn)
         self.workers = max(1, workers if connect is not None else 1)
         self._connect = connect
         self._local = threading.local()
@@ -101,7 +102,7 @@ class RunFactory:
         with self._lock:
             self._extra.append(conn)
         self._local.db = PlannerDb(conn, self.tid)
-        conn.commit()
+        conn.commit()  # the factory's own connection: it is its boundary
 
     def _thread_db(self) -> PlannerDb:
         """A worker thread's own connection, else the factory's."""
@@ -116,7 +117,7 @@ class RunFactory:
         else:
             s = run_seed(seed, pair.key)
             plan = plan_iia(db, pair.start, pair.dest, pair.start_xyz, pair.dest_xyz, params, s)
-        db.conn.commit()
+        db.conn.commit()  # planning may fill the component cache: commit it, free its lock
         return plan
 
     def polyline(self, pair: Pair, params: ResolvedParams | None, seed: int) -> np.ndarray:
