@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Annotated, Any
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter, Depends, Query
 
 from service.api.deps import ReadConn, RunId, TerrainName
 from service.metrics import (
@@ -29,26 +29,26 @@ CcdJitter = Query(CCD_JITTER_DEG, ge=0, le=180, description="CCD jitter threshol
 HrlJitter = Query(HRL_JITTER_DEG, ge=0, le=180, description="HRL jitter threshold, degrees.")
 
 
+def metric_params(
+    v_min: float = VMin, ccd_jitter_deg: float = CcdJitter, hrl_jitter_deg: float = HrlJitter
+) -> MetricParams:
+    """The metric thresholds of a request's query (the stored metrics' by default)."""
+    return MetricParams(v_min, ccd_jitter_deg, hrl_jitter_deg)
+
+
+Thresholds = Annotated[MetricParams, Depends(metric_params)]
+
+
 @router.get("/runs/{run_id}/metrics")
-def get_run_metrics(
-    conn: ReadConn,
-    run_id: RunId,
-    v_min: float = VMin,
-    ccd_jitter_deg: float = CcdJitter,
-    hrl_jitter_deg: float = HrlJitter,
-) -> dict[str, Any]:
+def get_run_metrics(conn: ReadConn, run_id: RunId, params: Thresholds) -> dict[str, Any]:
     """CD, CCD (radians), MCDD, NRD (mean in degrees), HRL (100 × mean S), FCD (ms), counts,
     times and lengths of one run; 404 when it has no observations."""
-    return metrics_of_run(conn, run_id, MetricParams(v_min, ccd_jitter_deg, hrl_jitter_deg))
+    return metrics_of_run(conn, run_id, params)
 
 
 @router.get("/terrains/{name}/metrics")
 def get_terrain_metrics(
-    conn: ReadConn,
-    name: TerrainName,
-    v_min: float = VMin,
-    ccd_jitter_deg: float = CcdJitter,
-    hrl_jitter_deg: float = HrlJitter,
+    conn: ReadConn, name: TerrainName, params: Thresholds
 ) -> list[dict[str, Any]]:
     """The metrics of every run of the terrain that has observations."""
-    return metrics_of_terrain(conn, name, MetricParams(v_min, ccd_jitter_deg, hrl_jitter_deg))
+    return metrics_of_terrain(conn, name, params)
