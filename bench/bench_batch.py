@@ -25,11 +25,13 @@ import psycopg
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bench.benchlib import live_service, machine, throwaway_database, write_section  # noqa: E402
+from bench.benchlib import machine, write_section  # noqa: E402
 from loaders.osm import load_osm  # noqa: E402
 from service.batch_db import CachedPlannerDb  # noqa: E402
 from service.batch_lockstep import _ASTAR_MANY  # noqa: E402
 from service.planner.queries import PlannerDb  # noqa: E402
+from tests.support.database import fresh_database  # noqa: E402
+from tests.support.service import live_service  # noqa: E402
 
 ALTONA = ROOT / "data" / "osm" / "altona-walkable.overpass.json"
 ROUTES = 64  # per client (one lockstep group of the batch)
@@ -139,7 +141,7 @@ def batch(base: str, bodies: list[dict[str, Any]]) -> list[int]:
 
 def main() -> None:
     load_start = os.getloadavg()
-    with throwaway_database() as url:
+    with fresh_database("iia_bench") as url:
         with psycopg.connect(url) as conn:
             load_osm(conn, "altona", ALTONA)
             conn.commit()

@@ -31,13 +31,14 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from bench.bench_navmesh_iia import pairs  # noqa: E402
-from bench.benchlib import machine, throwaway_database, write_section  # noqa: E402
+from bench.benchlib import machine, write_section  # noqa: E402
 from loaders.navmesh import load_navmesh  # noqa: E402
 from service.planner import queries  # noqa: E402
 from service.planner.iia import plan_iia  # noqa: E402
 from service.planner.params import IIAParams, resolve  # noqa: E402
 from service.planner.queries import CandidatePool, PlannerDb  # noqa: E402
-from tests.navmesh_maps import grid_mesh, write_pogamut  # noqa: E402
+from tests.support.database import fresh_database  # noqa: E402
+from tests.support.navmesh_maps import grid_mesh, write_pogamut  # noqa: E402
 
 MARK = "iia_edges"
 LEGACY_VIEW = """
@@ -154,7 +155,7 @@ def main() -> None:
     parser.add_argument("--pairs", type=int, default=4)
     parser.add_argument("--grid", type=int, default=93)
     args = parser.parse_args()
-    with throwaway_database() as url:
+    with fresh_database("iia_bench") as url:
         lines = run(url, args.pairs, args.grid)
     write_section(MARK, lines)
     print("\n".join(lines))

@@ -25,10 +25,11 @@ import psycopg
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.benchlib import machine, throwaway_database, write_section
+from bench.benchlib import machine, write_section
 from loaders.bulk import CHUNK
 from loaders.graph_direct import load_csv_direct
 from loaders.navgraph import load_navgraph
+from tests.support.database import fresh_database
 
 MARK = "load_navgraph"
 SPACING = 200.0  # uu between grid neighbours
@@ -133,7 +134,7 @@ def main() -> None:
         results.update(n=n, m=m, generate=time.perf_counter() - start)
         for mode in MODES * ROUNDS:  # a fresh database each, its raw COPY just before it
             with (
-                throwaway_database() as url,
+                fresh_database("iia_bench") as url,
                 mock.patch(
                     "loaders.navgraph.load_csv_direct",
                     side_effect=None if mode == "direct" else lambda *_: False,
@@ -160,7 +161,7 @@ def main() -> None:
             # force the loader's choice between the row-wise and the bulk path
             with (
                 mock.patch("loaders.graph.is_bulk", return_value=bulk),
-                throwaway_database() as url,
+                fresh_database("iia_bench") as url,
             ):
                 results["small"][mode] = run_loader(url, "small", small)
                 if bulk:

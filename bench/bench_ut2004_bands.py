@@ -25,10 +25,10 @@ import psycopg
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bench.benchlib import machine, throwaway_database, write_section  # noqa: E402
+from bench.benchlib import machine, write_section  # noqa: E402
 from loaders.navgraph import load_navgraph  # noqa: E402
 from loaders.navmesh import load_navmesh  # noqa: E402
-from service.calibration.factory import Generator, RunFactory  # noqa: E402
+from service.calibration.factory import RunFactory, RunSpec  # noqa: E402
 from service.calibration.inmemory import Measurer, RouteWalker  # noqa: E402
 from service.calibration.pairs import config_pairs  # noqa: E402
 from service.locomotion import LocomotionParams  # noqa: E402
@@ -47,7 +47,8 @@ from service.reproduce import (  # noqa: E402
 )
 from service.stats.published import PUBLISHED_SHARES  # noqa: E402
 from service.units import UT2004_UNIT_M  # noqa: E402
-from tests.navmesh_maps import grid_mesh, write_pogamut  # noqa: E402
+from tests.support.database import fresh_database  # noqa: E402
+from tests.support.navmesh_maps import grid_mesh, write_pogamut  # noqa: E402
 
 MARK = "ut2004_bands"
 KEYS = ("cd", "ccd", "nrd_r", "hrl", ALL_FOUR)
@@ -98,7 +99,7 @@ def measure_terrain(
         ends = [(p.start_xyz, p.dest_xyz) for p in todo]
         for label, walker in walkers().items():
             t0 = time.perf_counter()
-            traces = factory.traces(Generator(base, gen_params, walker), todo, 0)
+            traces = factory.traces(RunSpec(base, gen_params, walker), todo, 0)
             rows = measurer.batch(traces, ends, factory.units.unit_m)
             out["seconds"][(base, label)] = time.perf_counter() - t0
             out[(base, label)] = band_counts(rows, base)
@@ -195,7 +196,7 @@ def main() -> None:
     parser.add_argument("--grids", default="15,30")
     args = parser.parse_args()
     grids = [int(g) for g in args.grids.split(",") if g]
-    with throwaway_database() as url, psycopg.connect(url, autocommit=True) as conn:
+    with fresh_database("iia_bench") as url, psycopg.connect(url, autocommit=True) as conn:
         with tempfile.TemporaryDirectory() as tmp:
             names = load_terrains(conn, grids, Path(tmp))
         conn.autocommit = False

@@ -15,8 +15,10 @@ from typing import Any
 import psycopg
 from psycopg.rows import dict_row
 
-from service.errors import InvalidInput, NotFound
+from service.db import atomic
+from service.errors import InvalidInput
 from service.metric_catalogue import CCD_JITTER_DEG, HRL_JITTER_DEG, V_MIN
+from service.runs import require_run
 from service.terrains import terrain_id
 
 
@@ -44,7 +46,8 @@ class MetricParams:
         return self.as_tuple() == (V_MIN, CCD_JITTER_DEG, HRL_JITTER_DEG)
 
 
-def _clean(row: dict[str, Any]) -> dict[str, Any]:
+def _plain_ints(row: dict[str, Any]) -> dict[str, Any]:
+    """The metric row with its int-valued columns as plain `int`."""
     return {k: (int(v) if isinstance(v, int) else v) for k, v in row.items()}
 
 
@@ -63,11 +66,9 @@ def metrics_of_run(
             )
         row = cur.fetchone()
     if row is None:
-        exists = conn.execute("SELECT 1 FROM iia.run WHERE id = %s", (run_id,)).fetchone()
-        if exists is None:
-            raise NotFound(f"no run with id {run_id}", field="run_id")
-        raise NotFound(f"run {run_id} has no observations yet", field="run_id")
-    out = _clean(row)
+        require_run(conn, run_id, observed=True)
+        raise InvalidInput(f"run {run_id} has no metrics", field="run_id")  # too few samples
+    out = _plain_ints(row)
     out["params"] = p.__dict__
     return out
 
@@ -90,22 +91,23 @@ def metrics_of_terrain(
                 " ORDER BY run_id",
                 (tid, *p.as_tuple()),
             )
-        return [_clean(r) for r in cur.fetchall()]
+        return [_plain_ints(r) for r in cur.fetchall()]
 
 
 def refresh_metrics(conn: psycopg.Connection, terrain: str | None = None) -> int:
     """Recompute the stored metrics of every run (of `terrain`), e.g. of runs loaded before
     the table existed; one transaction. Returns the number of runs with metrics."""
-    if terrain is None:
-        row = conn.execute(
-            "SELECT iia_api.refresh_run_metrics(ARRAY(SELECT id FROM iia.run))"
-        ).fetchone()
-    else:
-        row = conn.execute(
-            "SELECT iia_api.refresh_run_metrics(ARRAY(SELECT id FROM iia.run WHERE terrain_id = %s))",
-            (terrain_id(conn, terrain),),
-        ).fetchone()
-    conn.commit()
+    with atomic(conn):
+        if terrain is None:
+            row = conn.execute(
+                "SELECT iia_api.refresh_run_metrics(ARRAY(SELECT id FROM iia.run))"
+            ).fetchone()
+        else:
+            row = conn.execute(
+                "SELECT iia_api.refresh_run_metrics(ARRAY(SELECT id FROM iia.run"
+                " WHERE terrain_id = %s))",
+                (terrain_id(conn, terrain),),
+            ).fetchone()
     return int(row[0]) if row else 0
 
 
@@ -119,8 +121,8 @@ def refresh_metrics_parallel(
 ) -> int:
     """Recompute the stored metrics of every run (of `terrain`) on `jobs` connections at once.
 
-    The runs are split into chunks of `chunk` run ids, each recomputed and committed on its
-    own (a failure leaves the chunks done so far recomputed and the others as they were), so
+    It opens its own connections, so it is their boundary: the runs are split into chunks
+    of `chunk` run ids, each recomputed and committed on its own (a failure leaves the chunks done so far recomputed and the others as they were), so
     the work spreads over the server's cores. Returns the number of runs with metrics.
     """
     with psycopg.connect(url) as conn:

@@ -22,17 +22,19 @@ from typing import Any
 import psycopg
 from psycopg.rows import dict_row
 
-from service.calibration.factory import Connect, Generator, RunFactory, run_factory
+from service.calibration.factory import Connect, RunFactory, RunSpec, run_factory
 from service.calibration.inmemory import Measurer, RouteWalker, Walker, constant_walker
 from service.calibration.objective import comparable
 from service.calibration.pairs import Pair, pairs_for
 from service.calibration.walks import Walk, load_walks, recording_interval, usable
+from service.db import end_read
 from service.errors import InvalidInput
 from service.metric_catalogue import label as metric_label
 from service.planner.params import IIAParams
-from service.profiles import get_profile
+from service.profiles import get_param_profile
 from service.realism_stats import FEATURES, compare, human_ceiling, inside_shares, matrix
 from service.stats.bands import Band, bands_from_values
+from service.terrains import terrain_by_id
 
 Rows = Sequence[Mapping[str, float]]
 #: The dissertation's IIA*: its defaults and no patience (on every terrain).
@@ -76,7 +78,7 @@ def compare_generators(
 
 def profile_generator(
     conn: psycopg.Connection, factory: RunFactory, name: str, walker: Walker | None = None
-) -> Generator:
+) -> RunSpec:
     """The generator of a stored parameter profile: its IIA* parameters on the factory's
     terrain, walked by `walker`, else by the profile's locomotion and sensor (the terrain's
     walker when it has none), as `iia follow` walks the profile's runs."""
@@ -86,16 +88,16 @@ def profile_generator(
     stored = usable_profile(conn, name, factory.tid)
     params = merge_params(stored, IIAParams())
     loco, sensor = profile_walk(stored)
-    conn.commit()
+    end_read(conn)
     if walker is None:
         walker = RouteWalker(loco or default_locomotion(factory.real_world), sensor)
-    return Generator(f"profile {name}", factory.resolve(params), walker)
+    return RunSpec(f"profile {name}", factory.resolve(params), walker)
 
 
 def heldout_walks(conn: psycopg.Connection, profile: str) -> list[int]:
     """The run ids of the walks a calibrated profile held out (InvalidInput if none)."""
-    fit = get_profile(conn, profile).get("fit") or {}
-    conn.commit()
+    fit = get_param_profile(conn, profile).get("fit") or {}
+    end_read(conn)
     held = fit.get("walks_heldout") or []
     if not held:
         raise InvalidInput(f"profile {profile!r} has no held-out walks", field="heldout_of")
@@ -123,7 +125,7 @@ def beside(
     conn: psycopg.Connection,
     factory: RunFactory,
     humans: Sequence[Walk],
-    gens: Sequence[Generator],
+    gens: Sequence[RunSpec],
     runs_per_walk: int,
     seed: int,
     measurer: Measurer,
@@ -173,8 +175,8 @@ def realism_report(
         found = load_humans(conn, terrains, category, measurer, configs=configs, walks=walks)
         dissertation = constant_walker(recording_interval(found))
         gens = [
-            Generator("A*", None, dissertation),
-            Generator("IIA* (dissertation)", factory.resolve(DISSERTATION), dissertation),
+            RunSpec("A*", None, dissertation),
+            RunSpec("IIA* (dissertation)", factory.resolve(DISSERTATION), dissertation),
         ]
         gens += [profile_generator(conn, factory, name, walker) for name in profiles]
         humans, generated, pairs = beside(conn, factory, found, gens, runs_per_walk, seed, measurer)
@@ -217,8 +219,7 @@ def stored_samples(
     """The comparable metrics of a terrain's stored human runs and of its stored generated
     runs by generator (BOT as A*; IIA by the profile it was planned with); None when there
     are fewer than 2 human runs or no generated ones."""
-    unit = conn.execute("SELECT unit_m FROM iia.terrain WHERE id = %s", (tid,)).fetchone()
-    assert unit is not None
+    unit_m = terrain_by_id(conn, tid).unit_m
     with conn.cursor(row_factory=dict_row) as cur:
         rows = cur.execute(
             "SELECT m.*, r.params->>'profile' AS profile FROM iia_api.run_metrics m"
@@ -228,7 +229,7 @@ def stored_samples(
     human: list[dict[str, float]] = []
     groups: dict[str, list[dict[str, float]]] = {}
     for r in rows:
-        values = comparable(r, float(unit[0]))
+        values = comparable(r, unit_m)
         if r["category"] in humans:
             human.append(values)
         elif r["category"] in ("BOT", "IIA"):

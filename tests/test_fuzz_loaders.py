@@ -20,9 +20,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from loaders.navgraph import load_navgraph
-from loaders.observation_files import Job, Terrain, load_jobs
+from loaders.observation_files import Job, load_jobs
 from loaders.observations import RunMeta
 from service.errors import DomainError, LoadError
+from service.terrains import Terrain
 from tests.conftest import DATA
 
 TABLES = ("terrain", "navpoint", "reachspec", "obstacle", "route_config", "run", "observation")
@@ -192,7 +193,7 @@ def obs_terrain(conn: psycopg.Connection) -> Terrain:
         (name,),
     ).fetchone()[0]  # type: ignore[index]
     conn.commit()
-    return Terrain(int(tid), name, 32632, 1.0)
+    return Terrain(int(tid), name, 32632, 1.0, 1.4)
 
 
 def _load_log(conn: psycopg.Connection, t: Terrain, path: Path) -> tuple[int, int, int]:

@@ -18,8 +18,8 @@ from pathlib import Path
 import psycopg
 import pytest
 
-from bench.benchlib import live_service
-from tests.conftest import fresh_database
+from tests.support.database import fresh_database
+from tests.support.service import live_service
 
 ROOT = Path(__file__).resolve().parent.parent
 GUIDE = ROOT / "docs" / "guide.md"

@@ -24,11 +24,12 @@ import httpx
 import psycopg
 import pytest
 from psycopg import sql
+from psycopg.conninfo import make_conninfo
 
 from service import resources
 from service.localdb import free_port
 from service.settings import Settings
-from tests.conftest import _admin_url, _with_db
+from tests.support.database import admin_url
 
 ROOT = Path(__file__).resolve().parent.parent
 #: `IIA_TEST_INSTALL_FROM_INDEX=1` (.ci/run sets it): a virtualenv of its own, with the build
@@ -109,12 +110,12 @@ def test_a_moved_state_folder_finds_its_own_data_directory(tmp_path: Path) -> No
 @contextmanager
 def empty_database() -> Iterator[str]:
     """A new database without the schema (for `iia migrate`), dropped afterwards."""
-    admin = _admin_url()
+    admin = admin_url()
     name = f"iia_install_{uuid.uuid4().hex[:12]}"
     with psycopg.connect(admin, autocommit=True) as conn:
         conn.execute(sql.SQL("CREATE DATABASE {}").format(sql.Identifier(name)))
     try:
-        yield _with_db(admin, name)
+        yield make_conninfo(admin, dbname=name)
     finally:
         with psycopg.connect(admin, autocommit=True) as conn:
             conn.execute(

@@ -9,8 +9,6 @@ duplicate load leaves none either; `iia metrics --refresh` rebuilds a lost row.
 from __future__ import annotations
 
 import math
-import uuid
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -26,16 +24,11 @@ from service.cli.main import app as cli
 from service.follow import follow_run
 from service.metric_catalogue import COLUMNS as CATALOGUE_COLUMNS
 from service.metric_sql import IDENTITY
+from tests.support.terrains import insert_terrain
 from tests.test_follow import planned_run
 
 #: compute_run_metrics' result: the run's identity, then the catalogue's columns in order.
 COLUMNS = [*IDENTITY, *CATALOGUE_COLUMNS]
-
-
-@pytest.fixture
-def db(database_url: str) -> Iterator[psycopg.Connection]:
-    with psycopg.connect(database_url) as c:
-        yield c
 
 
 def stored(db: psycopg.Connection, rid: int) -> dict[str, Any] | None:
@@ -78,10 +71,7 @@ def zigzag_csv(path: Path, n: int, phase: float = 0.0) -> Path:
 
 
 def new_terrain(db: psycopg.Connection) -> str:
-    name = f"mt-{uuid.uuid4().hex[:10]}"
-    db.execute(
-        "INSERT INTO iia.terrain (name, unit_m, walk_speed) VALUES (%s, 0.01905, 440)", (name,)
-    )
+    _, name = insert_terrain(db, prefix="mt")
     db.commit()
     return name
 

@@ -13,7 +13,7 @@ from psycopg.rows import dict_row
 
 from service.metric_catalogue import COLUMNS
 from service.migrate import META, MigrationError, migrate, migration_files
-from tests.conftest import fresh_database
+from tests.support.database import fresh_database
 
 
 def test_schema_is_current_and_second_run_is_noop(database_url: str) -> None:

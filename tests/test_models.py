@@ -13,7 +13,7 @@ from sqlalchemy.dialects import postgresql
 from sqlalchemy.dialects.postgresql import DOUBLE_PRECISION
 
 from service import models
-from tests.graphs import ensure_grid
+from tests.support.graphs import ensure_grid
 
 PG = postgresql.dialect()  # type: ignore[no-untyped-call]
 

@@ -5,12 +5,12 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal
 
 import psycopg
-from fastapi import APIRouter, Path, Query
+from fastapi import APIRouter, Query
 
-from service.api.deps import Conn
+from service.api.deps import Conn, RunId
 from service.measure.store import ensure_for_run, ensure_measured
 from service.stats.assess import assess_run, classification_table
-from service.stats.bands import HUMAN_CATEGORIES, get_profile
+from service.stats.bands import HUMAN_CATEGORIES, band_profile
 from service.stats.compare import compare_groups
 from service.stats.descriptive import category_statistics, terrain_ids
 from service.stats.groups import default_groups, parse_groups
@@ -111,7 +111,7 @@ def get_bands(
     tids = _tids(conn, terrain) if profile == "reference" or terrain else []
     if profile == "reference":
         ensure_measured(conn, measurement, terrain_ids=tids)
-    prof = get_profile(
+    prof = band_profile(
         conn, profile, tids, _split([categories]), confidence, approximation, measurement
     )
     return prof.as_dict()
@@ -129,14 +129,14 @@ def get_classification(
     tids = _tids(conn, terrain)
     btids = _tids(conn, bands_terrain) if bands_terrain else tids
     ensure_measured(conn, measurement, terrain_ids=list(dict.fromkeys([*tids, *btids])))
-    bands = get_profile(conn, profile, btids, measurement=measurement)
+    bands = band_profile(conn, profile, btids, measurement=measurement)
     return classification_table(conn, tids, bands, measurement=measurement)
 
 
 @router.get("/runs/{run_id}/assessment")
 def get_assessment(
     conn: Conn,
-    run_id: Annotated[int, Path(ge=1, le=2**63 - 1)],
+    run_id: RunId,
     profile: Profile = "published",
     bands_terrain: OptTerrains = None,
     categories: Humans = _HUMANS,

@@ -5,7 +5,7 @@ worker; nothing is stored. Plans are cached by (start, destination, planning see
 parameters): a plan is a deterministic function of exactly these (and of the terrain), so a
 cache hit returns the very route a new plan would. The polyline is then walked by a walker
 and measured by a `Measurer` in memory (`service.calibration.inmemory`). `store` writes the
-runs of one generator (the final profile's) as stored runs with observations.
+runs of one run spec (the final profile's) as stored runs with observations.
 """
 
 from __future__ import annotations
@@ -25,12 +25,13 @@ import psycopg
 from service.calibration.inmemory import Measurer, TerrainUnits, Walker
 from service.calibration.objective import comparable
 from service.calibration.pairs import Pair, run_seed
+from service.db import end_read
 from service.measure.trace import Trace
 from service.planner.iia import Plan, plan_astar, plan_iia
 from service.planner.params import IIAParams, ResolvedParams, resolve
 from service.planner.queries import PlannerDb
 from service.runs import store_run
-from service.terrains import terrain_id
+from service.terrains import find_terrain
 
 #: Plans kept in the cache (polylines; the oldest are dropped first).
 CACHE_PLANS = 50_000
@@ -38,9 +39,9 @@ Connect = Callable[[], psycopg.Connection]
 
 
 @dataclass(frozen=True)
-class Generator:
-    """What generates runs: A* (`params` None) or IIA* with resolved parameters, walked by
-    `walker`."""
+class RunSpec:
+    """How the factory makes a run (named `label` in reports): planned by A* (`params`
+    None) or by IIA* with resolved parameters, and walked by `walker`."""
 
     label: str
     params: ResolvedParams | None
@@ -64,15 +65,12 @@ class RunFactory:
     ) -> None:
         self.conn = conn
         self.terrain = terrain
-        self.tid = terrain_id(conn, terrain)
+        found = find_terrain(conn, terrain)
+        self.tid = found.id
         self.db = PlannerDb(conn, self.tid)
-        row = conn.execute(
-            "SELECT walk_speed FROM iia.terrain WHERE id = %s", (self.tid,)
-        ).fetchone()
-        assert row is not None
-        self.units = TerrainUnits(self.db.frame.unit_m, float(row[0]))
+        self.units = TerrainUnits(self.db.frame.unit_m, found.walk_speed)
         self.real_world = self.db.frame.real_world
-        conn.commit()
+        end_read(conn)
         self.workers = max(1, workers if connect is not None else 1)
         self._connect = connect
         self._local = threading.local()
@@ -104,7 +102,7 @@ class RunFactory:
         with self._lock:
             self._extra.append(conn)
         self._local.db = PlannerDb(conn, self.tid)
-        conn.commit()
+        conn.commit()  # the factory's own connection: it is its boundary
 
     def _thread_db(self) -> PlannerDb:
         """A worker thread's own connection, else the factory's."""
@@ -119,7 +117,7 @@ class RunFactory:
         else:
             s = run_seed(seed, pair.key)
             plan = plan_iia(db, pair.start, pair.dest, pair.start_xyz, pair.dest_xyz, params, s)
-        db.conn.commit()
+        db.conn.commit()  # planning may fill the component cache: commit it, free its lock
         return plan
 
     def polyline(self, pair: Pair, params: ResolvedParams | None, seed: int) -> np.ndarray:
@@ -157,7 +155,7 @@ class RunFactory:
             self._pool = ThreadPoolExecutor(self.workers, initializer=self._start_worker)
         return list(self._pool.map(lambda p: self.polyline(p, params, seed), pairs))
 
-    def traces(self, gen: Generator, pairs: Sequence[Pair], seed: int) -> list[Trace]:
+    def traces(self, gen: RunSpec, pairs: Sequence[Pair], seed: int) -> list[Trace]:
         """The walked traces of every pair (in memory)."""
         paths = self.polylines(pairs, gen.params, seed)
         t0 = time.perf_counter()
@@ -169,7 +167,7 @@ class RunFactory:
         return out
 
     def measure(
-        self, gen: Generator, pairs: Sequence[Pair], seed: int, measurer: Measurer
+        self, gen: RunSpec, pairs: Sequence[Pair], seed: int, measurer: Measurer
     ) -> list[dict[str, float]]:
         """The comparable metrics of every pair's run, followed and measured in memory."""
         traces = self.traces(gen, pairs, seed)
@@ -180,9 +178,38 @@ class RunFactory:
         self.seconds["measuring"] += time.perf_counter() - t0
         return out
 
+    def store_plan(
+        self,
+        gen: RunSpec,
+        pair: Pair,
+        plan: Plan,
+        seed: int,
+        *,
+        category: str,
+        extra: Mapping[str, Any] | None = None,
+    ) -> int:
+        """Store `plan`, the run of `gen` on `pair` (`self.plan`), as a run with its segments
+        and no observations, in the caller's transaction; the run id."""
+        params: dict[str, Any] = {"algorithm": "astar" if gen.params is None else "iia"}
+        if gen.params is not None:
+            params.update(gen.params.as_dict())
+        params.update(extra or {})
+        run_id = store_run(
+            self.conn,
+            terrain_id=self.tid,
+            srid=self.db.frame.srid,
+            category=category,
+            source="astar" if gen.params is None else "iia",
+            route_config_id=pair.config_id,
+            params=params,
+            seed=None if gen.params is None else run_seed(seed, pair.key),
+            plan=plan,
+        )
+        return run_id
+
     def store(
         self,
-        gen: Generator,
+        gen: RunSpec,
         pairs: Sequence[Pair],
         seed: int,
         *,
@@ -194,26 +221,12 @@ class RunFactory:
         from loaders.observations import Row, RunWriter
 
         ids = []
+        recorded = {**(extra or {}), "follow": gen.walker.describe()}
         for p in pairs:
             plan = self.plan(p, gen.params, seed)
             trace = gen.walker(_path(plan), self.units, run_seed(seed, "walk/" + p.key))
-            params: dict[str, Any] = {"algorithm": "astar" if gen.params is None else "iia"}
-            if gen.params is not None:
-                params.update(gen.params.as_dict())
-            params.update(extra or {})
-            params["follow"] = gen.walker.describe()
             with self.conn.transaction():
-                run_id = store_run(
-                    self.conn,
-                    terrain_id=self.tid,
-                    srid=self.db.frame.srid,
-                    category=category,
-                    source="astar" if gen.params is None else "iia",
-                    route_config_id=p.config_id,
-                    params=params,
-                    seed=None if gen.params is None else run_seed(seed, p.key),
-                    plan=plan,
-                )
+                run_id = self.store_plan(gen, p, plan, seed, category=category, extra=recorded)
                 rows = (Row(k + 1, None, None, rec) for k, rec in enumerate(_records(trace)))
                 writer = RunWriter(self.conn, self.tid, self.db.frame.srid, f"run {run_id}")
                 writer.write(rows, next(rows), run_id, lambda n: None)
