@@ -30,6 +30,7 @@ from service.calibration.inmemory import Measurer, RouteWalker, Walker, constant
 from service.calibration.objective import COMPARED_METRICS, ks_distances, objective_value
 from service.calibration.pairs import Pair, pairs_for
 from service.calibration.space import (
+    ROUTE_PARAMS,
     Stage,
     route_dims,
     route_params,
@@ -65,6 +66,7 @@ class CalibrationOptions:
     measurer: Measurer = field(default_factory=Measurer)
     sl_tolerance: float = 0.1
     workers: int = 1
+    search: Sequence[str] | None = None  # route-stage parameters to search (None: all)
 
 
 @dataclass
@@ -215,7 +217,7 @@ def calibrate(
         ev = Evaluator(factory, opts, pairs)
         defaults = factory.resolve(IIAParams(max_segments=opts.max_segments))
         start = replace(factory.resolve(opts.start), max_segments=opts.max_segments)
-        dims = route_dims(defaults, start)
+        dims = route_dims(defaults, start, opts.search)
 
         def route_objective(x: np.ndarray) -> float:
             gen = Generator("candidate", route_params(start, dims, x), opts.walker)
@@ -252,6 +254,13 @@ def calibrate(
     params: dict[str, Any] = {d.name: float(getattr(best, d.name)) for d in dims}
     params["max_segments"] = opts.max_segments
     params["patience_mode"] = best.patience_mode  # explicit: the same routes on any terrain
+    kept = (
+        *ROUTE_PARAMS,
+        "route_noise_length",
+        *(["patience"] if best.patience_mode != "off" else []),
+    )
+    for name in kept:  # the unsearched ones: the start's
+        params.setdefault(name, float(getattr(best, name)))
     fit = {
         "human_category": opts.category,
         "human_terrains": list(opts.human_terrains or [terrain]),

@@ -1,7 +1,7 @@
 """The searched parameters of a calibration, their bounds and their starting point.
 
 Two stages (docs/calibration.md, "Search"): the *route* stage searches the IIA* parameters
-(td, fov_deg, rl, inc, goal_weight) with the walker fixed; the *walk* stage then searches the
+(td, fov_deg, rl, inc, goal_weight, route_noise) with the walker fixed; the *walk* stage then searches the
 walker's parameters with the best route parameters fixed, so its evaluations reuse the
 cached plans and cost only walking and measuring. Distances are in terrain units, bounded
 relative to the terrain's converted defaults d.
@@ -16,13 +16,17 @@ from typing import Any
 import numpy as np
 
 from service.calibration.inmemory import RouteWalker
+from service.errors import InvalidInput
 from service.planner.params import ResolvedParams
 
 #: The IIA* parameters of the route stage, in the order of the optimiser's vector (and
 #: `patience` after them when the start has patience on).
-ROUTE_PARAMS: tuple[str, ...] = ("td", "fov_deg", "rl", "inc", "goal_weight")
+ROUTE_PARAMS: tuple[str, ...] = ("td", "fov_deg", "rl", "inc", "goal_weight", "route_noise")
 #: Patience (× SL walked before heading for the destination) searched in this range.
 PATIENCE_BOUNDS = (1.05, 6.0)
+#: Route noise (the perceived costs' sigma, docs/algorithm.md#route-noise) searched in this
+#: range: at 1 the median edge is perceived 1.96 × its cost.
+ROUTE_NOISE_BOUNDS = (0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -38,12 +42,15 @@ class Dim:
         return float(min(max(v, self.lower), self.upper))
 
 
-def route_dims(defaults: ResolvedParams, start: ResolvedParams) -> list[Dim]:
+def route_dims(
+    defaults: ResolvedParams, start: ResolvedParams, only: Sequence[str] | None = None
+) -> list[Dim]:
     """The route stage's parameters: bounds relative to the terrain's defaults `defaults`
     (td 0.25–12× — at the top the final A* starts at once on routes of up to about a
     kilometre on a metre terrain, the walker who knows the way —, rl 0.25–3×, inc 0–3×,
-    fov_deg 20–180°, goal_weight 0–1; patience 1.05–6 × SL when `start` has patience on,
-    its mode kept), starting at `start`."""
+    fov_deg 20–180°, goal_weight 0–1, route_noise 0–1; patience 1.05–6 × SL when `start`
+    has patience on, its mode kept), starting at `start`; `only`: just these of them (the
+    others stay at `start`'s values)."""
     bounds = {
         "td": (0.25 * defaults.td, 12.0 * defaults.td),
         "fov_deg": (20.0, 180.0),
@@ -51,10 +58,20 @@ def route_dims(defaults: ResolvedParams, start: ResolvedParams) -> list[Dim]:
         "inc": (0.0, 3.0 * defaults.inc),
         "goal_weight": (0.0, 1.0),
         "patience": PATIENCE_BOUNDS,
+        "route_noise": ROUTE_NOISE_BOUNDS,
     }
     names = list(ROUTE_PARAMS)
     if start.patience_mode != "off":
         names.append("patience")
+    if only is not None:
+        unknown = set(only) - set(names)
+        if unknown:
+            raise InvalidInput(
+                f"cannot search {', '.join(sorted(unknown))}: the route stage searches"
+                f" {', '.join(names)}",
+                field="search",
+            )
+        names = [n for n in names if n in only]
     out = []
     for name in names:
         lo, hi = bounds[name]

@@ -170,11 +170,17 @@ def calibrate_command(
         help="Record the generated walks with a sensor model; default: when the humans are"
         " on a real-world terrain (GPS), or as the start profile says.",
     ),
+    search: list[str] = typer.Option(
+        None,
+        "--search",
+        help="Search only these route parameters (repeat or comma-separate, e.g."
+        " route_noise); the others stay at the start's values. Default: all.",
+    ),
     measurement: str = _MEASUREMENT,
     workers: int = _WORKERS,
     as_json: bool = _JSON,
 ) -> None:
-    """Fit IIA* (td, fov_deg, rl, inc, goal_weight) and then the walker (turn rate, wander,
+    """Fit IIA* (td, fov_deg, rl, inc, goal_weight, route_noise, patience) and then the walker (turn rate, wander,
     pauses, sensor noise) to the human walks of a category; save the result as a parameter
     profile with its fit statistics and held-out realism (docs/calibration.md)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -208,6 +214,7 @@ def calibrate_command(
         holdout_by=holdout_by,  # type: ignore[arg-type]
         max_segments=max_segments,
         workers=workers,
+        search=_names(search),
     )
     columns = (
         TextColumn("[progress.description]{task.description}"),

@@ -48,6 +48,12 @@ def route(
     patience_mode: str | None = typer.Option(
         None, "--patience-mode", help="off (the dissertation's IIA*), astar or goal."
     ),
+    route_noise: float | None = typer.Option(
+        None, "--route-noise", help="Human route choice: sigma of the perceived edge costs."
+    ),
+    route_noise_length: float | None = typer.Option(
+        None, "--route-noise-length", help="Correlation length of the perceived costs."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print the stored route as JSON."),
     batch: Path | None = typer.Option(
         None,
@@ -75,6 +81,8 @@ def route(
             "max_segments": max_segments,
             "patience": patience,
             "patience_mode": patience_mode,
+            "route_noise": route_noise,
+            "route_noise_length": route_noise_length,
         }.items()
         if v is not None
     }

@@ -22,6 +22,10 @@ happens and walks the shortest path (`patience`); with ``goal`` it keeps explori
 reference heading on the destination (goal_weight 1, `impatient`) and walks the shortest
 path once it has walked twice that. Either way the exploring part is at most the limit plus
 one reachspec, which bounds the route's length.
+
+Route noise (beyond the dissertation; `service.planner.noise`): with `route_noise` > 0
+every pgr_aStar of the route (segments and final A*) minimises the run's perceived edge
+costs, seeded by the route's seed; the route's length and cost are the true ones.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ from service.errors import DeadlineExceeded, NotConnected
 from service.planner.astar import shortest_path
 from service.planner.draw import drawn_order
 from service.planner.geometry import distance, reference_heading
+from service.planner.noise import RouteNoise, run_noise
 from service.planner.params import ResolvedParams, astar_margin
 from service.planner.queries import XYZ, Box, Candidate, PathRows, PlannerDb, square
 
@@ -78,7 +83,7 @@ class Plan:
         self.navpoints.extend(rows.nodes[1 : steps + 1])
         self.positions.extend(rows.xyz[1 : steps + 1])
         self.length += sum(rows.step_lengths[:steps])
-        self.cost += rows.agg_cost[steps]
+        self.cost += rows.true_cost(steps)
 
 
 @dataclass(frozen=True)
@@ -94,10 +99,17 @@ class _Choice:
 
 
 def _final(
-    db: PlannerDb, plan: Plan, dest: int, dest_xyz: XYZ, k: int, fallback: str | None
+    db: PlannerDb,
+    plan: Plan,
+    dest: int,
+    dest_xyz: XYZ,
+    k: int,
+    fallback: str | None,
+    noise: RouteNoise | None = None,
 ) -> None:
     cur, cur_xyz = plan.navpoints[-1], plan.positions[-1]
-    found = shortest_path(db, cur, dest, cur_xyz, dest_xyz, astar_margin(db.frame.unit_m))
+    margin = astar_margin(db.frame.unit_m)
+    found = shortest_path(db, cur, dest, cur_xyz, dest_xyz, margin, noise)
     if found is None:
         raise NotConnected(
             "there is no path from the start to the destination", field="destination"
@@ -119,10 +131,18 @@ def _final(
     )
 
 
-def plan_astar(db: PlannerDb, start: int, dest: int, start_xyz: XYZ, dest_xyz: XYZ) -> Plan:
-    """The shortest path as a one-segment plan (category BOT)."""
+def plan_astar(
+    db: PlannerDb,
+    start: int,
+    dest: int,
+    start_xyz: XYZ,
+    dest_xyz: XYZ,
+    noise: RouteNoise | None = None,
+) -> Plan:
+    """The shortest path as a one-segment plan (category BOT); with `noise`, the least
+    perceived-cost path."""
     plan = Plan([start], [start_xyz])
-    _final(db, plan, dest, dest_xyz, 0, None)
+    _final(db, plan, dest, dest_xyz, 0, None, noise)
     return plan
 
 
@@ -135,6 +155,7 @@ def _choose(
     reach: float,
     p: ResolvedParams,
     widen: bool = True,
+    noise: RouteNoise | None = None,
 ) -> _Choice | None:
     step = max(p.inc, 0.5 * p.rl)
     stages: list[tuple[float, float, float, tuple[str, ...]]] = [
@@ -155,7 +176,7 @@ def _choose(
         count = len(pool)  # before the sight-line test, which only drawn candidates get
         stage_rejected = 0
         for target in drawn_order(db, rng, pool, cur_xyz):
-            rows = db.astar(cur, target.id, box)
+            rows = db.astar(cur, target.id, box, noise)
             if rows is not None:
                 more = ("no_path_in_box",) if rejected + stage_rejected else ()
                 return _Choice(
@@ -213,6 +234,7 @@ def plan_iia(
     `deadline` (a `time.monotonic()` instant): DeadlineExceeded when a segment would start
     after it."""
     rng = random.Random(seed)
+    noise = run_noise(p.route_noise, p.route_noise_length, seed)
     plan = Plan([start], [start_xyz])
     prev_xyz = start_xyz  # no last move yet: the reference heading is the bearing to dest
     reach = p.rl
@@ -224,22 +246,23 @@ def plan_iia(
         if deadline is not None and time.monotonic() > deadline:
             raise DeadlineExceeded("the planning deadline passed", segments=k)
         if distance(cur_xyz, dest_xyz) <= p.td and db.visible(cur_xyz, [(dest, dest_xyz)]):
-            _final(db, plan, dest, dest_xyz, k, None)
+            _final(db, plan, dest, dest_xyz, k, None, noise)
             break
         if explored >= p.max_segments:
-            _final(db, plan, dest, dest_xyz, k, "segment_cap")
+            _final(db, plan, dest, dest_xyz, k, "segment_cap", noise)
             break
         if plan.length >= give_up_at:
-            _final(db, plan, dest, dest_xyz, k, "patience")
+            _final(db, plan, dest, dest_xyz, k, "patience", noise)
             break
         impatient = plan.length >= impatient_at
         weight = 1.0 if impatient else p.goal_weight
         heading = reference_heading(prev_xyz, cur_xyz, dest_xyz, weight)
         widen = p.no_candidate == "widen" and widened < p.max_widenings
-        choice = _choose(db, rng, cur, cur_xyz, heading, reach, p, widen)
+        choice = _choose(db, rng, cur, cur_xyz, heading, reach, p, widen, noise)
         if choice is None:
             capped = p.no_candidate == "widen" and not widen
-            _final(db, plan, dest, dest_xyz, k, "widen_cap" if capped else "no_candidate")
+            fallback = "widen_cap" if capped else "no_candidate"
+            _final(db, plan, dest, dest_xyz, k, fallback, noise)
             break
         widened += any(label in choice.labels for label in ("widened_box", "relaxed_turn"))
         steps = _steps_to_walk(choice.rows, reach, dest, give_up_at - plan.length)

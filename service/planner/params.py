@@ -18,6 +18,11 @@ MAX_SEGMENTS = 1000
 #: straight-line distances without the destination in view, the walker heads for it.
 REAL_WORLD_PATIENCE = 2.0
 PatienceMode = Literal["off", "astar", "goal"]
+#: The route noise's correlation length in metres (docs/algorithm.md#route-noise), converted
+#: to the terrain's unit when a request leaves it out.
+ROUTE_NOISE_LENGTH_M = 100.0
+#: Cap of `route_noise`: exp(2·|Z|) is already a walker who hardly knows costs at all.
+MAX_ROUTE_NOISE = 2.0
 
 
 class IIAParams(BaseModel):
@@ -84,6 +89,22 @@ class IIAParams(BaseModel):
         " given), off elsewhere.",
     )
 
+    route_noise: float = Field(
+        default=0.0,
+        ge=0,
+        le=MAX_ROUTE_NOISE,
+        description="Human route choice: every A* of the route minimises perceived costs, each"
+        " edge's cost × exp(route_noise × |Z|), Z a standard normal per (seed, edge)."
+        " 0: the true shortest paths (the dissertation).",
+    )
+    route_noise_length: float | None = Field(
+        default=None,
+        ge=0,
+        le=MAX_DISTANCE,
+        description="Correlation length of the perceived costs' spatial field, so detours"
+        " are whole streets (default 100 m in terrain units; 0: every edge independent).",
+    )
+
     @model_validator(mode="after")
     def _turn_window(self) -> IIAParams:
         if self.min_turn_deg > self.fov_deg:
@@ -106,6 +127,8 @@ class ResolvedParams:
     patience_mode: PatienceMode
     no_candidate: str = "widen"
     max_widenings: int = 20
+    route_noise: float = 0.0
+    route_noise_length: float = 0.0
 
     @property
     def max_turn_deg(self) -> float:
@@ -139,6 +162,12 @@ def resolve(params: IIAParams, unit_m: float, *, real_world: bool = False) -> Re
         max_widenings=params.max_widenings,
         patience=params.patience if params.patience is not None else REAL_WORLD_PATIENCE,
         patience_mode=mode,
+        route_noise=params.route_noise,
+        route_noise_length=(
+            float(params.route_noise_length)
+            if params.route_noise_length is not None
+            else ROUTE_NOISE_LENGTH_M / unit_m
+        ),
     )
 
 

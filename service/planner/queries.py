@@ -17,6 +17,7 @@ import psycopg
 from psycopg import sql
 
 from service.errors import NotFound
+from service.planner.noise import RouteNoise
 from service.terrains import real_world
 
 Box = tuple[float, float, float, float]  # xmin, ymin, xmax, ymax
@@ -35,17 +36,26 @@ class Candidate:
 
 @dataclass(frozen=True)
 class PathRows:
-    """A pgr_aStar answer: the nodes, their positions, the reachspec length of each step and
-    the cost from the first node to each node."""
+    """A pgr_aStar answer: the nodes, their positions, the reachspec length of each step,
+    the cost pgr_aStar minimised from the first node to each node (the perceived cost when
+    planned with route noise) and, with route noise, each step's true cost."""
 
     nodes: list[int]
     xyz: list[XYZ]
     step_lengths: list[float]
     agg_cost: list[float]
+    step_costs: list[float] | None = None  # true costs when agg_cost is perceived
 
     @property
     def cost(self) -> float:
+        """The minimised (perceived) cost of the whole path."""
         return self.agg_cost[-1]
+
+    def true_cost(self, steps: int) -> float:
+        """The true cost of the first `steps` steps."""
+        if self.step_costs is None:
+            return self.agg_cost[steps]
+        return float(sum(self.step_costs[:steps]))
 
 
 @dataclass(frozen=True)
@@ -82,12 +92,13 @@ _EDGES_ALL = sql.SQL(
 # positions and lengths are looked up per path row (lateral, not flattened: OFFSET 0) so
 # the planner never hashes the whole navpoint/reachspec tables for a short path.
 _ASTAR = """
-SELECT a.node, n.x, n.y, n.z, coalesce(r.length, 0), a.agg_cost
+SELECT a.node, n.x, n.y, n.z, coalesce(r.length, 0), a.agg_cost, coalesce(r.cost, 0)
 FROM pgr_aStar(%(edges)s, %(s)s::bigint, %(t)s::bigint, directed => true, heuristic => 4,
                factor => 1.0, epsilon => 1.0) a
 CROSS JOIN LATERAL (SELECT ST_X(geom) AS x, ST_Y(geom) AS y, ST_Z(geom) AS z
                     FROM iia.navpoint WHERE id = a.node OFFSET 0) n
-LEFT JOIN LATERAL (SELECT length FROM iia.reachspec WHERE id = a.edge OFFSET 0) r ON true
+LEFT JOIN LATERAL (SELECT length, length * cost_factor AS cost
+                   FROM iia.reachspec WHERE id = a.edge OFFSET 0) r ON true
 ORDER BY a.path_seq
 """
 
@@ -175,9 +186,11 @@ class PlannerDb:
             self.query_ms += (time.perf_counter() - t0) * 1000.0
             self.queries += 1
 
-    def edges_sql(self, box: Box | None) -> str:
-        """The edges query pgr_aStar runs: the reachspecs that `&&` the box, or all of them."""
+    def edges_sql(self, box: Box | None, noise: RouteNoise | None = None) -> str:
+        """The edges query pgr_aStar runs: the reachspecs that `&&` the box, or all of them,
+        with the perceived costs of `noise` when given."""
         tid = sql.Literal(self.frame.id)
+        query: sql.Composable
         if box is None:
             query = _EDGES_ALL.format(tid=tid)
         else:
@@ -189,21 +202,27 @@ class PlannerDb:
                 y1=sql.Literal(float(box[3])),
                 srid=sql.Literal(self.frame.srid),
             )
+        if noise is not None:
+            query = noise.wrap(query)
         return query.as_string(self.conn)
 
-    def astar(self, source: int, target: int, box: Box | None) -> PathRows | None:
-        """One pgr_aStar source → target over the box's reachspecs (None: the whole graph)."""
+    def astar(
+        self, source: int, target: int, box: Box | None, noise: RouteNoise | None = None
+    ) -> PathRows | None:
+        """One pgr_aStar source → target over the box's reachspecs (None: the whole graph),
+        minimising the perceived costs of `noise` when given."""
+        edges = self.edges_sql(box, noise)
         with self._timed():
-            rows = self.conn.execute(
-                _ASTAR, {"edges": self.edges_sql(box), "s": source, "t": target}
-            ).fetchall()
+            rows = self.conn.execute(_ASTAR, {"edges": edges, "s": source, "t": target}).fetchall()
         if not rows:
             return None
+        noisy = noise is not None and noise.active
         return PathRows(
             nodes=[int(r[0]) for r in rows],
             xyz=[(float(r[1]), float(r[2]), float(r[3])) for r in rows],
             step_lengths=[float(r[4]) for r in rows[:-1]],
             agg_cost=[float(r[5]) for r in rows],
+            step_costs=[float(r[6]) for r in rows[:-1]] if noisy else None,
         )
 
     def candidates(
