@@ -7,7 +7,7 @@ A fit, on a set of legs:
 
 1. the walker and the sensor are fitted to their traces (`service.locomotion_fit`, what
    `iia fit locomotion` does);
-2. `calibrate` searches IIA*'s parameters (with patience) on Altona, legs matched by
+2. `calibrate` searches IIA*'s parameters (with patience and route noise) on Altona, legs matched by
    straight line, measured with `gps`, starting from that walker, and then the walker.
 
 How well it generalises is measured by cross-validation: the legs in --folds seeded folds;

@@ -30,6 +30,7 @@ import psycopg
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import breadth_first_order
 
+from service.planner.noise import RouteNoise
 from service.planner.queries import XYZ, Box, Candidate, PathRows, PlannerDb
 
 #: PostgreSQL's float.c constant: radians(x) = x * it, degrees(x) = x / it.
@@ -164,7 +165,10 @@ class CachedPlannerDb(PlannerDb):
         ] = True
         return seen
 
-    def astar(self, source: int, target: int, box: Box | None) -> PathRows | None:
+    def astar(
+        self, source: int, target: int, box: Box | None, noise: RouteNoise | None = None
+    ) -> PathRows | None:
+        # reachability does not depend on the costs, so route noise keeps the skip valid
         known = self.unreachable
         if (
             known is not None
@@ -177,7 +181,7 @@ class CachedPlannerDb(PlannerDb):
         ):
             self.skipped += 1
             return None
-        rows = super().astar(source, target, box)
+        rows = super().astar(source, target, box, noise)
         if (
             rows is None
             and self.cached

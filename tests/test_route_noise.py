@@ -254,3 +254,32 @@ def test_route_request_takes_route_noise(conn: psycopg.Connection, altona: int) 
     assert stored is not None
     assert stored[0]["route_noise"] == 0.7 and stored[0]["route_noise_length"] == 100.0
     assert stored[1] == pytest.approx(runs[0]["length"], rel=1e-12)
+
+
+def test_batch_routes_with_route_noise_equal_single_routes(
+    conn: psycopg.Connection, grid: int
+) -> None:
+    """The batch planner (its cached PlannerDb) plans noisy routes as a single request does."""
+    from service.batch import BatchRequest, plan_batch
+
+    name = conn.execute("SELECT name FROM iia.terrain WHERE id = %s", (grid,)).fetchone()
+    assert name is not None
+    ext = [
+        str(r[0])
+        for r in conn.execute(
+            "SELECT ext_id FROM iia.navpoint WHERE terrain_id = %s ORDER BY id", (grid,)
+        ).fetchall()
+    ]
+    routes = [
+        {"start": ext[i], "destination": ext[j], "params": {"route_noise": 0.6}}
+        for i, j in ((0, 399), (19, 380), (5, 250))
+    ]
+    batch = BatchRequest.model_validate({"routes": routes, "seed_base": 7})
+    lines = list(plan_batch(conn, str(name[0]), batch))
+    for i, (route, line) in enumerate(zip(routes, lines, strict=True)):
+        single = plan_and_store(
+            conn, str(name[0]), RouteRequest.model_validate({**route, "seed": 7 + i})
+        )
+        assert line["navpoints"] == single["navpoints"]
+        assert line["length"] == pytest.approx(single["length"], rel=1e-12)
+    conn.commit()
