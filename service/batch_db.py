@@ -30,6 +30,7 @@ import psycopg
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import breadth_first_order
 
+from service.planner.noise import RouteNoise
 from service.planner.queries import XYZ, Box, Candidate, PathRows, PlannerDb
 
 #: PostgreSQL's float.c constant: radians(x) = x * it, degrees(x) = x / it.
@@ -188,7 +189,10 @@ class CachedPlannerDb(PlannerDb):
             agg_cost=agg_cost,
         )
 
-    def astar(self, source: int, target: int, box: Box | None) -> PathRows | None:
+    def astar(
+        self, source: int, target: int, box: Box | None, noise: RouteNoise | None = None
+    ) -> PathRows | None:
+        # reachability does not depend on the costs, so route noise keeps the skip valid
         known = self.unreachable
         if (
             known is not None
@@ -201,7 +205,10 @@ class CachedPlannerDb(PlannerDb):
         ):
             self.skipped += 1
             return None
-        rows = self.db_astar(source, target, box)
+        if noise is None:
+            rows = self.db_astar(source, target, box)
+        else:  # perceived costs: the walker's own query (not one of the lockstep's set)
+            rows = super().astar(source, target, box, noise)
         if (
             rows is None
             and self.cached

@@ -21,6 +21,7 @@ from typing import Any
 import psycopg
 
 from service.batch_db import CachedPlannerDb
+from service.planner.noise import RouteNoise
 from service.planner.queries import Box, PathRows
 
 # The A* of many walkers; the same call as service.planner.queries._ASTAR, per input row.
@@ -209,8 +210,8 @@ class WalkerDb(CachedPlannerDb):
         self.unreachable = None
         self.skipped = 0
 
-    def edges_sql(self, box: Box | None) -> str:
-        return self.shared.edges_sql(box)
+    def edges_sql(self, box: Box | None, noise: RouteNoise | None = None) -> str:
+        return self.shared.edges_sql(box, noise)
 
     def db_astar(self, source: int, target: int, box: Box | None) -> PathRows | None:
         with self._timed():
