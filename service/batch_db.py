@@ -90,6 +90,7 @@ class CachedPlannerDb(PlannerDb):
             cur.execute(
                 "SELECT coalesce(array_agg(id ORDER BY id), '{}'),"
                 " coalesce(array_agg(length ORDER BY id), '{}'),"
+                " coalesce(array_agg(cost_factor ORDER BY id), '{}'),"
                 " coalesce(array_agg(source ORDER BY id), '{}'),"
                 " coalesce(array_agg(target ORDER BY id), '{}'),"
                 " coalesce(array_agg(two_way ORDER BY id), '{}'),"
@@ -100,7 +101,7 @@ class CachedPlannerDb(PlannerDb):
                 " FROM iia.reachspec WHERE terrain_id = %s",
                 (terrain_id,),
             )
-            e_ids, lengths, src, dst, two, *bounds = cur.fetchone() or ([],) * 9
+            e_ids, lengths, factors, src, dst, two, *bounds = cur.fetchone() or ([],) * 10
         src_ids, dst_ids = np.asarray(src, dtype=np.int64), np.asarray(dst, dtype=np.int64)
         self.e_src = np.searchsorted(self.ids, src_ids).clip(0, max(len(self.ids) - 1, 0))
         self.e_dst = np.searchsorted(self.ids, dst_ids).clip(0, max(len(self.ids) - 1, 0))
@@ -111,6 +112,7 @@ class CachedPlannerDb(PlannerDb):
         )  # fmt: skip
         self.e_ids = np.asarray(e_ids, dtype=np.int64)  # ascending
         self.e_length = np.asarray(lengths, dtype=np.float64)
+        self.e_cost = self.e_length * np.asarray(factors, dtype=np.float64)  # the SQL's product
         self.e_two = np.asarray(two, dtype=bool)
         self.e_box = [np.asarray(b, dtype=np.float64) for b in bounds]
         self.unreachable: tuple[int, Box, np.ndarray] | None = None
@@ -173,13 +175,18 @@ class CachedPlannerDb(PlannerDb):
         ] = True
         return seen
 
-    def db_astar(self, source: int, target: int, box: Box | None) -> PathRows | None:
+    def db_astar(
+        self, source: int, target: int, box: Box | None, noise: RouteNoise | None = None
+    ) -> PathRows | None:
         """The segment A* in the database (`PlannerDb.astar`)."""
-        return super().astar(source, target, box)
+        return super().astar(source, target, box, noise)
 
-    def path_rows(self, nodes: list[int], edges: list[int], agg_cost: list[float]) -> PathRows:
+    def path_rows(
+        self, nodes: list[int], edges: list[int], agg_cost: list[float], noisy: bool = False
+    ) -> PathRows:
         """A pgr_aStar answer's PathRows from the cached positions and lengths: what
-        `PlannerDb.astar` reads for it (ST_X/Y/Z of each node, each edge's length)."""
+        `PlannerDb.astar` reads for it (ST_X/Y/Z of each node, each edge's length and, for
+        perceived costs, each edge's true cost `length * cost_factor`)."""
         k = [self.row[n] for n in nodes]
         e = np.searchsorted(self.e_ids, edges[:-1])
         return PathRows(
@@ -187,6 +194,7 @@ class CachedPlannerDb(PlannerDb):
             xyz=[(float(self.x[i]), float(self.y[i]), float(self.z[i])) for i in k],
             step_lengths=[float(v) for v in self.e_length[e]],
             agg_cost=agg_cost,
+            step_costs=[float(v) for v in self.e_cost[e]] if noisy else None,
         )
 
     def astar(
@@ -205,10 +213,7 @@ class CachedPlannerDb(PlannerDb):
         ):
             self.skipped += 1
             return None
-        if noise is None:
-            rows = self.db_astar(source, target, box)
-        else:  # perceived costs: the walker's own query (not one of the lockstep's set)
-            rows = super().astar(source, target, box, noise)
+        rows = self.db_astar(source, target, box, noise)
         if (
             rows is None
             and self.cached

@@ -4,11 +4,12 @@ all of them.
 Each route of a group is planned by the unchanged planner (`plan_request`, `plan_iia`) in
 its own thread, used as a coroutine: its database reads do not run there but are handed to
 the driver (the thread that owns the connection), which waits until every walker is waiting
-or done, then answers all their requests at once: every walker's segment A* in **one**
-statement (`pgr_aStar` laterally over the walkers' edge queries, the path's positions and
-lengths taken from the terrain cache), any other read (sight lines, profiles) one after the
-other. Only one thread runs at a time and each walker sees exactly the answers it would
-have seen alone, so the routes equal the single requests' for the same seeds.
+or done, then answers all their requests at once: every walker's segment A* (with or without
+route noise) in **one** statement (`pgr_aStar` laterally over the walkers' edge queries, the
+path's positions, lengths and true costs taken from the terrain cache), every walker's sight
+lines in one more, any other read (profiles) one after the other. Only one thread runs at a
+time and each walker sees exactly the answers it would have seen alone, so the routes equal
+the single requests' for the same seeds.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import psycopg
 
 from service.batch_db import CachedPlannerDb
 from service.planner.noise import RouteNoise
-from service.planner.queries import Box, PathRows
+from service.planner.queries import XYZ, Box, PathRows
 
 # The A* of many walkers; the same call as service.planner.queries._ASTAR, per input row.
 _ASTAR_MANY = """
@@ -32,13 +33,29 @@ CROSS JOIN LATERAL pgr_aStar(u.q, u.s, u.t, directed => true, heuristic => 4,
                              factor => 1.0, epsilon => 1.0) a
 ORDER BY u.k, a.path_seq
 """
+# The sight lines of many walkers; service.planner.queries._VISIBLE per (walker k, point).
+_VISIBLE_MANY = """
+SELECT c.k, c.id
+FROM unnest(%(k)s::int[], %(ids)s::bigint[], %(xs)s::float8[], %(ys)s::float8[],
+            %(cxs)s::float8[], %(cys)s::float8[]) AS c(k, id, x, y, cx, cy)
+WHERE NOT EXISTS (
+    SELECT 1 FROM iia.obstacle o
+    WHERE o.terrain_id = %(tid)s
+      AND ST_Intersects(o.geom, ST_SetSRID(ST_MakeLine(ST_MakePoint(c.cx, c.cy),
+                                                       ST_MakePoint(c.x, c.y)), %(srid)s))
+)
+"""
+
+Search = tuple[int, int, Box | None, RouteNoise | None]  # source, target, box, noise
+Sight = tuple[XYZ, Sequence[tuple[int, XYZ]]]  # from, the points to see
 
 
 @dataclass
 class _Request:
-    """A walker's read: a segment A* (`astar`: source, target, box) or any `call(conn)`."""
+    """A walker's read: a segment A* (`astar`), sight lines (`visible`) or any `call(conn)`."""
 
-    astar: tuple[int, int, Box | None] | None = None
+    astar: Search | None = None
+    visible: Sight | None = None
     call: Callable[[psycopg.Connection], Any] | None = None
     result: Any = None
     error: BaseException | None = None
@@ -69,6 +86,8 @@ class Lockstep:
     statements: int = 0  # round trips made for the walkers
     searches: int = 0  # segment A* asked by the walkers
     search_statements: int = 0  # statements that answered them
+    sights: int = 0  # sight-line tests asked by the walkers
+    sight_statements: int = 0  # statements that answered them
     _cv: threading.Condition = field(default_factory=threading.Condition)
     _pending: list[_Request] = field(default_factory=list)
     _running: int = 0
@@ -126,17 +145,29 @@ class Lockstep:
         return results
 
     def _answer(self, batch: list[_Request]) -> None:
-        searches = [r for r in batch if r.astar is not None]
-        if searches:
-            try:
-                self._astar_many(searches)
-            except psycopg.Error:
-                self.conn.rollback()  # read-only: nothing lost; each alone, to blame one
-                for r in searches:
-                    self._one(r, self._astar_one(r))
+        self._together([r for r in batch if r.astar is not None], self._astar_many, self._astar_one)
+        self._together(
+            [r for r in batch if r.visible is not None], self._visible_many, self._visible_one
+        )
         for r in batch:
             if r.call is not None:
                 self._one(r, r.call)
+
+    def _together(
+        self,
+        reqs: list[_Request],
+        many: Callable[[list[_Request]], None],
+        one: Callable[[_Request], Callable[[psycopg.Connection], Any]],
+    ) -> None:
+        """`reqs` answered by one statement (`many`); if it fails, each alone (`one`)."""
+        if not reqs:
+            return
+        try:
+            many(reqs)
+        except psycopg.Error:
+            self.conn.rollback()  # read-only: nothing lost; each alone, to blame one
+            for r in reqs:
+                self._one(r, one(r))
 
     def _one(self, r: _Request, call: Callable[[psycopg.Connection], Any]) -> None:
         try:
@@ -152,9 +183,9 @@ class Lockstep:
         self.searches += len(searches)
         jobs = [r.astar for r in searches if r.astar is not None]
         params = {
-            "q": [self.cache.edges_sql(box) for _, _, box in jobs],
-            "s": [s for s, _, _ in jobs],
-            "t": [t for _, t, _ in jobs],
+            "q": [self.cache.edges_sql(box, noise) for _, _, box, noise in jobs],
+            "s": [s for s, _, _, _ in jobs],
+            "t": [t for _, t, _, _ in jobs],
         }
         paths: dict[int, tuple[list[int], list[int], list[float]]] = {}
         for k, node, edge, cost in self.conn.execute(_ASTAR_MANY, params).fetchall():
@@ -162,15 +193,45 @@ class Lockstep:
             nodes.append(int(node))
             edges.append(int(edge))
             costs.append(float(cost))
-        for i, r in enumerate(searches):
+        for i, (r, (_, _, _, noise)) in enumerate(zip(searches, jobs, strict=True)):
             found = paths.get(i)
-            r.result = None if found is None else self.cache.path_rows(*found)
+            noisy = noise is not None and noise.active
+            r.result = None if found is None else self.cache.path_rows(*found, noisy=noisy)
 
     def _astar_one(self, r: _Request) -> Callable[[psycopg.Connection], PathRows | None]:
         """The single-walker A* of `r`, on the cache's (the driver's) connection."""
         assert r.astar is not None
-        source, target, box = r.astar
-        return lambda _conn: self.cache.db_astar(source, target, box)
+        source, target, box, noise = r.astar
+        return lambda _conn: self.cache.db_astar(source, target, box, noise)
+
+    def _visible_many(self, sights: list[_Request]) -> None:
+        self.statements += 1
+        self.sight_statements += 1
+        self.sights += len(sights)
+        jobs = [r.visible for r in sights if r.visible is not None]
+        rows = [(k, p, xyz) for k, (xyz, points) in enumerate(jobs) for p in points]
+        frame = self.cache.frame
+        params = {
+            "tid": frame.id,
+            "srid": frame.obstacle_srid,
+            "k": [k for k, _, _ in rows],
+            "ids": [p[0] for _, p, _ in rows],
+            "xs": [p[1][0] for _, p, _ in rows],
+            "ys": [p[1][1] for _, p, _ in rows],
+            "cxs": [xyz[0] for _, _, xyz in rows],
+            "cys": [xyz[1] for _, _, xyz in rows],
+        }
+        seen: list[set[int]] = [set() for _ in jobs]
+        for k, i in self.conn.execute(_VISIBLE_MANY, params).fetchall():
+            seen[int(k)].add(int(i))
+        for r, found in zip(sights, seen, strict=True):
+            r.result = found
+
+    def _visible_one(self, r: _Request) -> Callable[[psycopg.Connection], set[int]]:
+        """The single-walker sight lines of `r`, on the cache's connection."""
+        assert r.visible is not None
+        xyz, points = r.visible
+        return lambda _conn: self.cache.visible(xyz, points)
 
 
 class ProxyConn:
@@ -213,6 +274,16 @@ class WalkerDb(CachedPlannerDb):
     def edges_sql(self, box: Box | None, noise: RouteNoise | None = None) -> str:
         return self.shared.edges_sql(box, noise)
 
-    def db_astar(self, source: int, target: int, box: Box | None) -> PathRows | None:
+    def db_astar(
+        self, source: int, target: int, box: Box | None, noise: RouteNoise | None = None
+    ) -> PathRows | None:
         with self._timed():
-            return self.driver.submit(_Request(astar=(source, target, box)))  # type: ignore[no-any-return]
+            return self.driver.submit(_Request(astar=(source, target, box, noise)))  # type: ignore[no-any-return]
+
+    def visible(self, xyz: XYZ, points: Sequence[tuple[int, XYZ]]) -> set[int]:
+        if not self.frame.has_obstacles:
+            return {p[0] for p in points}
+        if not points:
+            return set()
+        with self._timed():
+            return self.driver.submit(_Request(visible=(xyz, list(points))))  # type: ignore[no-any-return]

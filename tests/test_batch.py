@@ -19,9 +19,11 @@ from fastapi.testclient import TestClient
 
 from service.app import create_app
 from service.batch_db import CachedPlannerDb
+from service.batch_lockstep import Lockstep
 from service.planner.iia import plan_iia
+from service.planner.noise import RouteNoise
 from service.planner.params import IIAParams, resolve
-from service.planner.queries import PlannerDb, square
+from service.planner.queries import PathRows, PlannerDb, square
 from service.settings import Settings
 from tests.support.graphs import Grid, ensure_grid
 
@@ -229,8 +231,7 @@ def test_lockstep_group_equals_single_routes(
 ) -> None:
     """A group of walkers in lockstep (a parameter profile read through the driver, sight
     lines past the wall, unreachable targets): every route equals its single request, and
-    the walkers' searches went out set-based (sight lines, which each walker asks alone,
-    keep the walkers of this walled grid from all searching in the same step)."""
+    the walkers' searches and sight lines went out set-based."""
     import service.batch_lockstep as lockstep
 
     with psycopg.connect(database_url) as conn:
@@ -261,3 +262,102 @@ def test_lockstep_group_equals_single_routes(
         assert _stable(line) == _stable(single.json())
     assert [line["params"].get("profile") for line in lines] == [None, "batch-wide"] * 4
     assert len(made) == 1 and 0 < made[0].search_statements < made[0].searches
+    assert 0 < made[0].sight_statements < made[0].sights
+
+
+def test_lockstep_noisy_routes_equal_single_routes(
+    client: TestClient, grid: Grid, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Routes with route noise (a spatial field, and independent edges) planned in lockstep
+    on the walled grid equal their single requests for the same seeds; their noisy searches
+    went out in the group's set statements."""
+    import service.batch_lockstep as lockstep
+
+    made: list[lockstep.Lockstep] = []
+    original = lockstep.Lockstep.run
+
+    def run(self: lockstep.Lockstep, jobs: Any) -> list[Any]:
+        made.append(self)
+        return original(self, jobs)
+
+    monkeypatch.setattr(lockstep.Lockstep, "run", run)
+    routes: list[dict[str, Any]] = [
+        {
+            "start": f"g0_{k}",
+            "destination": f"g15_{(k * 5) % 16}",
+            "seed": 900 + k,
+            "params": {
+                "route_noise": 0.5 + 0.25 * (k % 3),
+                "route_noise_length": 0 if k % 2 else 300,
+            },
+        }
+        for k in range(8)
+    ]
+    r = client.post(f"/terrains/{grid.name}/routes/batch", json={"routes": routes})
+    assert r.status_code == 200, r.text
+    lines = [json.loads(line) for line in r.text.splitlines()]
+    for body, line in zip(routes, lines, strict=True):
+        single = client.post(f"/terrains/{grid.name}/routes", json=body)
+        assert single.status_code == 201, single.text
+        assert _stable(line) == _stable(single.json())
+        assert line["params"]["route_noise"] == body["params"]["route_noise"]
+    assert len(made) == 1 and 0 < made[0].search_statements < made[0].searches
+
+
+def test_lockstep_reads_equal_the_planner_db(database_url: str) -> None:
+    """Each walker's answers from the set statements equal `PlannerDb`'s, read alone: segment
+    A* with and without route noise (positions, lengths, perceived and true costs; edges with
+    a cost factor) and sight lines past two walls, including points hidden and seen."""
+    walls = [
+        "POLYGON((900 100, 1100 100, 1100 1900, 900 1900, 900 100))",
+        "POLYGON((1500 700, 2500 700, 2500 900, 1500 900, 1500 700))",
+    ]
+    grid = ensure_grid(database_url, "batch_sight", 14, 14, obstacles=walls)
+    rng = random.Random(11)
+    with psycopg.connect(database_url) as conn:
+        conn.execute(
+            "UPDATE iia.reachspec SET cost_factor = 1 + (id %% 7) / 4.0 WHERE terrain_id = %s",
+            (grid.id,),
+        )
+        conn.commit()
+        sql_db, cache = PlannerDb(conn, grid.id), CachedPlannerDb(conn, grid.id)
+        assert sql_db.frame.has_obstacles
+        nav = [
+            (int(i), (float(x), float(y), float(z)))
+            for i, x, y, z in conn.execute(
+                "SELECT id, ST_X(geom), ST_Y(geom), ST_Z(geom) FROM iia.navpoint"
+                " WHERE terrain_id = %s ORDER BY id",
+                (grid.id,),
+            ).fetchall()
+        ]
+        asks: list[list[Any]] = []
+        for w in range(12):
+            steps: list[Any] = []
+            for _ in range(6):
+                (s, sxyz), (t, _) = rng.sample(nav, 2)
+                box = None if rng.random() < 0.2 else square(sxyz, rng.uniform(300, 1500))
+                noise = RouteNoise(rng.choice([0.3, 1.0]), rng.choice([0.0, 400.0]), w)
+                steps.append(("astar", s, t, box, noise if w % 3 else None))
+                steps.append(("visible", sxyz, rng.sample(nav, 8)))
+            asks.append(steps)
+
+        def answer(db: PlannerDb, ask: Any) -> Any:
+            if ask[0] == "astar":
+                return db.astar(*ask[1:])
+            return db.visible(ask[1], ask[2])
+
+        want = [[answer(sql_db, a) for a in steps] for steps in asks]
+        conn.rollback()
+
+        def job(steps: list[Any]) -> Any:
+            return lambda walker, _proxy: [answer(walker, a) for a in steps]
+
+        driver = Lockstep(conn, cache)
+        jobs: list[Any] = [job(steps) for steps in asks]
+        got = driver.run(jobs)
+        assert got == want
+        assert driver.search_statements < driver.searches == 12 * 6
+        assert driver.sight_statements < driver.sights == 12 * 6
+        seen = [len(v) for steps in want for v in steps if isinstance(v, set)]
+        assert 0 < sum(seen) < 12 * 6 * 8  # some points hidden, some seen
+        assert any(isinstance(v, PathRows) and v.step_costs for steps in want for v in steps)
