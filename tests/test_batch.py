@@ -52,6 +52,20 @@ def client(settings: Settings) -> Iterator[TestClient]:
         yield c
 
 
+@pytest.fixture
+def made(monkeypatch: pytest.MonkeyPatch) -> list[Lockstep]:
+    """The lockstep drivers the test's batches ran, in order."""
+    drivers: list[Lockstep] = []
+    original = Lockstep.run
+
+    def run(self: Lockstep, jobs: Any) -> list[Any]:
+        drivers.append(self)
+        return original(self, jobs)
+
+    monkeypatch.setattr(Lockstep, "run", run)
+    return drivers
+
+
 def _stable(body: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in body.items() if k not in VOLATILE}
 
@@ -227,27 +241,17 @@ def test_batch_route_deadline(settings: Settings, grid: Grid) -> None:
 
 
 def test_lockstep_group_equals_single_routes(
-    client: TestClient, grid: Grid, database_url: str, monkeypatch: pytest.MonkeyPatch
+    client: TestClient, grid: Grid, database_url: str, made: list[Lockstep]
 ) -> None:
     """A group of walkers in lockstep (a parameter profile read through the driver, sight
     lines past the wall, unreachable targets): every route equals its single request, and
     the walkers' searches and sight lines went out set-based."""
-    import service.batch_lockstep as lockstep
-
     with psycopg.connect(database_url) as conn:
         conn.execute(
             "INSERT INTO iia.param_profile (name, params) VALUES ('batch-wide', %s)"
             " ON CONFLICT (name) DO NOTHING",
             ('{"fov_deg": 120, "goal_weight": 0.3}',),
         )
-    made: list[lockstep.Lockstep] = []
-    original = lockstep.Lockstep.run
-
-    def run(self: lockstep.Lockstep, jobs: Any) -> list[Any]:
-        made.append(self)
-        return original(self, jobs)
-
-    monkeypatch.setattr(lockstep.Lockstep, "run", run)
     routes: list[dict[str, Any]] = [
         {"start": f"g0_{k}", "destination": f"g15_{15 - k}", "seed": 500 + k}
         | ({"profile": "batch-wide"} if k % 2 else {})
@@ -266,21 +270,11 @@ def test_lockstep_group_equals_single_routes(
 
 
 def test_lockstep_noisy_routes_equal_single_routes(
-    client: TestClient, grid: Grid, monkeypatch: pytest.MonkeyPatch
+    client: TestClient, grid: Grid, made: list[Lockstep]
 ) -> None:
     """Routes with route noise (a spatial field, and independent edges) planned in lockstep
     on the walled grid equal their single requests for the same seeds; their noisy searches
     went out in the group's set statements."""
-    import service.batch_lockstep as lockstep
-
-    made: list[lockstep.Lockstep] = []
-    original = lockstep.Lockstep.run
-
-    def run(self: lockstep.Lockstep, jobs: Any) -> list[Any]:
-        made.append(self)
-        return original(self, jobs)
-
-    monkeypatch.setattr(lockstep.Lockstep, "run", run)
     routes: list[dict[str, Any]] = [
         {
             "start": f"g0_{k}",
