@@ -27,15 +27,20 @@ sys.path.insert(0, str(ROOT))
 
 from bench.benchlib import machine, write_section  # noqa: E402
 from loaders.osm import load_osm  # noqa: E402
+from service.batch import BatchRequest, plan_batch  # noqa: E402
 from service.batch_db import CachedPlannerDb  # noqa: E402
-from service.batch_lockstep import _ASTAR_MANY  # noqa: E402
+from service.batch_lockstep import _ASTAR_MANY, Lockstep  # noqa: E402
 from service.planner.queries import PlannerDb  # noqa: E402
+from service.routing import RouteRequest  # noqa: E402
 from tests.support.database import fresh_database  # noqa: E402
+from tests.support.graphs import ensure_grid  # noqa: E402
 from tests.support.service import live_service  # noqa: E402
 
 ALTONA = ROOT / "data" / "osm" / "altona-walkable.overpass.json"
 ROUTES = 64  # per client (one lockstep group of the batch)
 CLIENTS = (1, 4)
+ROUNDS = 3  # of every variant, interleaved; the table shows each variant's best
+NOISE = {"route_noise": 0.5}  # the noisy variant (1 client): a perceived-cost model per run
 
 
 def ends(conn: psycopg.Connection, tid: int) -> tuple[str, str]:
@@ -73,10 +78,14 @@ def single(base: str, bodies: list[dict[str, Any]]) -> list[int]:
     return out
 
 
-def load(base: str, fn: Any, a: str, b: str, clients: int) -> tuple[float, list[int]]:
-    """routes/s of `clients` concurrent clients, each sending ROUTES routes (seeds disjoint)."""
+def load(
+    base: str, fn: Any, a: str, b: str, clients: int, params: dict[str, Any] | None = None
+) -> tuple[float, list[int]]:
+    """routes/s of `clients` concurrent clients, each sending ROUTES routes (seeds disjoint),
+    with the IIA* `params` when given."""
+    extra = {"params": params} if params else {}
     work = [
-        [{"start": a, "destination": b, "seed": 1000 * k + s} for s in range(ROUTES)]
+        [{"start": a, "destination": b, "seed": 1000 * k + s, **extra} for s in range(ROUTES)]
         for k in range(clients)
     ]
     t0 = time.perf_counter()
@@ -125,6 +134,44 @@ def floor_ms(conn: psycopg.Connection, tid: int, run_ids: list[int]) -> dict[str
     return {"one": best_one * 1000 / n, "set": best_set * 1000 / n, "segments": len(segs) / n}
 
 
+WALL = "POLYGON((1500 300, 1700 300, 1700 2900, 1500 2900, 1500 300))"
+
+
+def round_trips(url: str, noise: float) -> dict[str, int]:
+    """The statements of one lockstep group of ROUTES routes across a walled 16 × 16 grid
+    (the sight lines matter), and the walkers' searches and sight-line tests they answered:
+    a walker alone sends one statement for each."""
+    ensure_grid(url, "walled", 16, 16, obstacles=[WALL])
+    made: list[Lockstep] = []
+    original = Lockstep.run
+
+    def run(self: Lockstep, jobs: Any) -> list[Any]:
+        made.append(self)
+        return original(self, jobs)
+
+    routes = [
+        RouteRequest.model_validate(
+            {
+                "start": f"g0_{k % 16}",
+                "destination": f"g15_{k * 7 % 16}",
+                "seed": k,
+                "params": {"route_noise": noise},
+            }
+        )  # fmt: skip
+        for k in range(ROUTES)
+    ]
+    Lockstep.run = run  # type: ignore[method-assign]
+    try:
+        with psycopg.connect(url) as conn:
+            list(plan_batch(conn, "walled", BatchRequest(routes=routes)))
+    finally:
+        Lockstep.run = original  # type: ignore[method-assign]
+    d = made[0]
+    return {"statements": d.statements, "searches": d.searches, "sights": d.sights,
+            "search_statements": d.search_statements,
+            "sight_statements": d.sight_statements}  # fmt: skip
+
+
 BATCH_TIMINGS: list[tuple[float, float, int]] = []  # batch: total (share), planning, queries
 
 
@@ -149,23 +196,39 @@ def main() -> None:
             assert row is not None
             tid = int(row[0])
             a, b = ends(conn, tid)
-        res: dict[tuple[str, int], tuple[float, list[int]]] = {}
+            row = conn.execute(
+                "SELECT count(*) FROM iia.obstacle WHERE terrain_id = %s", (tid,)
+            ).fetchone()
+            obstacles = int(row[0]) if row else 0
+        rounds: list[dict[tuple[str, int], tuple[float, list[int]]]] = []
         with live_service(url, ready="/ready", IIA_POOL_MAX_SIZE="16") as base:
             single(base, [{"start": a, "destination": b, "seed": 0}] * 2)  # warm up
             batch(base, [{"start": a, "destination": b, "seed": 0}] * 2)
-            TIMINGS.clear()
-            BATCH_TIMINGS.clear()
-            for c in CLIENTS:
-                res["single", c] = load(base, single, a, b, c)
-                res["batch", c] = load(base, batch, a, b, c)
-                if c == 1:
-                    one = [statistics.mean(col) for col in zip(*TIMINGS, strict=True)]
-                    one_batch = [statistics.mean(col) for col in zip(*BATCH_TIMINGS, strict=True)]
+            for _ in range(ROUNDS):  # interleaved, so a burst of load hits every variant
+                TIMINGS.clear()
+                BATCH_TIMINGS.clear()
+                res: dict[tuple[str, int], tuple[float, list[int]]] = {}
+                for c in CLIENTS:
+                    res["single", c] = load(base, single, a, b, c)
+                    res["batch", c] = load(base, batch, a, b, c)
+                    if c == 1 and not rounds:
+                        one = [statistics.mean(col) for col in zip(*TIMINGS, strict=True)]
+                        one_batch = [
+                            statistics.mean(col) for col in zip(*BATCH_TIMINGS, strict=True)
+                        ]
+                res["single", 0] = load(base, single, a, b, 1, NOISE)
+                res["batch", 0] = load(base, batch, a, b, 1, NOISE)
+                rounds.append(res)
+        # the best round of each variant: the one least disturbed by the other work
+        res = {k: (max(r[k][0] for r in rounds), rounds[0][k][1]) for k in rounds[0]}
         with psycopg.connect(url) as conn:
             identical = all(
-                same_routes(conn, res["single", c][1], res["batch", c][1]) for c in CLIENTS
+                same_routes(conn, r["single", c][1], r["batch", c][1])
+                for r in rounds
+                for c in (*CLIENTS, 0)
             )
             floor = floor_ms(conn, tid, res["batch", 1][1])
+        trips = {noise: round_trips(url, noise) for noise in (0.0, NOISE["route_noise"])}
     load_end = os.getloadavg()
     lines = [
         "## Batch route planning (bench/bench_batch.py)",
@@ -174,29 +237,37 @@ def main() -> None:
         " 127.0.0.1, httpx clients. IIA* with the default parameters on Altona OSM (routes"
         f" ~250 m straight), {ROUTES} routes a client: single POST /terrains/altona/routes"
         " one after another, or one POST /terrains/altona/routes/batch of them (planned in"
-        " lockstep: every walker's segment A* of a planning step in one statement). Load"
+        " lockstep: every walker's segment A* of a planning step in one statement, its sight"
+        f" lines in one more: the terrain has {obstacles} obstacles, so"
+        f" {'no' if not obstacles else 'its'} sight-line statements); last row: the same with"
+        " route noise (perceived costs). Load"
         f" average (1, 5, 15 min) at the start {', '.join(f'{x:.2f}' for x in load_start)},"
         f" at the end {', '.join(f'{x:.2f}' for x in load_end)}: other engineers' work"
         " shared the 2 cores, so only the ratios of this run compare.",
         "",
-        "| clients | single routes/s | batch routes/s | batch / single |",
-        "|---|---|---|---|",
+        f"Each variant ran {ROUNDS} times, interleaved; the table shows each one's best round"
+        " and the ratio of the bests, then every round's ratio.",
+        "",
+        "| clients | single routes/s | batch routes/s | batch / single | rounds' ratios |",
+        "|---|---|---|---|---|",
     ]
-    for c in CLIENTS:
+    for c in (*CLIENTS, 0):
         s, bt = res["single", c][0], res["batch", c][0]
-        lines.append(f"| {c} | {s:.1f} | {bt:.1f} | **{bt / s:.2f}×** |")
-    client, total, planning, queries = one
+        label = str(c) if c else "1, `route_noise` 0.5"
+        each = ", ".join(f"{r['batch', c][0] / r['single', c][0]:.2f}" for r in rounds)
+        lines.append(f"| {label} | {s:.1f} | {bt:.1f} | **{bt / s:.2f}×** | {each} |")
+    client, total, planning, queries = one  # first round's means
     b_total, _, b_queries = one_batch
-    per_batch_route = 1000 / res["batch", 1][0]
+    per_batch_route = 1000 / rounds[0]["batch", 1][0]
     lines += [
         "",
-        "Where a single route's time goes (1 client, means): client latency"
+        "Where a single route's time goes (1 client, the first round's means): client latency"
         f" {client:.1f} ms = the service's `total_ms` {total:.1f} ms (of which planning queries"
         f" {planning:.1f} ms in {queries:.1f} round trips; the rest is the ends, the stored run,"
         f" its COMMIT with the metric flush and reading it back) + {client - total:.1f} ms of"
         " HTTP, pool checkout, validation and JSON.",
         "",
-        f"A batch route (1 client): {per_batch_route:.1f} ms of the client's wall time, of"
+        f"A batch route (1 client, the first round): {per_batch_route:.1f} ms of the client's wall time, of"
         f" which its share of the lockstep planning {b_total:.1f} ms ({b_queries:.1f} segment"
         " searches a route, against the stored segments' 7.4 below: draws without a path in"
         " the box and the final segment's certified box; one statement a planning step for"
@@ -205,7 +276,8 @@ def main() -> None:
         " is the ends (resolved once per distinct pair), storing the chunk's runs (two"
         " pipelined statements), reading them back (three queries a chunk), JSON and HTTP.",
         "",
-        f"Batch routes identical to the single routes for the same seeds: **{identical}**.",
+        "Batch routes identical to the single routes for the same seeds (every row, the"
+        f" noisy one included): **{identical}**.",
         "",
         f"Per-route floor ({floor['segments']:.1f} stored segments a route): their searches"
         f" one after another (pgr_aStar on the visible box, a round trip each, as a single"
@@ -221,6 +293,22 @@ def main() -> None:
         " longer the database but the service's Python: the planner, the walkers' hand-overs,"
         " storing, reading back and JSON (one process, one interpreter lock).",
     ]
+    lines += [
+        "",
+        f"Round trips of one lockstep group of {ROUTES} routes across a walled 16 × 16 grid"
+        " (sight lines tested; one wall with a gap at either end), against what the same"
+        " walkers send alone (a statement for each segment search and each sight-line test):",
+        "",
+        "| route_noise | searches (statements) | sight-line tests (statements) | statements"
+        " | alone |",
+        "|---|---|---|---|---|",
+    ]
+    for noise, t in trips.items():
+        alone = t["searches"] + t["sights"]
+        lines.append(
+            f"| {noise:g} | {t['searches']} ({t['search_statements']}) | {t['sights']}"
+            f" ({t['sight_statements']}) | {t['statements']} | {alone} |"
+        )
     write_section("batch", lines)
     print("\n".join(lines))
 
