@@ -133,6 +133,7 @@ SELECT %(tid)s, a.id, b.id, coalesce(r.length, ST_3DDistance(a.geom, b.geom)),
 FROM stage_reachspec r
 JOIN iia.navpoint a ON a.terrain_id = %(tid)s AND a.ext_id = r.from_id
 JOIN iia.navpoint b ON b.terrain_id = %(tid)s AND b.ext_id = r.to_id
+ORDER BY r.pos
 """
 
 _INSERT_OBSTACLES = """
