@@ -222,8 +222,8 @@ def calibration_start(
 ) -> tuple[IIAParams, RouteWalker]:
     """Where a calibration starts: a profile's IIA* parameters, locomotion and sensor (e.g.
     one written by `iia fit locomotion`), else the dissertation's parameters with the
-    terrain's walker (the human walker on a real-world terrain, the constant bot on a game's
-    frame). `sensor`: True adds the default sensor model when the start has none, False
+    terrain's walker (`service.locomotion.default_locomotion`: the human walker on a
+    real-world terrain, the `ut2004` bot on a UT2004 map, the constant bot on other frames). `sensor`: True adds the default sensor model when the start has none, False
     drops it; None (default) keeps the profile's, or adds one when any human terrain is a
     real-world one (its walks were recorded by GPS)."""
     from service.locomotion import default_locomotion
@@ -239,7 +239,7 @@ def calibration_start(
             (list(human_terrains or [terrain]),),
         ).fetchall()
     ]
-    own = conn.execute("SELECT srid FROM iia.terrain WHERE id = %s", (tid,)).fetchone()
+    own = conn.execute("SELECT srid, unit_m FROM iia.terrain WHERE id = %s", (tid,)).fetchone()
     assert own is not None
     params, loco, sens = IIAParams(), None, None
     if profile is not None:
@@ -247,7 +247,7 @@ def calibration_start(
         params = merge_params(stored, IIAParams())
         loco, sens = profile_walk(stored)
     end_read(conn)
-    loco = loco or default_locomotion(real_world(int(own[0])))
+    loco = loco or default_locomotion(real_world(int(own[0])), float(own[1]))
     gps = any(real_world(s) for s in srids)
     if sensor is True or (sensor is None and sens is None and profile is None and gps):
         sens = sens or SensorParams()

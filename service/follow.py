@@ -5,8 +5,9 @@ points of `run.navpoints`) and records a sample every `dt_ms` (optionally with G
 jitter of the interval, seeded); an optional sensor model (`service.sensor.sense`) turns
 that into what a GPS receiver would record. The walker is, in order: the `locomotion` given,
 the locomotion of the profile named by `profile`, that of the profile the run was planned
-with, or the terrain's default (the human walker on real-world terrains, the dissertation's
-constant-speed bot elsewhere). The sensor is the one given, else that profile's, else none.
+with, or the terrain's default (`service.locomotion.default_locomotion`: the human walker on
+real-world terrains, the dissertation's Pogamut bot `ut2004` on maps in UT2004 units, the
+constant-speed bot on other game frames). The sensor is the one given, else that profile's, else none.
 `speed` (terrain units/s) overrides the walker's (mean) speed and `smooth_radius` (terrain
 units) gives the bot corner arcs, as before. Re-following replaces the run's observations in
 one transaction; the run records what it was followed with in `params->'follow'`.
@@ -177,6 +178,7 @@ def resolve_walk(
     conn: psycopg.Connection,
     terrain_id: int,
     srid: int,
+    unit_m: float,
     req: FollowParams,
     run_profile: str | None = None,
 ) -> tuple[LocomotionParams, SensorParams | None, str | None]:
@@ -190,15 +192,16 @@ def resolve_walk(
         except NotFound:  # deleted since the run was planned: the terrain's walker
             profile = None
     p_loco, p_sensor = profile_walk(profile) if profile is not None else (None, None)
-    loco = req.locomotion or p_loco or default_locomotion(real_world(srid))
+    loco = req.locomotion or p_loco or default_locomotion(real_world(srid), unit_m)
     sensor = req.sensor or p_sensor
     used = None
     if profile is not None and (req.profile is not None or p_loco or p_sensor):
         used = str(profile["name"])
     if req.smooth_radius > 0 and loco.model != "constant":
         raise InvalidInput(
-            "smooth_radius applies to the constant-speed bot; the human walker takes corners"
-            " at its turn rate (locomotion.turn_rate_deg_s)",
+            f"smooth_radius applies to the constant-speed bot, and this walk's walker is"
+            f" {loco.model!r} (which takes corners by its own rule); to smooth corners, name"
+            ' the bot: locomotion {"model": "constant"}',
             field="smooth_radius",
         )
     return loco, sensor, used
@@ -246,7 +249,9 @@ def follow_run(
     (InvalidInput naming a bad one)."""
     req = params if params is not None else _params(options)
     run = _run(conn, run_id)
-    loco, sense_with, used = resolve_walk(conn, run.terrain_id, run.srid, req, run.profile)
+    loco, sense_with, used = resolve_walk(
+        conn, run.terrain_id, run.srid, run.unit_m, req, run.profile
+    )
     tr, length, v = walk_route(run.points, loco, sense_with, req, run.unit_m, run.walk_speed)
     samples = trace_rows(tr)
     with atomic(conn):  # the old observations are replaced all or nothing

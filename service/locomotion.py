@@ -31,6 +31,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from service.errors import InvalidInput
 from service.measure.trace import Trace
 from service.route_geometry import smooth_corners
+from service.units import is_ut2004_unit
 
 #: The most samples one walk may record (a 100 km walk at 1.4 m/s every 250 ms is about
 #: 286,000); a walk beyond it is refused instead of tying up the service.
@@ -138,9 +139,13 @@ class LocomotionParams(BaseModel):
     )
 
 
-def default_locomotion(real_world: bool) -> LocomotionParams:
-    """The walker of a terrain: human on real-world terrains, the bot elsewhere."""
-    return LocomotionParams(model="human" if real_world else "constant")
+def default_locomotion(real_world: bool, unit_m: float) -> LocomotionParams:
+    """The walker of a terrain when none is named (the one place the default is chosen):
+    the human walker on real-world terrains, the dissertation's Pogamut bot (`ut2004`) on a
+    map in UT2004 units, the constant-speed bot on any other game frame."""
+    if real_world:
+        return LocomotionParams(model="human")
+    return LocomotionParams(model="ut2004" if is_ut2004_unit(unit_m) else "constant")
 
 
 def sample_times(

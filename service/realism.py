@@ -90,7 +90,9 @@ def profile_generator(
     loco, sensor = profile_walk(stored)
     end_read(conn)
     if walker is None:
-        walker = RouteWalker(loco or default_locomotion(factory.real_world), sensor)
+        walker = RouteWalker(
+            loco or default_locomotion(factory.real_world, factory.units.unit_m), sensor
+        )
     return RunSpec(f"profile {name}", factory.resolve(params), walker)
 
 

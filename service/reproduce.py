@@ -32,6 +32,7 @@ from service.stats.assess import assess_values
 from service.stats.bands import BAND_METRICS, VALIDATED_METRICS, published_profile
 from service.stats.published import PUBLISHED_SHARES
 from service.terrains import UT2004_UNIT_M, find_terrain
+from service.units import is_ut2004_unit
 
 #: The UT2004 bot's walking speed (uu/s) and the pawn's default yaw rotation rate
 #: (RotationRate.Yaw, rotation units per second; 65536 units per turn).
@@ -111,7 +112,7 @@ def ut2004_terrain(conn: psycopg.Connection, terrain: str) -> tuple[int, float]:
     """The terrain's id and unit_m; an error unless it is in UT2004 units."""
     found = find_terrain(conn, terrain)
     tid, unit_m = found.id, found.unit_m
-    if not math.isclose(unit_m, UT2004_UNIT_M, rel_tol=1e-9):
+    if not is_ut2004_unit(unit_m):
         raise InvalidInput(
             f"terrain {terrain!r} is not a UT2004 map: its unit is {unit_m:g} m, a UT2004 unit"
             f" is {UT2004_UNIT_M} m",

@@ -1,4 +1,7 @@
-"""Route following (algorithm.md §6): a planned route becomes observations with the right metrics."""
+"""Route following (algorithm.md §6): a planned route becomes observations with the right
+metrics. The exact values are the constant-speed bot's, so those tests name it; the
+terrain's default walker (the `ut2004` bot on a UT2004 map, the constant bot on another game
+frame) has its own test."""
 
 from __future__ import annotations
 
@@ -9,15 +12,23 @@ import pytest
 
 from service.follow import follow_run
 from service.metrics import metrics_of_run
+from service.units import UT2004_UNIT_M
 from tests.support.terrains import insert_terrain
 
 #: An L-shaped route over a 100-unit grid: 4 legs east, 3 north; planned 700, SL 500.
 ROUTE = [(100.0 * i, 0.0, 0.0) for i in range(5)] + [(400.0, 100.0 * j, 0.0) for j in (1, 2, 3)]
+#: The constant-speed bot, named: the walker whose exact samples these tests check.
+CONSTANT = {"model": "constant"}
 
 
-def planned_run(db: psycopg.Connection, route: list[tuple[float, float, float]] = ROUTE) -> int:
-    """A small grid terrain and an A* run whose navpoints and geom are the route."""
-    tid, _ = insert_terrain(db, prefix="follow")
+def planned_run(
+    db: psycopg.Connection,
+    route: list[tuple[float, float, float]] = ROUTE,
+    unit_m: float = UT2004_UNIT_M,
+) -> int:
+    """A small grid terrain (UT2004 units unless `unit_m`) and an A* run whose navpoints and
+    geom are the route."""
+    tid, _ = insert_terrain(db, prefix="follow", unit_m=unit_m)
     ids = []
     for gx in range(5):
         for gy in range(4):
@@ -43,7 +54,9 @@ def planned_run(db: psycopg.Connection, route: list[tuple[float, float, float]] 
 
 def test_followed_astar_route_has_cd_of_planned_length(db: psycopg.Connection) -> None:
     rid = planned_run(db)
-    stats = follow_run(db, rid, speed=100.0)  # 25 units per sample: corners on samples
+    stats = follow_run(
+        db, rid, speed=100.0, locomotion=CONSTANT
+    )  # 25 units per sample: corners on samples
     assert stats.observations == 29 and stats.duration_ms == 7000
     m = metrics_of_run(db, rid)
     assert m["sl_from"] == "run" and m["straight_line_distance"] == pytest.approx(500.0)
@@ -58,9 +71,9 @@ def test_followed_astar_route_has_cd_of_planned_length(db: psycopg.Connection) -
     )
 
 
-def test_default_speed_cuts_corners_within_sampling_error(db: psycopg.Connection) -> None:
+def test_terrain_speed_cuts_corners_within_sampling_error(db: psycopg.Connection) -> None:
     rid = planned_run(db)
-    stats = follow_run(db, rid)
+    stats = follow_run(db, rid, locomotion=CONSTANT)
     assert stats.speed == 440.0
     m = metrics_of_run(db, rid)
     step = 440.0 * 0.25
@@ -70,6 +83,37 @@ def test_default_speed_cuts_corners_within_sampling_error(db: psycopg.Connection
     ).fetchall()
     assert yaws[0] == (0.0, 440.0, 0.0)
     assert yaws[-1][0] == 16384.0 and yaws[-1][2] == pytest.approx(440.0)
+
+
+def test_the_default_walker_is_the_terrains(db: psycopg.Connection) -> None:
+    """A UT2004 map walks with the `ut2004` bot when no walker is named; another game frame
+    (here metres) with the constant-speed bot."""
+    import numpy as np
+
+    from service.measure.trace import load_traces
+    from service.ut2004_walker import pawn_yaw_rate_deg_s
+
+    rid = planned_run(db)
+    stats = follow_run(db, rid)
+    assert stats.model == "ut2004" and stats.speed == 440.0
+    (model,) = db.execute(
+        "SELECT params->'follow'->'locomotion'->>'model' FROM iia.run WHERE id = %s", (rid,)
+    ).fetchone() or (None,)
+    assert model == "ut2004"
+    tr = load_traces(db, [rid])[rid]
+    speed = np.linalg.norm(tr.v, axis=1)
+    assert speed[0] == 0.0 and speed.max() == pytest.approx(440.0, abs=0.01)  # GroundSpeed
+    assert np.allclose(tr.xyz[-1], ROUTE[-1])
+    assert stats.path_length < 700.0  # Pogamut switches 80 uu early: corners are cut
+    assert tr.yaw is not None
+    yaw = np.unwrap(np.radians(tr.yaw * 360.0 / 65536.0))
+    rate = np.degrees(np.abs(np.diff(yaw)) / (np.diff(tr.t_ms) / 1000.0))
+    assert rate.max() <= pawn_yaw_rate_deg_s() + 1e-6  # the pawn's RotationRate.Yaw
+
+    metric = planned_run(db, unit_m=1.0)
+    bot = follow_run(db, metric)
+    assert bot.model == "constant" and bot.speed == pytest.approx(1.4)
+    assert bot.path_length == pytest.approx(700.0)
 
 
 def test_refollow_replaces_and_jitter_is_seeded(db: psycopg.Connection) -> None:
@@ -92,7 +136,7 @@ def test_refollow_replaces_and_jitter_is_seeded(db: psycopg.Connection) -> None:
 def test_smoothing_turns_corners_into_arcs(db: psycopg.Connection) -> None:
     rid = planned_run(db)
     r = 50.0
-    stats = follow_run(db, rid, speed=20.0, smooth_radius=r)
+    stats = follow_run(db, rid, speed=20.0, smooth_radius=r, locomotion=CONSTANT)
     assert stats.path_length == pytest.approx(700.0 - r * (2 - math.pi / 2), rel=1e-3)
     m = metrics_of_run(db, rid)
     assert m["ccd"] == pytest.approx(math.pi / 2, rel=0.02)  # the same total turn, spread

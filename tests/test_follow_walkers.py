@@ -1,5 +1,5 @@
-"""Following with a walker: the terrain's default (human on real-world terrains, the bot
-elsewhere), inline locomotion and sensor models, and those of parameter profiles, over the
+"""Following with a walker: the terrain's default (human on real-world terrains, the
+`ut2004` bot on a UT2004 map), inline locomotion and sensor models, and those of parameter profiles, over the
 service function, HTTP and the CLI; the run records what it was followed with."""
 
 from __future__ import annotations
@@ -69,7 +69,13 @@ def test_real_world_terrains_walk_human_and_game_terrains_the_bot(
     assert rec["locomotion"]["model"] == "human" and rec["sensor"] is None
     assert rec["speed"] == pytest.approx(1.4)  # the terrain's walking speed (m/s = units/s)
     bot = follow_run(conn, planned(conn, GAME), seed=2)
-    assert bot.model == "constant" and bot.speed == pytest.approx(1.4 / 0.01905)
+    assert bot.model == "ut2004" and bot.speed == pytest.approx(1.4 / 0.01905)
+    assert followed_with(conn, bot.run_id)["locomotion"]["model"] == "ut2004"
+    speed = np.linalg.norm(load_traces(conn, [bot.run_id])[bot.run_id].v, axis=1)
+    # the pawn starts at rest and runs at GroundSpeed, the terrain's walking speed
+    assert speed[0] == 0.0 and speed.max() == pytest.approx(1.4 / 0.01905, abs=0.01)
+    named = follow_run(conn, bot.run_id, locomotion=LocomotionParams(model="constant"))
+    assert named.model == "constant"  # a named walker wins over the terrain's
     speed = np.linalg.norm(load_traces(conn, [bot.run_id])[bot.run_id].v, axis=1)
     assert np.allclose(speed, 1.4 / 0.01905)
 
@@ -112,6 +118,12 @@ def test_the_ut2004_bot_as_inline_locomotion(
     assert dest is not None and np.allclose(tr.xyz[-1, :2], dest, atol=0.01)
     rec = followed_with(conn, rid)
     assert rec["locomotion"]["model"] == "ut2004" and rec["locomotion"]["tick_hz"] == 20
+    # corner arcs are the constant bot's: on a UT2004 map it has to be named for them
+    with pytest.raises(InvalidInput, match='walker is \'ut2004\'.*"model": "constant"'):
+        follow_run(conn, rid, smooth_radius=50.0)
+    sharp = follow_run(conn, rid, locomotion={"model": "constant"})
+    arcs = follow_run(conn, rid, smooth_radius=50.0, locomotion={"model": "constant"})
+    assert arcs.model == "constant" and arcs.path_length < sharp.path_length
 
 
 def test_a_profiles_walk_is_used_by_runs_planned_with_it_and_by_follows_naming_it(
