@@ -223,9 +223,10 @@ def calibration_start(
     """Where a calibration starts: a profile's IIA* parameters, locomotion and sensor (e.g.
     one written by `iia fit locomotion`), else the dissertation's parameters with the
     terrain's walker (`service.locomotion.default_locomotion`: the human walker on a
-    real-world terrain, the `ut2004` bot on a UT2004 map, the constant bot on other frames). `sensor`: True adds the default sensor model when the start has none, False
-    drops it; None (default) keeps the profile's, or adds one when any human terrain is a
-    real-world one (its walks were recorded by GPS)."""
+    real-world terrain, the `ut2004` bot on a UT2004 map, the constant bot on other frames).
+    `sensor`: True adds the default sensor model when the start has none, False drops it;
+    None (default) keeps the profile's, or adds one when any human terrain is a real-world
+    one (its walks were recorded by GPS)."""
     from service.locomotion import default_locomotion
     from service.profiles import merge_params, profile_walk, usable_profile
     from service.sensor import SensorParams

@@ -7,10 +7,11 @@ that into what a GPS receiver would record. The walker is, in order: the `locomo
 the locomotion of the profile named by `profile`, that of the profile the run was planned
 with, or the terrain's default (`service.locomotion.default_locomotion`: the human walker on
 real-world terrains, the dissertation's Pogamut bot `ut2004` on maps in UT2004 units, the
-constant-speed bot on other game frames). The sensor is the one given, else that profile's, else none.
-`speed` (terrain units/s) overrides the walker's (mean) speed and `smooth_radius` (terrain
-units) gives the bot corner arcs, as before. Re-following replaces the run's observations in
-one transaction; the run records what it was followed with in `params->'follow'`.
+constant-speed bot on other game frames). The sensor is the one given, else that profile's,
+else none. `speed` (terrain units/s) overrides the walker's (mean) speed and `smooth_radius`
+(terrain units) gives the constant bot corner arcs, as before. Re-following replaces the
+run's observations in one transaction; the run records what it was followed with in
+`params->'follow'`.
 """
 
 from __future__ import annotations

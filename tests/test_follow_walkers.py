@@ -1,6 +1,7 @@
 """Following with a walker: the terrain's default (human on real-world terrains, the
-`ut2004` bot on a UT2004 map), inline locomotion and sensor models, and those of parameter profiles, over the
-service function, HTTP and the CLI; the run records what it was followed with."""
+`ut2004` bot on a UT2004 map), inline locomotion and sensor models, and those of parameter
+profiles, over the service function, HTTP and the CLI; the run records what it was followed
+with."""
 
 from __future__ import annotations
 
