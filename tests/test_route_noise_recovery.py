@@ -26,7 +26,7 @@ TRUE_SIGMA = 0.5
 #: A* within the final A*: td beyond every configuration's straight line (at most 700 m).
 ASTAR_LIKE = {"td": 2000.0, "patience_mode": "astar"}
 CONFIGS, HELD, HUMAN_RUNS = 24, 8, 3
-WALKER = RouteWalker(default_locomotion(True), None, dt_ms=1000)
+WALKER = RouteWalker(default_locomotion(True, 1.0), None, dt_ms=1000)
 #: |sigma found − TRUE_SIGMA| allowed: KS distances of 48 walks are coarse.
 TOLERANCE = 0.15
 
