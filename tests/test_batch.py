@@ -240,6 +240,21 @@ def test_batch_route_deadline(settings: Settings, grid: Grid) -> None:
     assert "IIA_ROUTE_DEADLINE_S" in lines[0]["error"]["message"]
 
 
+def _batch_equals_singles(
+    client: TestClient, grid: Grid, routes: list[dict[str, Any]]
+) -> list[dict[str, Any]]:
+    """POST `routes` as one batch; assert each answer equals the same request sent alone.
+    Returns the batch's answers."""
+    r = client.post(f"/terrains/{grid.name}/routes/batch", json={"routes": routes})
+    assert r.status_code == 200, r.text
+    lines = [json.loads(line) for line in r.text.splitlines()]
+    for body, line in zip(routes, lines, strict=True):
+        single = client.post(f"/terrains/{grid.name}/routes", json=body)
+        assert single.status_code == 201, single.text
+        assert _stable(line) == _stable(single.json())
+    return lines
+
+
 def test_lockstep_group_equals_single_routes(
     client: TestClient, grid: Grid, database_url: str, made: list[Lockstep]
 ) -> None:
@@ -257,13 +272,7 @@ def test_lockstep_group_equals_single_routes(
         | ({"profile": "batch-wide"} if k % 2 else {})
         for k in range(8)
     ]
-    r = client.post(f"/terrains/{grid.name}/routes/batch", json={"routes": routes})
-    assert r.status_code == 200, r.text
-    lines = [json.loads(line) for line in r.text.splitlines()]
-    for body, line in zip(routes, lines, strict=True):
-        single = client.post(f"/terrains/{grid.name}/routes", json=body)
-        assert single.status_code == 201, single.text
-        assert _stable(line) == _stable(single.json())
+    lines = _batch_equals_singles(client, grid, routes)
     assert [line["params"].get("profile") for line in lines] == [None, "batch-wide"] * 4
     assert len(made) == 1 and 0 < made[0].search_statements < made[0].searches
     assert 0 < made[0].sight_statements < made[0].sights
@@ -287,13 +296,8 @@ def test_lockstep_noisy_routes_equal_single_routes(
         }
         for k in range(8)
     ]
-    r = client.post(f"/terrains/{grid.name}/routes/batch", json={"routes": routes})
-    assert r.status_code == 200, r.text
-    lines = [json.loads(line) for line in r.text.splitlines()]
+    lines = _batch_equals_singles(client, grid, routes)
     for body, line in zip(routes, lines, strict=True):
-        single = client.post(f"/terrains/{grid.name}/routes", json=body)
-        assert single.status_code == 201, single.text
-        assert _stable(line) == _stable(single.json())
         assert line["params"]["route_noise"] == body["params"]["route_noise"]
     assert len(made) == 1 and 0 < made[0].search_statements < made[0].searches
 
