@@ -21,6 +21,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 
 import psycopg
@@ -31,6 +32,7 @@ sys.path.insert(0, str(ROOT))
 
 from bench.benchlib import machine, write_section  # noqa: E402
 from loaders.osm import load_osm, walkable  # noqa: E402
+from loaders.osm_read import read_pbf  # noqa: E402
 from tests.support.database import fresh_database  # noqa: E402
 
 PBF = ROOT / "data" / "osm" / "helsinki-centre.osm.pbf"
@@ -53,6 +55,14 @@ _THEIRS_AGREED = """
 SELECT coalesce(max(agg_cost), -1) FROM pgr_dijkstra(
     'SELECT gid AS id, source, target, length_m AS cost, length_m AS reverse_cost FROM ways
       WHERE osm_id IN (SELECT osm_id FROM bench_walkable)',
+    %s::bigint, %s::bigint, directed => true) WHERE edge = -1
+"""
+# The same without their stray edges (see mark_stray).
+_THEIRS_CLEAN = """
+SELECT coalesce(max(agg_cost), -1) FROM pgr_dijkstra(
+    'SELECT gid AS id, source, target, length_m AS cost, length_m AS reverse_cost FROM ways
+      WHERE osm_id IN (SELECT osm_id FROM bench_walkable)
+        AND gid NOT IN (SELECT gid FROM bench_stray)',
     %s::bigint, %s::bigint, directed => true) WHERE edge = -1
 """
 
@@ -122,15 +132,21 @@ def main() -> None:
                 ]
                 res["shared_vertices"] = len(shared)
                 res["not_walkable_ways"], res["not_walkable_km"] = mark_walkable(theirs)
+                stray, res["stray_km"] = mark_stray(theirs)
+                res["stray_edges"] = sum(stray.values())
+                for k in ("gap", "foreign point", "misjoined"):
+                    res[f"stray {k}"] = stray[k]
                 rng = random.Random(16)
                 rel: list[float] = []
                 agreed: list[float] = []
-                missing = {"ours": 0, "theirs": 0, "agreed": 0}
+                clean: list[float] = []
+                missing = {"ours": 0, "theirs": 0, "agreed": 0, "clean": 0}
                 for _ in range(PAIRS):
                     (ta, oa), (tb, ob) = rng.sample(shared, 2)
                     d_ours = count_f(ours, _OURS, tid, oa, ob)
                     d_theirs = count_f(theirs, _THEIRS, ta, tb)
                     d_agreed = count_f(theirs, _THEIRS_AGREED, ta, tb)
+                    d_clean = count_f(theirs, _THEIRS_CLEAN, ta, tb)
                     if d_ours < 0 or d_theirs < 0:
                         missing["ours" if d_ours < 0 else "theirs"] += 1
                         continue
@@ -139,7 +155,11 @@ def main() -> None:
                         missing["agreed"] += 1
                     else:
                         agreed.append((d_ours - d_agreed) / d_agreed)
-    write(res, rel, agreed, missing)
+                    if d_clean < 0:
+                        missing["clean"] += 1
+                    else:
+                        clean.append((d_ours - d_clean) / d_clean)
+    write(res, rel, agreed, clean, missing)
 
 
 def mark_walkable(theirs: psycopg.Connection) -> tuple[int, float]:
@@ -165,6 +185,60 @@ def mark_walkable(theirs: psycopg.Connection) -> tuple[int, float]:
     return dropped, km
 
 
+def mark_stray(theirs: psycopg.Connection) -> tuple[Counter[str], float]:
+    """Table bench_stray: their edges, on the ways both filters admit, that do not follow an
+    OSM way. The extract is clipped at its bounding box, so some ways name nodes it does not
+    hold. osm2pgrouting 2.3 leaves such nodes out and joins what remains by straight lines
+    (pgRouting/osm2pgrouting#244), and misplaces points of clipped ways (#183). A point is
+    matched to nodes by its coordinates (1e-7 degrees, as OSM stores them); an edge is stray
+    when a point is at no node of a highway way (`foreign point`), or two consecutive points
+    are no consecutive pair of a way: with only missing nodes between them (`gap`) or not
+    (`misjoined`). Returns the stray edges' count by kind and their kilometres."""
+    data = read_pbf(PBF)
+    at: dict[tuple[int, int], set[int]] = {}
+    for node, (lon, lat) in data.nodes.items():
+        at.setdefault((round(lon * 1e7), round(lat * 1e7)), set()).add(node)
+    steps: set[frozenset[int]] = set()
+    gaps: set[frozenset[int]] = set()
+    for way in data.ways:
+        held = [n for n in way.nodes if n in data.nodes]
+        steps.update(frozenset(p) for p in zip(way.nodes, way.nodes[1:], strict=False))
+        gaps.update(frozenset(p) for p in zip(held, held[1:], strict=False))
+
+    def kind(points: list[list[float]]) -> str | None:
+        nodes = [at.get((round(x * 1e7), round(y * 1e7)), set()) for x, y in points]
+        if not all(nodes):
+            return "foreign point"
+        found = None
+        for a, b in zip(nodes, nodes[1:], strict=False):
+            pairs = {frozenset((u, v)) for u in a for v in b}
+            if pairs & steps:
+                continue
+            if not pairs & gaps:
+                return "misjoined"
+            found = "gap"
+        return found
+
+    rows = theirs.execute(
+        "SELECT gid, length_m, (SELECT array_agg(ARRAY[st_x(g.geom), st_y(g.geom)] ORDER BY"
+        " g.path) FROM st_dumppoints(the_geom) g) FROM ways"
+        " WHERE osm_id IN (SELECT osm_id FROM bench_walkable)"
+    ).fetchall()
+    kinds: Counter[str] = Counter()
+    stray, km = [], 0.0
+    for gid, length, points in rows:
+        if (k := kind(points)) is not None:
+            kinds[k] += 1
+            stray.append(int(gid))
+            km += float(length) / 1000
+    theirs.execute("CREATE TABLE bench_stray (gid bigint PRIMARY KEY)")
+    with theirs.cursor() as cur, cur.copy("COPY bench_stray FROM STDIN") as cp:
+        for gid in stray:
+            cp.write_row((gid,))
+    theirs.commit()
+    return kinds, km
+
+
 def count_f(conn: psycopg.Connection, query: str, *args: object) -> float:
     row = conn.execute(query, args).fetchone()
     assert row is not None
@@ -183,7 +257,11 @@ def spread(rel: list[float]) -> str:
 
 
 def write(
-    res: dict[str, float], rel: list[float], agreed: list[float], missing: dict[str, int]
+    res: dict[str, float],
+    rel: list[float],
+    agreed: list[float],
+    clean: list[float],
+    missing: dict[str, int],
 ) -> None:
     lines = [
         "## OSM import against osm2pgrouting (bench/bench_osm2pgrouting.py)",
@@ -210,7 +288,9 @@ def write(
         "",
         f"* their whole graph: {spread(rel)};",
         f"* their graph without the {res['not_walkable_ways']:,.0f} ways ({res['not_walkable_km']:.1f}"
-        f" km) our pedestrian filter refuses (no path: {missing['agreed']}): {spread(agreed)}.",
+        f" km) our pedestrian filter refuses (no path: {missing['agreed']}): {spread(agreed)};",
+        f"* the same without their {res['stray_edges']:,.0f} stray edges ({res['stray_km']:.1f}"
+        f" km; below; no path: {missing['clean']}): {spread(clean)}.",
         "",
         "Why they differ: osm2pgrouting splits ways only where they meet (its vertices are the"
         " intersections and way ends, an edge keeps the inner nodes as geometry), ours has a"
@@ -219,10 +299,20 @@ def write(
         " alone: ways with `foot=no` or `access=private|no` (cycleways closed to walkers,"
         " private service roads), which ours refuses, and the outlines of multipolygon"
         " relations (pedestrian squares mapped as relations: their members carry no `highway`"
-        " tag), which ours does not read as ways. So ours is never much shorter and often"
-        " longer on its whole graph; restricted to the ways both admit, the median difference"
-        " is the UTM projection's scale against geodesic length. The pairs that stay longer in"
-        " ours were not traced to their cause in this run.",
+        " tag), which ours does not read as ways.",
+        "",
+        "The extract is clipped at its bounding box, so ways that leave it name nodes it does"
+        " not hold. Ours drops the segments that touch a missing node (the load report counts"
+        " them). osm2pgrouting 2.3 builds edges that follow no OSM way instead: of its edges on"
+        " the ways both filters admit, the edges that join the nodes left on either side of"
+        f" missing ones by a straight line (pgRouting/osm2pgrouting#244): {res['stray gap']:,.0f};"
+        " that have a point at the coordinates of no highway node (a few metres from one:"
+        f" another node's position): {res['stray foreign point']:,.0f}; that join points"
+        f" that are no consecutive pair of any way (#183): {res['stray misjoined']:,.0f}."
+        " Those shortcuts are why ours is longer on the"
+        " agreed graph. Without them the median difference is the UTM projection's scale"
+        " against their geodesic length; where theirs is longer, removing a stray edge also"
+        " removed the real piece of way it stands for (not traced pair by pair).",
     ]
     write_section("osm2pgrouting", lines)
     print("\n".join(lines))
