@@ -25,6 +25,7 @@ from collections import Counter
 from pathlib import Path
 
 import psycopg
+from psycopg import sql
 from psycopg.conninfo import conninfo_to_dict
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -177,12 +178,18 @@ def mark_walkable(theirs: psycopg.Connection) -> tuple[int, float]:
             keep.append(int(osm_id))
         else:
             dropped, km = dropped + 1, km + float(length) / 1000
-    theirs.execute("CREATE TABLE bench_walkable (osm_id bigint PRIMARY KEY)")
-    with theirs.cursor() as cur, cur.copy("COPY bench_walkable FROM STDIN") as cp:
-        for k in keep:
-            cp.write_row((k,))
-    theirs.commit()
+    id_table(theirs, "bench_walkable", "osm_id", keep)
     return dropped, km
+
+
+def id_table(conn: psycopg.Connection, table: str, column: str, ids: list[int]) -> None:
+    """A table of ids, committed."""
+    name, col = sql.Identifier(table), sql.Identifier(column)
+    conn.execute(sql.SQL("CREATE TABLE {} ({} bigint PRIMARY KEY)").format(name, col))
+    with conn.cursor() as cur, cur.copy(sql.SQL("COPY {} FROM STDIN").format(name)) as cp:
+        for i in ids:
+            cp.write_row((i,))
+    conn.commit()
 
 
 def mark_stray(theirs: psycopg.Connection) -> tuple[Counter[str], float]:
@@ -231,11 +238,7 @@ def mark_stray(theirs: psycopg.Connection) -> tuple[Counter[str], float]:
             kinds[k] += 1
             stray.append(int(gid))
             km += float(length) / 1000
-    theirs.execute("CREATE TABLE bench_stray (gid bigint PRIMARY KEY)")
-    with theirs.cursor() as cur, cur.copy("COPY bench_stray FROM STDIN") as cp:
-        for gid in stray:
-            cp.write_row((gid,))
-    theirs.commit()
+    id_table(theirs, "bench_stray", "gid", stray)
     return kinds, km
 
 
