@@ -2,23 +2,24 @@
 all of them.
 
 Each route of a group is planned by the unchanged planner (`plan_request`, `plan_iia`) in
-its own thread, used as a coroutine: its database reads do not run there but are handed to
-the driver (the thread that owns the connection), which waits until every walker is waiting
-or done, then answers all their requests at once: every walker's segment A* (with or without
-route noise) in **one** statement (`pgr_aStar` laterally over the walkers' edge queries, the
-path's positions, lengths and true costs taken from the terrain cache), every walker's sight
-lines in one more, any other read (profiles) one after the other. Only one thread runs at a
-time and each walker sees exactly the answers it would have seen alone, so the routes equal
-the single requests' for the same seeds.
+its own greenlet, a coroutine with its own stack: its database reads do not run there but are
+handed to the driver (the greenlet that owns the connection), which runs every walker until
+it waits or is done, then answers all their requests at once: every walker's segment A*
+(with or without route noise) in **one** statement (`pgr_aStar` laterally over the walkers'
+edge queries, the path's positions, lengths and true costs taken from the terrain cache),
+every walker's sight lines in one more, any other read (profiles) one after the other. A
+hand-over is a switch in one thread (no thread wakes, no lock), and each walker sees exactly
+the answers it would have seen alone, so the routes equal the single requests' for the same
+seeds.
 """
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import greenlet
 import psycopg
 
 from service.batch_db import CachedPlannerDb
@@ -59,7 +60,6 @@ class _Request:
     call: Callable[[psycopg.Connection], Any] | None = None
     result: Any = None
     error: BaseException | None = None
-    done: threading.Event = field(default_factory=threading.Event)
 
 
 class _Rows:
@@ -88,18 +88,14 @@ class Lockstep:
     search_statements: int = 0  # statements that answered them
     sights: int = 0  # sight-line tests asked by the walkers
     sight_statements: int = 0  # statements that answered them
-    _cv: threading.Condition = field(default_factory=threading.Condition)
-    _pending: list[_Request] = field(default_factory=list)
-    _running: int = 0
+    _pending: list[tuple[_Request, greenlet.greenlet]] = field(default_factory=list)
+    _driver: greenlet.greenlet | None = None
 
     def submit(self, req: _Request) -> Any:
-        """From a walker: wait for the driver to answer `req`."""
-        with self._cv:
-            self._pending.append(req)
-            self._running -= 1
-            if self._running == 0:
-                self._cv.notify()  # only the driver waits on the condition
-        req.done.wait()
+        """From a walker: hand `req` to the driver and wait until it answers."""
+        assert self._driver is not None, "submit outside Lockstep.run"
+        self._pending.append((req, greenlet.getcurrent()))
+        self._driver.switch()
         if req.error is not None:
             raise req.error
         return req.result
@@ -113,35 +109,24 @@ class Lockstep:
                 results[i] = jobs[i](WalkerDb(self.cache, self, proxy), proxy)
             except BaseException as exc:  # handed to the caller, in its place
                 results[i] = exc
-            finally:
-                with self._cv:
-                    self._running -= 1
-                    alive[0] -= 1
-                    self._cv.notify()
 
-        alive = [len(jobs)]
-        self._running = len(jobs)
-        threads = [threading.Thread(target=walk, args=(i,), daemon=True) for i in range(len(jobs))]
-        for t in threads:
-            t.start()
-        while True:
-            with self._cv:
-                while self._running > 0:
-                    self._cv.wait()
+        self._driver = greenlet.getcurrent()
+        try:
+            # each walker a greenlet: it runs until it submits a read (switching back
+            # here) or ends (returning here, its parent)
+            ready = [greenlet.greenlet(lambda i=i: walk(i)) for i in range(len(jobs))]
+            while ready:
+                for g in ready:
+                    g.switch()
                 batch, self._pending = self._pending, []
-                if not batch and alive[0] == 0:
-                    break
-            try:
-                self._answer(batch)
-            except BaseException as exc:  # not the database's: every walker of the step fails
-                for req in batch:
-                    req.error = req.error or exc
-            with self._cv:
-                self._running += len(batch)
-            for req in batch:  # each walker wakes on its own event: no thundering herd
-                req.done.set()
-        for t in threads:
-            t.join()
+                try:
+                    self._answer([r for r, _ in batch])
+                except BaseException as exc:  # not the database's: every walker of the step fails
+                    for req, _ in batch:
+                        req.error = req.error or exc
+                ready = [g for _, g in batch]
+        finally:
+            self._driver = None
         return results
 
     def _answer(self, batch: list[_Request]) -> None:
