@@ -28,8 +28,9 @@ sys.path.insert(0, str(ROOT))
 from bench.benchlib import machine, write_section  # noqa: E402
 from loaders.osm import load_osm  # noqa: E402
 from service.batch import BatchRequest, plan_batch  # noqa: E402
+from service.batch_answers import ASTAR_MANY  # noqa: E402
 from service.batch_db import CachedPlannerDb  # noqa: E402
-from service.batch_lockstep import _ASTAR_MANY, Lockstep  # noqa: E402
+from service.batch_lockstep import Lockstep  # noqa: E402
 from service.planner.queries import PlannerDb  # noqa: E402
 from service.routing import RouteRequest  # noqa: E402
 from tests.support.database import fresh_database  # noqa: E402
@@ -125,7 +126,7 @@ def floor_ms(conn: psycopg.Connection, tid: int, run_ids: list[int]) -> dict[str
         best_one = min(best_one, time.perf_counter() - t0)
         t0 = time.perf_counter()
         conn.execute(
-            _ASTAR_MANY,
+            ASTAR_MANY,
             {"q": [db.edges_sql(b) for _, _, b in segs],
              "s": [f for f, _, _ in segs], "t": [t for _, t, _ in segs]},
         ).fetchall()  # fmt: skip
@@ -166,10 +167,7 @@ def round_trips(url: str, noise: float) -> dict[str, int]:
             list(plan_batch(conn, "walled", BatchRequest(routes=routes)))
     finally:
         Lockstep.run = original  # type: ignore[method-assign]
-    d = made[0]
-    return {"statements": d.statements, "searches": d.searches, "sights": d.sights,
-            "search_statements": d.search_statements,
-            "sight_statements": d.sight_statements}  # fmt: skip
+    return dict(vars(made[0].counts))
 
 
 BATCH_TIMINGS: list[tuple[float, float, int]] = []  # batch: total (share), planning, queries

@@ -159,10 +159,12 @@ def _plan_group(
     indexes: range,
     memo: _EndsMemo,
     deadline_s: float | None,
+    second: psycopg.Connection | None = None,
 ) -> list[_Planned | dict[str, Any]]:
-    """Plan the routes `indexes` of the batch: in lockstep (`service.batch_lockstep`) on a
-    cached terrain, else one after the other. A lockstep group's routes share its wall time,
-    so each gets the deadline of a single route times the group's size."""
+    """Plan the routes `indexes` of the batch: in lockstep (`service.batch_lockstep`, in two
+    half-groups with a `second` connection) on a cached terrain, else one after the other. A
+    lockstep group's routes share its wall time, so each gets the deadline of a single route
+    times the group's size."""
     out: dict[int, _Planned | dict[str, Any]] = {}
     ready: dict[int, _Ends] = {}
     for i in indexes:
@@ -173,7 +175,7 @@ def _plan_group(
     todo = sorted(ready)
     if db.cached and len(todo) > 1:
         t0 = time.perf_counter()
-        driver = Lockstep(conn, db)
+        driver = Lockstep(conn, db, second)
         span = None if deadline_s is None else deadline_s * len(todo)
         deadline = None if span is None else time.monotonic() + span
 
@@ -183,7 +185,11 @@ def _plan_group(
                 batch.seed(i), i, deadline,
             )  # fmt: skip
 
-        results = driver.run([job(i) for i in todo])
+        try:
+            results = driver.run([job(i) for i in todo])
+        finally:
+            if second is not None:
+                second.rollback()  # end its read transaction: no snapshot held while storing
         share = (time.perf_counter() - t0) * 1000.0 / len(todo)
         for i, r in zip(todo, results, strict=True):
             if isinstance(r, _Planned):
@@ -217,12 +223,14 @@ def plan_batch(
     terrain_name: str,
     batch: BatchRequest,
     deadline_s: float | None = None,
+    second: psycopg.Connection | None = None,
 ) -> Iterator[dict[str, Any]]:
     """Plan every route of the batch and store them as runs; yields, in request order, each
     route as `plan_and_store` returns it (with its `index`) or its error body (with `index`
     and `status`). A route's error stores nothing of it and does not stop the others; a route
     that plans longer than its deadline (`deadline_s`, see `_plan_group`) is a
-    `deadline_exceeded` error (503)."""
+    `deadline_exceeded` error (503). `second`: a connection to the same database for the
+    second half-group's reads (`service.batch_lockstep`); it only reads."""
     with translate_errors():
         tid = terrain_id(conn, terrain_name)
         db = CachedPlannerDb(conn, tid)
@@ -230,7 +238,7 @@ def plan_batch(
     memo = _EndsMemo(conn, db)
     for first in range(0, len(batch.routes), CHUNK):
         indexes = range(first, min(first + CHUNK, len(batch.routes)))
-        results = _plan_group(conn, db, batch, indexes, memo, deadline_s)
+        results = _plan_group(conn, db, batch, indexes, memo, deadline_s, second)
         planned = [r for r in results if isinstance(r, _Planned)]
         with translate_errors():
             ids = store_runs(conn, [p.run for p in planned])

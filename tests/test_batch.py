@@ -260,7 +260,7 @@ def test_lockstep_group_equals_single_routes(
 ) -> None:
     """A group of walkers in lockstep (a parameter profile read through the driver, sight
     lines past the wall, unreachable targets): every route equals its single request, and
-    the walkers' searches and sight lines went out set-based."""
+    the walkers' searches and sight lines went out set-based, in two half-groups."""
     with psycopg.connect(database_url) as conn:
         conn.execute(
             "INSERT INTO iia.param_profile (name, params) VALUES ('batch-wide', %s)"
@@ -274,8 +274,10 @@ def test_lockstep_group_equals_single_routes(
     ]
     lines = _batch_equals_singles(client, grid, routes)
     assert [line["params"].get("profile") for line in lines] == [None, "batch-wide"] * 4
-    assert len(made) == 1 and 0 < made[0].search_statements < made[0].searches
-    assert 0 < made[0].sight_statements < made[0].sights
+    assert len(made) == 1 and 0 < made[0].counts.search_statements < made[0].counts.searches
+    assert 0 < made[0].counts.sight_statements < made[0].counts.sights
+    # two half-groups of 4, on the request's connection and a spare one of the pool
+    assert [c.searches > 0 for c in made[0].per_connection] == [True, True]
 
 
 def test_lockstep_noisy_routes_equal_single_routes(
@@ -299,13 +301,15 @@ def test_lockstep_noisy_routes_equal_single_routes(
     lines = _batch_equals_singles(client, grid, routes)
     for body, line in zip(routes, lines, strict=True):
         assert line["params"]["route_noise"] == body["params"]["route_noise"]
-    assert len(made) == 1 and 0 < made[0].search_statements < made[0].searches
+    assert len(made) == 1 and 0 < made[0].counts.search_statements < made[0].counts.searches
 
 
-def test_lockstep_reads_equal_the_planner_db(database_url: str) -> None:
+@pytest.mark.parametrize("halves", [False, True])
+def test_lockstep_reads_equal_the_planner_db(database_url: str, halves: bool) -> None:
     """Each walker's answers from the set statements equal `PlannerDb`'s, read alone: segment
     A* with and without route noise (positions, lengths, perceived and true costs; edges with
-    a cost factor) and sight lines past two walls, including points hidden and seen."""
+    a cost factor) and sight lines past two walls, including points hidden and seen; `halves`:
+    the walkers in two half-groups on two connections, each answered on its own."""
     walls = [
         "POLYGON((900 100, 1100 100, 1100 1900, 900 1900, 900 100))",
         "POLYGON((1500 700, 2500 700, 2500 900, 1500 900, 1500 700))",
@@ -350,12 +354,16 @@ def test_lockstep_reads_equal_the_planner_db(database_url: str) -> None:
         def job(steps: list[Any]) -> Any:
             return lambda walker, _proxy: [answer(walker, a) for a in steps]
 
-        driver = Lockstep(conn, cache)
-        jobs: list[Any] = [job(steps) for steps in asks]
-        got = driver.run(jobs)
+        with psycopg.connect(database_url) as second:
+            driver = Lockstep(conn, cache, second if halves else None)
+            jobs: list[Any] = [job(steps) for steps in asks]
+            got = driver.run(jobs)
         assert got == want
-        assert driver.search_statements < driver.searches == 12 * 6
-        assert driver.sight_statements < driver.sights == 12 * 6
+        each = driver.per_connection
+        assert len(each) == (2 if halves else 1)
+        assert [c.searches for c in each] == [12 * 6 // len(each)] * len(each)
+        assert driver.counts.search_statements < driver.counts.searches == 12 * 6
+        assert driver.counts.sight_statements < driver.counts.sights == 12 * 6
         seen = [len(v) for steps in want for v in steps if isinstance(v, set)]
         assert 0 < sum(seen) < 12 * 6 * 8  # some points hidden, some seen
         assert any(isinstance(v, PathRows) and v.step_costs for steps in want for v in steps)

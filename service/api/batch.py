@@ -4,25 +4,53 @@ from __future__ import annotations
 
 import json
 from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Annotated, Any
 
+import psycopg
 from fastapi import APIRouter, Depends, Request
 from fastapi.responses import StreamingResponse
-from psycopg_pool import ConnectionPool
+from psycopg_pool import ConnectionPool, PoolTimeout
 
 from service.api.deps import TerrainName, WriteAccess, get_settings
 from service.batch import BatchRequest, check_size, plan_batch
+from service.batch_lockstep import MIN_SPLIT
 from service.db import translate_errors
 from service.settings import Settings
 
 router = APIRouter(tags=["routes"])
 
+#: How long a batch waits for the pool's second connection before planning on one.
+SPARE_WAIT_S = 0.1
+
+
+@contextmanager
+def _spare(pool: ConnectionPool, wanted: bool) -> Iterator[psycopg.Connection | None]:
+    """A second connection for the lockstep's other half-group, if the pool has one to
+    spare at once (else None: the batch plans on one connection, never waits for two)."""
+    if not wanted:
+        yield None
+        return
+    try:
+        conn = pool.getconn(timeout=SPARE_WAIT_S)
+    except PoolTimeout:
+        yield None
+        return
+    try:
+        yield conn
+    finally:
+        pool.putconn(conn)
+
 
 def _lines(
     pool: ConnectionPool, name: str, batch: BatchRequest, deadline_s: float
 ) -> Iterator[bytes]:
-    with translate_errors(), pool.connection() as conn:
-        for out in plan_batch(conn, name, batch, deadline_s):
+    with (
+        translate_errors(),
+        pool.connection() as conn,
+        _spare(pool, len(batch.routes) >= MIN_SPLIT) as second,
+    ):
+        for out in plan_batch(conn, name, batch, deadline_s, second):
             yield json.dumps(out, separators=(",", ":"), default=str).encode() + b"\n"
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
@@ -127,11 +128,16 @@ def _batch(terrain: str, path: Path) -> None:
         e = exc.errors()[0]
         where = ".".join(str(p) for p in e["loc"]) or "request"
         fail(f"{path}: {where}: {e['msg']}", 2)
+    from service.batch_lockstep import MIN_SPLIT
+    from service.db import connect
+
     failed = 0
     settings = Settings()
-    with cli_connection() as conn:
+    with cli_connection() as conn, ExitStack() as spare:
         check_size(req, settings.batch_max_routes)
-        for out in plan_batch(conn, terrain, req, settings.route_deadline_s):
+        # the lockstep's second half-group reads on a connection of its own
+        second = spare.enter_context(connect(settings)) if len(req.routes) >= MIN_SPLIT else None
+        for out in plan_batch(conn, terrain, req, settings.route_deadline_s, second):
             failed += "error" in out
             sys.stdout.write(json.dumps(out, separators=(",", ":"), default=str) + "\n")
     if failed:
