@@ -1,10 +1,12 @@
-"""Batch route planning: many route requests on one terrain, planned on one connection and
-stored as runs in chunks (one transaction and two pipelined inserts a chunk).
+"""Batch route planning: many route requests on one terrain, planned in lockstep and stored
+as runs in chunks (one transaction a chunk: one INSERT for its runs, one COPY for their
+segments, `service.batch_store`).
 
 What a batch saves over single requests (docs/batch.md): the HTTP request and pool checkout
-of each route, the terrain's frame, one COMMIT (and its metric flush) a route, and the run
-inserts' round trips. Every route is planned exactly as `service.routing.plan_and_store`
-plans it, so a route of a batch equals the single route for the same request and seed.
+of each route, the terrain's frame, one COMMIT (and its metric flush) a route, the run
+inserts' round trips and reading the runs back. Every route is planned exactly as
+`service.routing.plan_and_store` plans it, so a route of a batch equals the single route for
+the same request and seed.
 """
 
 from __future__ import annotations
@@ -19,11 +21,12 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from service.batch_db import CachedPlannerDb
 from service.batch_lockstep import Lockstep, ProxyConn, WalkerDb
+from service.batch_store import store_runs
 from service.db import translate_errors
 from service.errors import DeadlineExceeded, DomainError, InvalidInput, NotConnected
 from service.planner.queries import XYZ, PlannerDb
 from service.routing import MAX_SEED, RouteRequest, _ends, plan_request
-from service.runs import NewRun, get_runs, store_runs
+from service.runs import NewRun
 from service.terrains import terrain_id
 
 #: Routes planned before their runs are stored and committed together.
@@ -241,22 +244,20 @@ def plan_batch(
         results = _plan_group(conn, db, batch, indexes, memo, deadline_s, second)
         planned = [r for r in results if isinstance(r, _Planned)]
         with translate_errors():
-            ids = store_runs(conn, [p.run for p in planned])
+            stored = iter(store_runs(conn, [p.run for p in planned]))
             conn.commit()
-            stored = iter(get_runs(conn, ids))
-            for r in results:
-                if isinstance(r, dict):
-                    yield r
-                    continue
-                out = next(stored)
-                out["algorithm"] = r.algorithm
-                out["timings"] = {
-                    "total_ms": round(r.wall_ms, 3),
-                    "planning_ms": round(r.planning_ms, 3),
-                    "planning_queries": r.queries,
-                }
-                yield {"index": r.index, **out}
-            conn.rollback()  # end the read transaction of get_runs
+        for r in results:
+            if isinstance(r, dict):
+                yield r
+                continue
+            out = next(stored)
+            out["algorithm"] = r.algorithm
+            out["timings"] = {
+                "total_ms": round(r.wall_ms, 3),
+                "planning_ms": round(r.planning_ms, 3),
+                "planning_queries": r.queries,
+            }
+            yield {"index": r.index, **out}
 
 
 def check_size(batch: BatchRequest, limit: int) -> None:

@@ -129,14 +129,18 @@ class StepAnswers:
             r.error = exc
 
     def _astar_many(self, searches: list[Request]) -> None:
+        """Every walker's search in one statement; the same search asked by several walkers
+        (the same edges query, source and target) runs once."""
         self.counts.statements += 1
         self.counts.search_statements += 1
         self.counts.searches += len(searches)
         jobs = [r.astar for r in searches if r.astar is not None]
+        asked = [(self.cache.edges_sql(box, noise), s, t) for s, t, box, noise in jobs]
+        distinct = list(dict.fromkeys(asked))
         params = {
-            "q": [self.cache.edges_sql(box, noise) for _, _, box, noise in jobs],
-            "s": [s for s, _, _, _ in jobs],
-            "t": [t for _, t, _, _ in jobs],
+            "q": [q for q, _, _ in distinct],
+            "s": [s for _, s, _ in distinct],
+            "t": [t for _, _, t in distinct],
         }
         paths: dict[int, tuple[list[int], list[int], list[float]]] = {}
         for k, node, edge, cost in self.conn.execute(ASTAR_MANY, params).fetchall():
@@ -144,8 +148,9 @@ class StepAnswers:
             nodes.append(int(node))
             edges.append(int(edge))
             costs.append(float(cost))
-        for i, (r, (_, _, _, noise)) in enumerate(zip(searches, jobs, strict=True)):
-            found = paths.get(i)
+        where = {a: i for i, a in enumerate(distinct)}
+        for r, a, (_, _, _, noise) in zip(searches, asked, jobs, strict=True):
+            found = paths.get(where[a])
             noisy = noise is not None and noise.active
             r.result = None if found is None else self.cache.path_rows(*found, noisy=noisy)
 

@@ -12,6 +12,14 @@ against the navpoints reachable from the source over a superset of the box's rea
 a target outside that set has no path in the box for certain, and skips its query. Targets
 inside the set still go to `pgr_aStar`, so the paths are the database's.
 
+The batch's routes share what they ask (`Memo`): a candidate query, a segment A* (source,
+target, box and, with route noise, the run's perceived costs) and a (source, box)'s
+reachable set are functions of their arguments and the terrain alone, so each is computed
+once a batch and its answer handed to every walker that asks it again (routes from common
+ends walk the same streets: on Altona 64 routes between one pair of ends ask 651 segment
+searches, 110 of them distinct). The memo is bounded (`MEMO_ENTRIES` of each kind; full, it
+starts afresh).
+
 The candidate answers equal `service.planner.queries._CANDIDATES` row for row:
 * the box filter is PostGIS's `&&`, which compares float4 boxes rounded outward (a point's
   box is [down(x), up(x)]; the envelope's [down(x0), up(x1)]), reproduced with numpy;
@@ -24,6 +32,7 @@ The candidate answers equal `service.planner.queries._CANDIDATES` row for row:
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import psycopg
@@ -37,6 +46,30 @@ from service.planner.queries import XYZ, Box, Candidate, PathRows, PlannerDb
 RADIANS_PER_DEGREE = 0.0174532925199432957692
 #: Terrains with more navpoints are not cached (the SQL answers as for single routes).
 MAX_CACHED_NAVPOINTS = 2_000_000
+# A candidate query's arguments: current navpoint, its position, box, window, heading, turns.
+CandidateQuery = tuple[int, XYZ, Box, tuple[float, float], float, tuple[float, float]]
+#: Answers of each kind the batch memo holds at most (then it is emptied and starts again).
+MEMO_ENTRIES = 8192
+
+
+class _Bounded(dict[Any, Any]):
+    """A dict that empties itself before it would hold more than MEMO_ENTRIES entries."""
+
+    def put(self, key: Any, value: Any) -> None:
+        if len(self) >= MEMO_ENTRIES:
+            self.clear()
+        self[key] = value
+
+
+class Memo:
+    """The answers a batch's walkers share: candidate pools, segment A* answers (None: no
+    path) and reachable sets (row indexes) of (source, box)."""
+
+    def __init__(self) -> None:
+        self.candidates = _Bounded()
+        self.paths = _Bounded()
+        self.reach = _Bounded()
+        self.hits = 0  # segment A* answered from the memo
 
 
 def _down(v: np.ndarray) -> np.ndarray:
@@ -115,7 +148,7 @@ class CachedPlannerDb(PlannerDb):
         self.e_cost = self.e_length * np.asarray(factors, dtype=np.float64)  # the SQL's product
         self.e_two = np.asarray(two, dtype=bool)
         self.e_box = [np.asarray(b, dtype=np.float64) for b in bounds]
-        self.unreachable: tuple[int, Box, np.ndarray] | None = None
+        self.memo = Memo()  # shared with the walkers' views (service.batch_lockstep.WalkerDb)
         self.skipped = 0
 
     def position(self, navpoint_id: int) -> XYZ:
@@ -135,6 +168,16 @@ class CachedPlannerDb(PlannerDb):
     ) -> list[Candidate]:
         if not self.cached:
             return super().candidates(cur, xyz, box, window, heading, turns)
+        query = (cur, xyz, box, window, heading, turns)
+        known: list[Candidate] | None = self.memo.candidates.get(query)
+        if known is None:
+            known = self._in_memory(query)
+            self.memo.candidates.put(query, known)
+        return known
+
+    def _in_memory(self, query: CandidateQuery) -> list[Candidate]:
+        """The candidates of `query` from the navpoint arrays."""
+        cur, xyz, box, window, heading, turns = query
         in_box = (
             (self.x_lo <= _scalar_up(box[2]))
             & (self.x_hi >= _scalar_down(box[0]))
@@ -157,8 +200,8 @@ class CachedPlannerDb(PlannerDb):
                 out.append(Candidate(int(self.ids[i]), xyz_j, float(dist[j]), turn))
         return out
 
-    def _reachable(self, source: int, box: Box) -> np.ndarray:
-        """Whether each navpoint is reachable from `source` over the reachspecs whose box
+    def _reachable(self, source: int, box: Box) -> frozenset[int]:
+        """The rows of the navpoints reachable from `source` over the reachspecs whose box
         comes within a margin of `box` (a superset of pgr_aStar's edges for the box)."""
         margin = 1e-6 + 2.0**-20 * max(abs(v) for v in box)
         x0, y0, x1, y1 = box[0] - margin, box[1] - margin, box[2] + margin, box[3] + margin
@@ -169,11 +212,10 @@ class CachedPlannerDb(PlannerDb):
         cols = np.concatenate([b, a[two]])
         n = len(self.ids)
         graph = csr_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(n, n))
-        seen = np.zeros(n, dtype=bool)
-        seen[
-            breadth_first_order(graph, self.row[source], directed=True, return_predecessors=False)
-        ] = True
-        return seen
+        found = breadth_first_order(
+            graph, self.row[source], directed=True, return_predecessors=False
+        )
+        return frozenset(found.tolist())
 
     def db_astar(
         self, source: int, target: int, box: Box | None, noise: RouteNoise | None = None
@@ -200,27 +242,24 @@ class CachedPlannerDb(PlannerDb):
     def astar(
         self, source: int, target: int, box: Box | None, noise: RouteNoise | None = None
     ) -> PathRows | None:
+        """`PlannerDb.astar`'s answer: from the memo when asked before, "no path" when the
+        target is outside the (source, box)'s reachable set, else the database's."""
+        if not self.cached:
+            return self.db_astar(source, target, box, noise)
+        memo = self.memo
+        key = (source, target, box, noise if noise is not None and noise.active else None)
+        if key in memo.paths:
+            memo.hits += 1
+            rows: PathRows | None = memo.paths[key]
+            return rows
         # reachability does not depend on the costs, so route noise keeps the skip valid
-        known = self.unreachable
-        if (
-            known is not None
-            and box is not None
-            and known[0] == source
-            and known[1] == box
-            and target in self.row
-            and source in self.row
-            and not known[2][self.row[target]]
-        ):
+        reach = memo.reach.get((source, box))
+        if reach is not None and target in self.row and self.row[target] not in reach:
             self.skipped += 1
             return None
         rows = self.db_astar(source, target, box, noise)
-        if (
-            rows is None
-            and self.cached
-            and self.edges_known
-            and box is not None
-            and source in self.row
-        ):
-            if known is None or known[0] != source or known[1] != box:
-                self.unreachable = (source, box, self._reachable(source, box))
+        memo.paths.put(key, rows)
+        if rows is None and self.edges_known and box is not None and source in self.row:
+            if (source, box) not in memo.reach:  # another walker may have asked meanwhile
+                memo.reach.put((source, box), self._reachable(source, box))
         return rows

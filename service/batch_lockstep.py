@@ -181,7 +181,6 @@ class WalkerDb(CachedPlannerDb):
         self.conn = proxy  # type: ignore[assignment]
         self.writer = proxy  # type: ignore[assignment]
         self.query_ms, self.queries = 0.0, 0
-        self.unreachable = None
         self.skipped = 0
 
     def edges_sql(self, box: Box | None, noise: RouteNoise | None = None) -> str:

@@ -195,26 +195,9 @@ def store_run(
     return run_id
 
 
-def store_runs(conn: psycopg.Connection, runs: Sequence[NewRun]) -> list[int]:
-    """Insert many runs and their segments as two pipelined statements (a round trip each);
-    returns the run ids in order (the caller owns the transaction)."""
-    if not runs:
-        return []
-    ids: list[int] = []
-    with conn.cursor() as cur:
-        cur.executemany(_INSERT_RUN, [_run_row(r) for r in runs], returning=True)
-        for _ in cur.results():
-            row = cur.fetchone()
-            assert row is not None
-            ids.append(int(row[0]))
-        segments = [
-            s for i, r in zip(ids, runs, strict=True) for s in _segment_rows(i, r.srid, r.plan)
-        ]
-        cur.executemany(_INSERT_SEGMENT, segments)
-    return ids
-
-
-_RUN = """
+# A run as it is answered: its columns, the names it refers to and its paths (GeoJSON in
+# the terrain's frame and in WGS 84), from `r` (iia.run, or the rows an INSERT returned).
+RUN_OUT = """
 SELECT r.id AS run_id, t.name AS terrain, t.srid AS terrain_srid, r.category, r.source,
        c.name AS route_config, r.subject, r.params, r.seed, r.start_id, r.dest_id, r.navpoints,
        r.length, r.cost, r.created_at,
@@ -225,13 +208,13 @@ SELECT r.id AS run_id, t.name AS terrain, t.srid AS terrain_srid, r.category, r.
             THEN ST_AsGeoJSON(ST_Transform(
            CASE WHEN ST_SRID(r.geom) = 0 THEN ST_SetSRID(r.geom, t.srid) ELSE r.geom END,
            4326))::json END AS path_wgs84
-FROM iia.run r
+FROM {runs} r
 JOIN iia.terrain t ON t.id = r.terrain_id
 LEFT JOIN iia.route_config c ON c.id = r.route_config_id
 LEFT JOIN iia.navpoint s ON s.id = r.start_id
 LEFT JOIN iia.navpoint d ON d.id = r.dest_id
-WHERE r.id = ANY(%s)
 """
+_RUN = sql.SQL(RUN_OUT + "WHERE r.id = ANY(%s)").format(runs=sql.SQL("iia.run"))
 
 _SEGMENTS = """
 SELECT run_id, k, kind, from_id, target_id, reach, heading_deg, candidate_count, path, walked,
