@@ -25,6 +25,7 @@ import psycopg
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from bench.batch_breakdown import breakdown, seen  # noqa: E402
 from bench.benchlib import machine, write_section  # noqa: E402
 from loaders.osm import load_osm  # noqa: E402
 from service.batch import BatchRequest, plan_batch  # noqa: E402
@@ -80,19 +81,37 @@ def single(base: str, bodies: list[dict[str, Any]]) -> list[int]:
 
 
 def load(
-    base: str, fn: Any, a: str, b: str, clients: int, params: dict[str, Any] | None = None
+    base: str,
+    fn: Any,
+    pairs: list[tuple[str, str]],
+    clients: int,
+    params: dict[str, Any] | None = None,
 ) -> tuple[float, list[int]]:
-    """routes/s of `clients` concurrent clients, each sending ROUTES routes (seeds disjoint),
-    with the IIA* `params` when given."""
+    """routes/s of `clients` concurrent clients, each sending ROUTES routes (the i-th between
+    `pairs[i % len(pairs)]`; seeds disjoint), with the IIA* `params` when given."""
     extra = {"params": params} if params else {}
     work = [
-        [{"start": a, "destination": b, "seed": 1000 * k + s, **extra} for s in range(ROUTES)]
+        [
+            {"start": a, "destination": b, "seed": 1000 * k + s, **extra}
+            for s, (a, b) in enumerate(pairs[i % len(pairs)] for i in range(ROUTES))
+        ]
         for k in range(clients)
     ]
     t0 = time.perf_counter()
     with ThreadPoolExecutor(max_workers=clients) as pool:
         ids = [i for part in pool.map(lambda w: fn(base, w), work) for i in part]
     return clients * ROUTES / (time.perf_counter() - t0), ids
+
+
+def distinct_pairs(conn: psycopg.Connection, tid: int, n: int) -> list[tuple[str, str]]:
+    """`n` pairs of ends ~250 m apart from `n` different starts (a fixed pseudo-random pick)."""
+    rows = conn.execute(
+        "SELECT s.ext_id, (SELECT n.ext_id FROM iia.navpoint n WHERE n.terrain_id = s.terrain_id"
+        "  ORDER BY abs(ST_Distance(n.geom, s.geom) - 250), n.id LIMIT 1)"
+        " FROM iia.navpoint s WHERE s.terrain_id = %s ORDER BY md5(s.id::text) LIMIT %s",
+        (tid, n),
+    ).fetchall()
+    return [(str(a), str(b)) for a, b in rows]
 
 
 def same_routes(conn: psycopg.Connection, x: list[int], y: list[int]) -> bool:
@@ -140,16 +159,12 @@ WALL = "POLYGON((1500 300, 1700 300, 1700 2900, 1500 2900, 1500 300))"
 
 def round_trips(url: str, noise: float) -> dict[str, int]:
     """The statements of one lockstep group of ROUTES routes across a walled 16 × 16 grid
-    (the sight lines matter), and the walkers' searches and sight-line tests they answered:
-    a walker alone sends one statement for each."""
+    (the sight lines matter), the walkers' searches (answered from the memo, or asked of
+    the lockstep: `searches`, of which `sent` distinct ones ran) and sight-line tests they
+    answered: a walker alone sends one statement for each."""
     ensure_grid(url, "walled", 16, 16, obstacles=[WALL])
     made: list[Lockstep] = []
-    original = Lockstep.run
-
-    def run(self: Lockstep, jobs: Any) -> list[Any]:
-        made.append(self)
-        return original(self, jobs)
-
+    caches: list[CachedPlannerDb] = []
     routes = [
         RouteRequest.model_validate(
             {
@@ -161,13 +176,9 @@ def round_trips(url: str, noise: float) -> dict[str, int]:
         )  # fmt: skip
         for k in range(ROUTES)
     ]
-    Lockstep.run = run  # type: ignore[method-assign]
-    try:
-        with psycopg.connect(url) as conn:
-            list(plan_batch(conn, "walled", BatchRequest(routes=routes)))
-    finally:
-        Lockstep.run = original  # type: ignore[method-assign]
-    return dict(vars(made[0].counts))
+    with seen(Lockstep, made), seen(CachedPlannerDb, caches), psycopg.connect(url) as conn:
+        list(plan_batch(conn, "walled", BatchRequest(routes=routes)))
+    return dict(vars(made[0].counts)) | {"memo": caches[0].memo.hits}
 
 
 BATCH_TIMINGS: list[tuple[float, float, int]] = []  # batch: total (share), planning, queries
@@ -184,6 +195,31 @@ def batch(base: str, bodies: list[dict[str, Any]]) -> list[int]:
     return [int(line["run_id"]) for line in lines]
 
 
+# The variants: (key, label, clients, ends, IIA* params); "same": every route between the
+# one pair of ends, "distinct": each route of a client between its own pair.
+VARIANTS = [
+    ("1", "1", 1, "same", None),
+    ("4", "4", 4, "same", None),
+    ("noise", "1, `route_noise` 0.5", 1, "same", NOISE),
+    ("distinct", "1, 64 distinct pairs of ends", 1, "distinct", None),
+]
+
+
+def _fmt(ms: dict[str, float]) -> str:
+    return (
+        f"set statements in the database {ms['db_astar'] + ms['db_sight']:.2f} ms (segment"
+        f" A* {ms['db_astar']:.2f}, sight lines {ms['db_sight']:.2f}), the Python around them"
+        f" {ms['answer_py']:.2f}, the walkers' Python (planner, candidate pools, reachable"
+        f" sets, hand-overs) {ms['walkers']:.2f}, storing (INSERT, COPY, external ids,"
+        f" answers) {ms['store']:.2f}, COMMIT with the metric flush {ms['commit']:.2f},"
+        f" NDJSON {ms['encode']:.2f}, the rest (ends, terrain cache, chunks) {ms['rest']:.2f}"
+        f" = **{ms['wall']:.2f} ms** a route on one connection, {ms['halves']:.2f} ms in two"
+        f" half-groups on two; segment searches a route: {ms['memo_hits']:.1f} answered from"
+        f" the memo, {ms['asked']:.1f} asked of the lockstep, {ms['sent']:.1f} run by"
+        " pgr_aStar"
+    )
+
+
 def main() -> None:
     load_start = os.getloadavg()
     with fresh_database("iia_bench") as url:
@@ -194,40 +230,50 @@ def main() -> None:
             assert row is not None
             tid = int(row[0])
             a, b = ends(conn, tid)
+            spread = distinct_pairs(conn, tid, 4 * ROUTES)
             row = conn.execute(
                 "SELECT count(*) FROM iia.obstacle WHERE terrain_id = %s", (tid,)
             ).fetchone()
             obstacles = int(row[0]) if row else 0
-        rounds: list[dict[tuple[str, int], tuple[float, list[int]]]] = []
+        pairs = {"same": [(a, b)], "distinct": spread[:ROUTES]}
+        rounds: list[dict[tuple[str, str], tuple[float, list[int]]]] = []
         with live_service(url, ready="/ready", IIA_POOL_MAX_SIZE="16") as base:
             single(base, [{"start": a, "destination": b, "seed": 0}] * 2)  # warm up
             batch(base, [{"start": a, "destination": b, "seed": 0}] * 2)
             for _ in range(ROUNDS):  # interleaved, so a burst of load hits every variant
                 TIMINGS.clear()
                 BATCH_TIMINGS.clear()
-                res: dict[tuple[str, int], tuple[float, list[int]]] = {}
-                for c in CLIENTS:
-                    res["single", c] = load(base, single, a, b, c)
-                    res["batch", c] = load(base, batch, a, b, c)
-                    if c == 1 and not rounds:
+                res: dict[tuple[str, str], tuple[float, list[int]]] = {}
+                for key, _, clients, which, params in VARIANTS:
+                    res["single", key] = load(base, single, pairs[which], clients, params)
+                    res["batch", key] = load(base, batch, pairs[which], clients, params)
+                    if key == "1" and not rounds:
                         one = [statistics.mean(col) for col in zip(*TIMINGS, strict=True)]
                         one_batch = [
                             statistics.mean(col) for col in zip(*BATCH_TIMINGS, strict=True)
                         ]
-                res["single", 0] = load(base, single, a, b, 1, NOISE)
-                res["batch", 0] = load(base, batch, a, b, 1, NOISE)
                 rounds.append(res)
         # the best round of each variant: the one least disturbed by the other work
         res = {k: (max(r[k][0] for r in rounds), rounds[0][k][1]) for k in rounds[0]}
         with psycopg.connect(url) as conn:
             identical = all(
-                same_routes(conn, r["single", c][1], r["batch", c][1])
+                same_routes(conn, r["single", key][1], r["batch", key][1])
                 for r in rounds
-                for c in (*CLIENTS, 0)
+                for key, *_ in VARIANTS
             )
-            floor = floor_ms(conn, tid, res["batch", 1][1])
+            floor = floor_ms(conn, tid, res["batch", "1"][1])
+            floor_spread = floor_ms(conn, tid, res["batch", "distinct"][1])
+        same_bodies = [{"start": a, "destination": b, "seed": s} for s in range(4 * ROUTES)]
+        spread_bodies = [
+            {"start": x, "destination": y, "seed": s} for s, (x, y) in enumerate(spread)
+        ]
+        parts = {
+            "same": breakdown(url, "altona", same_bodies),
+            "distinct": breakdown(url, "altona", spread_bodies),
+        }
         trips = {noise: round_trips(url, noise) for noise in (0.0, NOISE["route_noise"])}
     load_end = os.getloadavg()
+    single_1 = res["single", "1"][0]
     lines = [
         "## Batch route planning (bench/bench_batch.py)",
         "",
@@ -235,10 +281,12 @@ def main() -> None:
         " 127.0.0.1, httpx clients. IIA* with the default parameters on Altona OSM (routes"
         f" ~250 m straight), {ROUTES} routes a client: single POST /terrains/altona/routes"
         " one after another, or one POST /terrains/altona/routes/batch of them (planned in"
-        " lockstep: every walker's segment A* of a planning step in one statement, its sight"
-        f" lines in one more: the terrain has {obstacles} obstacles, so"
-        f" {'no' if not obstacles else 'its'} sight-line statements); last row: the same with"
-        " route noise (perceived costs). Load"
+        " lockstep in two half-groups on two connections: every walker's segment A* of a"
+        " planning step in one statement, its sight lines in one more: the terrain has"
+        f" {obstacles} obstacles, so {'no' if not obstacles else 'its'} sight-line"
+        " statements). Rows 1-3: every route between one pair of ends (bench_planner's), as"
+        " before; row 3 with route noise (perceived costs); row 4: each route between its own"
+        " pair of ends (64 starts, ends ~250 m apart), where the routes share little. Load"
         f" average (1, 5, 15 min) at the start {', '.join(f'{x:.2f}' for x in load_start)},"
         f" at the end {', '.join(f'{x:.2f}' for x in load_end)}: other engineers' work"
         " shared the 2 cores, so only the ratios of this run compare.",
@@ -249,14 +297,14 @@ def main() -> None:
         "| clients | single routes/s | batch routes/s | batch / single | rounds' ratios |",
         "|---|---|---|---|---|",
     ]
-    for c in (*CLIENTS, 0):
-        s, bt = res["single", c][0], res["batch", c][0]
-        label = str(c) if c else "1, `route_noise` 0.5"
-        each = ", ".join(f"{r['batch', c][0] / r['single', c][0]:.2f}" for r in rounds)
+    for key, label, *_ in VARIANTS:
+        s, bt = res["single", key][0], res["batch", key][0]
+        each = ", ".join(f"{r['batch', key][0] / r['single', key][0]:.2f}" for r in rounds)
         lines.append(f"| {label} | {s:.1f} | {bt:.1f} | **{bt / s:.2f}×** | {each} |")
     client, total, planning, queries = one  # first round's means
     b_total, _, b_queries = one_batch
-    per_batch_route = 1000 / rounds[0]["batch", 1][0]
+    per_batch_route = 1000 / res["batch", "1"][0]
+    per_spread_route = 1000 / res["batch", "distinct"][0]
     lines += [
         "",
         "Where a single route's time goes (1 client, the first round's means): client latency"
@@ -265,31 +313,39 @@ def main() -> None:
         f" its COMMIT with the metric flush and reading it back) + {client - total:.1f} ms of"
         " HTTP, pool checkout, validation and JSON.",
         "",
-        f"A batch route (1 client, the first round): {per_batch_route:.1f} ms of the client's wall time, of"
-        f" which its share of the lockstep planning {b_total:.1f} ms ({b_queries:.1f} segment"
-        " searches a route, against the stored segments' 7.4 below: draws without a path in"
-        " the box and the final segment's certified box; one statement a planning step for"
-        " the whole group; the rest of the planning is the planner's own Python, the"
-        " candidate draws in memory and the hand-over between the walkers' threads); the rest"
-        " is the ends (resolved once per distinct pair), storing the chunk's runs (two"
-        " pipelined statements), reading them back (three queries a chunk), JSON and HTTP.",
+        f"A batch route over HTTP (1 client, best round): {per_batch_route:.2f} ms of the"
+        f" client's wall time with one pair of ends, {per_spread_route:.2f} ms with distinct"
+        f" ends (first round: its share of the lockstep planning {b_total:.2f} ms,"
+        f" {b_queries:.1f} planning reads a route). Where it goes, timed in-process"
+        f" ({4 * ROUTES} routes, `plan_batch` on one connection so the phases can be told"
+        " apart, bench/batch_breakdown.py; best of 3):",
+        "",
+        f"* one pair of ends: {_fmt(parts['same'])};",
+        f"* distinct ends: {_fmt(parts['distinct'])}.",
+        "",
+        "The HTTP request (validation of the items, the streamed answer, the client reading"
+        f" it) adds {per_batch_route - parts['same']['halves']:.2f} ms a route to the"
+        " in-process two-half-group time.",
         "",
         "Batch routes identical to the single routes for the same seeds (every row, the"
-        f" noisy one included): **{identical}**.",
+        f" noisy and the distinct-ends ones included): **{identical}**.",
         "",
-        f"Per-route floor ({floor['segments']:.1f} stored segments a route): their searches"
-        f" one after another (pgr_aStar on the visible box, a round trip each, as a single"
-        f" request runs them) {floor['one']:.1f} ms a route = {1000 / floor['one']:.1f}"
-        f" routes/s; the same searches in one set-based statement {floor['set']:.1f} ms a"
-        f" route = **{1000 / floor['set']:.1f} routes/s**, {per_batch_route / floor['set']:.1f}×"
-        " below the whole batch route. Draws whose target has no path in the box, and the"
-        " final segment's certified box, add searches the stored segments do not show.",
+        f"Per-route floor (the stored segments' searches, {floor['segments']:.1f} a route"
+        f" with one pair of ends, {floor_spread['segments']:.1f} with distinct ends): one"
+        f" after another (a round trip each, as a single request runs them) {floor['one']:.2f}"
+        f" / {floor_spread['one']:.2f} ms a route; in one set-based statement"
+        f" **{floor['set']:.2f} / {floor_spread['set']:.2f} ms a route**"
+        f" ({1000 / floor['set']:.0f} / {1000 / floor_spread['set']:.0f} routes/s). The"
+        f" whole batch route over HTTP is {per_batch_route / floor['set']:.1f}× /"
+        f" {per_spread_route / floor_spread['set']:.1f}× that floor; with one pair of ends it"
+        " can be below 1×: the walkers share searches (the memo), so the batch runs fewer"
+        " than the stored segments' count.",
         "",
-        f"10× the single routes/s would be {10 * res['single', 1][0]:.0f} routes/s, i.e."
-        f" {100 / res['single', 1][0]:.1f} ms a batch route; the set-based searches leave"
-        f" room for it ({floor['set']:.1f} ms), so what separates the batch from 10× is no"
-        " longer the database but the service's Python: the planner, the walkers' hand-overs,"
-        " storing, reading back and JSON (one process, one interpreter lock).",
+        f"10× the single routes/s would be {10 * single_1:.0f} routes/s, i.e."
+        f" {100 / single_1:.2f} ms a batch route (1 client); the batch is"
+        f" {res['batch', '1'][0] / single_1:.1f}× with one pair of ends and"
+        f" {res['batch', 'distinct'][0] / res['single', 'distinct'][0]:.1f}× with distinct"
+        " ends.",
     ]
     lines += [
         "",
@@ -297,15 +353,15 @@ def main() -> None:
         " (sight lines tested; one wall with a gap at either end), against what the same"
         " walkers send alone (a statement for each segment search and each sight-line test):",
         "",
-        "| route_noise | searches (statements) | sight-line tests (statements) | statements"
-        " | alone |",
+        "| route_noise | searches: from the memo, asked, run (statements) | sight-line tests"
+        " (statements) | statements | alone |",
         "|---|---|---|---|---|",
     ]
     for noise, t in trips.items():
-        alone = t["searches"] + t["sights"]
+        alone = t["memo"] + t["searches"] + t["sights"]
         lines.append(
-            f"| {noise:g} | {t['searches']} ({t['search_statements']}) | {t['sights']}"
-            f" ({t['sight_statements']}) | {t['statements']} | {alone} |"
+            f"| {noise:g} | {t['memo']}, {t['searches']}, {t['sent']} ({t['search_statements']})"
+            f" | {t['sights']} ({t['sight_statements']}) | {t['statements']} | {alone} |"
         )
     write_section("batch", lines)
     print("\n".join(lines))

@@ -16,6 +16,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any, cast
 
+import orjson
 import psycopg
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -258,6 +259,13 @@ def plan_batch(
                 "planning_queries": r.queries,
             }
             yield {"index": r.index, **out}
+
+
+def ndjson_line(out: dict[str, Any]) -> bytes:
+    """A batch answer's line: compact JSON and a newline (orjson, a tenth of `json.dumps`'s
+    time; numpy numbers as numbers, anything else unknown as its text, NaN as null)."""
+    options = orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_APPEND_NEWLINE
+    return orjson.dumps(out, default=str, option=options)
 
 
 def check_size(batch: BatchRequest, limit: int) -> None:

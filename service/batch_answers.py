@@ -31,7 +31,7 @@ CROSS JOIN LATERAL pgr_aStar(u.q, u.s, u.t, directed => true, heuristic => 4,
 ORDER BY u.k, a.path_seq
 """
 # The sight lines of many walkers; service.planner.queries._VISIBLE per (walker k, point).
-_VISIBLE_MANY = """
+VISIBLE_MANY = """
 SELECT c.k, c.id
 FROM unnest(%(k)s::int[], %(ids)s::bigint[], %(xs)s::float8[], %(ys)s::float8[],
             %(cxs)s::float8[], %(cys)s::float8[]) AS c(k, id, x, y, cx, cy)
@@ -79,6 +79,7 @@ class Counts:
 
     statements: int = 0  # round trips made for the walkers
     searches: int = 0  # segment A* asked by the walkers
+    sent: int = 0  # of them, the distinct ones the statements ran
     search_statements: int = 0  # statements that answered them
     sights: int = 0  # sight-line tests asked by the walkers
     sight_statements: int = 0  # statements that answered them
@@ -137,6 +138,7 @@ class StepAnswers:
         jobs = [r.astar for r in searches if r.astar is not None]
         asked = [(self.cache.edges_sql(box, noise), s, t) for s, t, box, noise in jobs]
         distinct = list(dict.fromkeys(asked))
+        self.counts.sent += len(distinct)
         params = {
             "q": [q for q, _, _ in distinct],
             "s": [s for _, s, _ in distinct],
@@ -178,7 +180,7 @@ class StepAnswers:
             "cys": [xyz[1] for _, _, xyz in rows],
         }
         seen: list[set[int]] = [set() for _ in jobs]
-        for k, i in self.conn.execute(_VISIBLE_MANY, params).fetchall():
+        for k, i in self.conn.execute(VISIBLE_MANY, params).fetchall():
             seen[int(k)].add(int(i))
         for r, found in zip(sights, seen, strict=True):
             r.result = found

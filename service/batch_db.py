@@ -63,12 +63,13 @@ class _Bounded(dict[Any, Any]):
 
 class Memo:
     """The answers a batch's walkers share: candidate pools, segment A* answers (None: no
-    path) and reachable sets (row indexes) of (source, box)."""
+    path), reachable sets (row indexes) of (source, box) and edge query texts."""
 
     def __init__(self) -> None:
         self.candidates = _Bounded()
         self.paths = _Bounded()
         self.reach = _Bounded()
+        self.edges = _Bounded()  # the edge query text of a (box, route noise)
         self.hits = 0  # segment A* answered from the memo
 
 
@@ -216,6 +217,16 @@ class CachedPlannerDb(PlannerDb):
             graph, self.row[source], directed=True, return_predecessors=False
         )
         return frozenset(found.tolist())
+
+    def edges_sql(self, box: Box | None, noise: RouteNoise | None = None) -> str:
+        if not self.cached:
+            return super().edges_sql(box, noise)
+        key = (box, noise if noise is not None and noise.active else None)
+        text: str | None = self.memo.edges.get(key)
+        if text is None:
+            text = super().edges_sql(box, noise)
+            self.memo.edges.put(key, text)
+        return text
 
     def db_astar(
         self, source: int, target: int, box: Box | None, noise: RouteNoise | None = None

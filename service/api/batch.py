@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Annotated, Any
@@ -13,7 +12,7 @@ from fastapi.responses import StreamingResponse
 from psycopg_pool import ConnectionPool, PoolTimeout
 
 from service.api.deps import TerrainName, WriteAccess, get_settings
-from service.batch import BatchRequest, check_size, plan_batch
+from service.batch import BatchRequest, check_size, ndjson_line, plan_batch
 from service.batch_lockstep import MIN_SPLIT
 from service.db import translate_errors
 from service.settings import Settings
@@ -51,7 +50,7 @@ def _lines(
         _spare(pool, len(batch.routes) >= MIN_SPLIT) as second,
     ):
         for out in plan_batch(conn, name, batch, deadline_s, second):
-            yield json.dumps(out, separators=(",", ":"), default=str).encode() + b"\n"
+            yield ndjson_line(out)
 
 
 def _first(lines: Iterator[bytes]) -> Iterator[bytes]:

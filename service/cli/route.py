@@ -115,7 +115,7 @@ def _batch(terrain: str, path: Path) -> None:
     """`iia route --batch FILE`: the batch endpoint's NDJSON on stdout; exit 1 if a route failed."""
     from pydantic import ValidationError
 
-    from service.batch import BatchRequest, check_size, plan_batch
+    from service.batch import BatchRequest, check_size, ndjson_line, plan_batch
     from service.settings import Settings
 
     try:
@@ -139,7 +139,7 @@ def _batch(terrain: str, path: Path) -> None:
         second = spare.enter_context(connect(settings)) if len(req.routes) >= MIN_SPLIT else None
         for out in plan_batch(conn, terrain, req, settings.route_deadline_s, second):
             failed += "error" in out
-            sys.stdout.write(json.dumps(out, separators=(",", ":"), default=str) + "\n")
+            sys.stdout.write(ndjson_line(out).decode())
     if failed:
         fail(f"{failed} of {len(req.routes)} routes failed (their lines hold the errors)")
 
