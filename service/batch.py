@@ -21,12 +21,13 @@ import psycopg
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from service.batch_db import CachedPlannerDb
+from service.batch_ends import Ends, EndsMemo
 from service.batch_lockstep import Lockstep, ProxyConn, WalkerDb
 from service.batch_store import store_runs
 from service.db import translate_errors
-from service.errors import DeadlineExceeded, DomainError, InvalidInput, NotConnected
-from service.planner.queries import XYZ, PlannerDb
-from service.routing import MAX_SEED, RouteRequest, _ends, plan_request
+from service.errors import DeadlineExceeded, DomainError, InvalidInput
+from service.planner.queries import PlannerDb
+from service.routing import MAX_SEED, RouteRequest, plan_request
 from service.runs import NewRun
 from service.terrains import terrain_id
 
@@ -66,55 +67,11 @@ class _Planned:
     wall_ms: float
 
 
-@dataclass(frozen=True)
-class _Ends:
-    start: int
-    dest: int
-    config_id: int | None
-    snaps: dict[str, Any]
-    a: XYZ
-    b: XYZ
-
-
-class _EndsMemo:
-    """Each distinct pair of ends of a batch resolved once (as `plan_and_store` resolves
-    them: `_ends`, positions, the component check), its answer or its error."""
-
-    def __init__(self, conn: psycopg.Connection, db: PlannerDb) -> None:
-        self.conn, self.db = conn, db
-        self.known: dict[str, _Ends | DomainError] = {}
-
-    def __call__(self, req: RouteRequest) -> _Ends:
-        key = req.model_dump_json(include={"config", "start", "destination", "max_snap_distance"})
-        if key not in self.known:
-            try:
-                with translate_errors():
-                    self.known[key] = self._resolve(req)
-            except DomainError as exc:
-                self.conn.rollback()
-                self.known[key] = exc
-        found = self.known[key]
-        if isinstance(found, DomainError):
-            raise found
-        return found
-
-    def _resolve(self, req: RouteRequest) -> _Ends:
-        start, dest, config_id, snaps = _ends(self.conn, self.db.frame.id, req)
-        a, b = self.db.position(start), self.db.position(dest)
-        if not self.db.connected(start, dest):
-            raise NotConnected(
-                "start and destination are not connected: they lie in different components of"
-                " the terrain's navigation graph",
-                field="destination",
-            )
-        return _Ends(start, dest, config_id, snaps, a, b)
-
-
 def _plan(
     conn: psycopg.Connection,
     db: PlannerDb,
     req: RouteRequest,
-    ends: _Ends,
+    ends: Ends,
     seed: int | None,
     index: int,
     deadline: float | None,
@@ -161,7 +118,7 @@ def _plan_group(
     db: CachedPlannerDb,
     batch: BatchRequest,
     indexes: range,
-    memo: _EndsMemo,
+    memo: EndsMemo,
     deadline_s: float | None,
     second: psycopg.Connection | None = None,
 ) -> list[_Planned | dict[str, Any]]:
@@ -170,7 +127,8 @@ def _plan_group(
     lockstep group's routes share its wall time, so each gets the deadline of a single route
     times the group's size."""
     out: dict[int, _Planned | dict[str, Any]] = {}
-    ready: dict[int, _Ends] = {}
+    ready: dict[int, Ends] = {}
+    memo.prefetch([batch.routes[i] for i in indexes])
     for i in indexes:
         try:
             ready[i] = memo(batch.routes[i])
@@ -239,7 +197,7 @@ def plan_batch(
         tid = terrain_id(conn, terrain_name)
         db = CachedPlannerDb(conn, tid)
         conn.commit()
-    memo = _EndsMemo(conn, db)
+    memo = EndsMemo(conn, db)
     for first in range(0, len(batch.routes), CHUNK):
         indexes = range(first, min(first + CHUNK, len(batch.routes)))
         results = _plan_group(conn, db, batch, indexes, memo, deadline_s, second)

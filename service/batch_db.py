@@ -36,11 +36,12 @@ from typing import Any
 
 import numpy as np
 import psycopg
+from psycopg import sql
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import breadth_first_order
 
 from service.planner.noise import RouteNoise
-from service.planner.queries import XYZ, Box, Candidate, PathRows, PlannerDb
+from service.planner.queries import XYZ, Box, Candidate, CandidatePool, PathRows, PlannerDb
 
 #: PostgreSQL's float.c constant: radians(x) = x * it, degrees(x) = x / it.
 RADIANS_PER_DEGREE = 0.0174532925199432957692
@@ -48,17 +49,30 @@ RADIANS_PER_DEGREE = 0.0174532925199432957692
 MAX_CACHED_NAVPOINTS = 2_000_000
 # A candidate query's arguments: current navpoint, its position, box, window, heading, turns.
 CandidateQuery = tuple[int, XYZ, Box, tuple[float, float], float, tuple[float, float]]
-#: Answers of each kind the batch memo holds at most (then it is emptied and starts again).
+_BOX_EDGES = sql.SQL("SELECT * FROM iia_api.box_edges({}, {}, {}, {}, {}, {}) ORDER BY id")
+#: Answers of each kind the batch memo holds at most (then it is emptied and starts again);
+#: candidate pools count one a candidate.
 MEMO_ENTRIES = 8192
+MEMO_CANDIDATES = 1_000_000
+#: numpy's trigonometry and the C library's agree to ~1e-13 degrees here; a turn this close
+#: to a turn limit is decided with the C library's functions, as the SQL decides it.
+TURN_MARGIN_DEG = 1e-9
 
 
 class _Bounded(dict[Any, Any]):
-    """A dict that empties itself before it would hold more than MEMO_ENTRIES entries."""
+    """A dict that empties itself before its entries' weight (1 each unless told) would
+    pass `limit`."""
 
-    def put(self, key: Any, value: Any) -> None:
-        if len(self) >= MEMO_ENTRIES:
+    def __init__(self, limit: int = MEMO_ENTRIES) -> None:
+        super().__init__()
+        self.limit, self.weight = limit, 0
+
+    def put(self, key: Any, value: Any, weight: int = 1) -> None:
+        if self.weight + weight > self.limit:
             self.clear()
+            self.weight = 0
         self[key] = value
+        self.weight += weight
 
 
 class Memo:
@@ -66,7 +80,7 @@ class Memo:
     path), reachable sets (row indexes) of (source, box) and edge query texts."""
 
     def __init__(self) -> None:
-        self.candidates = _Bounded()
+        self.candidates = _Bounded(MEMO_CANDIDATES)
         self.paths = _Bounded()
         self.reach = _Bounded()
         self.edges = _Bounded()  # the edge query text of a (box, route noise)
@@ -81,6 +95,13 @@ def _down(v: np.ndarray) -> np.ndarray:
 def _up(v: np.ndarray) -> np.ndarray:
     f = v.astype(np.float32)
     return np.where(f.astype(np.float64) >= v, f, np.nextafter(f, np.float32(np.inf)))
+
+
+def _turn(dx: float, dy: float, heading_rad: float) -> float:
+    """The turn (degrees, 0-180) from the heading to the bearing (dx, dy), as the SQL's
+    abs(degrees(atan2(sin(b), cos(b)))) with the C library's functions."""
+    bearing = math.atan2(dy, dx) - heading_rad
+    return abs(math.atan2(math.sin(bearing), math.cos(bearing)) / RADIANS_PER_DEGREE)
 
 
 def _scalar_down(v: float) -> np.float32:
@@ -158,7 +179,14 @@ class CachedPlannerDb(PlannerDb):
             return super().position(navpoint_id)  # its NotFound, or the SQL's answer
         return (float(self.x[k]), float(self.y[k]), float(self.z[k]))
 
-    def candidates(
+    def candidates(self, *query: Any) -> list[Candidate]:
+        """All of `candidate_pool`'s candidates, the SQL's rows."""
+        if not self.cached:
+            return super().candidates(*query)
+        pool = self.candidate_pool(*query)
+        return pool.details(pool.ids)
+
+    def candidate_pool(
         self,
         cur: int,
         xyz: XYZ,
@@ -166,18 +194,22 @@ class CachedPlannerDb(PlannerDb):
         window: tuple[float, float],
         heading: float,
         turns: tuple[float, float],
-    ) -> list[Candidate]:
+    ) -> CandidatePool:
+        """The candidates' ids from the navpoint arrays; a drawn candidate's row is made
+        when it is drawn (`CandidatePool.details`)."""
         if not self.cached:
-            return super().candidates(cur, xyz, box, window, heading, turns)
+            return super().candidate_pool(cur, xyz, box, window, heading, turns)
         query = (cur, xyz, box, window, heading, turns)
-        known: list[Candidate] | None = self.memo.candidates.get(query)
-        if known is None:
-            known = self._in_memory(query)
-            self.memo.candidates.put(query, known)
-        return known
+        pool: CandidatePool | None = self.memo.candidates.get(query)
+        if pool is None:
+            pool = self._in_memory(query)
+            self.memo.candidates.put(query, pool, weight=1 + len(pool))
+        return pool
 
-    def _in_memory(self, query: CandidateQuery) -> list[Candidate]:
-        """The candidates of `query` from the navpoint arrays."""
+    def _in_memory(self, query: CandidateQuery) -> CandidatePool:
+        """The pool of `query`: the box, window and turn tests on the navpoint arrays. The
+        turn is computed with numpy for all and with the C library (what the SQL uses) for
+        a turn within TURN_MARGIN_DEG of a limit and for each drawn candidate."""
         cur, xyz, box, window, heading, turns = query
         in_box = (
             (self.x_lo <= _scalar_up(box[2]))
@@ -189,17 +221,31 @@ class CachedPlannerDb(PlannerDb):
         k = np.flatnonzero(in_box)
         dx, dy, dz = self.x[k] - xyz[0], self.y[k] - xyz[1], self.z[k] - xyz[2]
         dist = np.sqrt(dx * dx + dy * dy + dz * dz)
-        keep = (dist > window[0]) & (dist < window[1])  # NaN (no z) is never kept, as NULL
+        near = np.flatnonzero((dist > window[0]) & (dist < window[1]))  # NaN (no z): never
+        k, dx, dy, dist = k[near], dx[near], dy[near], dist[near]
         h = heading * RADIANS_PER_DEGREE
-        out = []
-        for j in np.flatnonzero(keep):
-            bearing = math.atan2(float(dy[j]), float(dx[j])) - h
-            turn = abs(math.atan2(math.sin(bearing), math.cos(bearing)) / RADIANS_PER_DEGREE)
-            if turns[0] <= turn <= turns[1]:
-                i = int(k[j])
-                xyz_j = (float(self.x[i]), float(self.y[i]), float(self.z[i]))
-                out.append(Candidate(int(self.ids[i]), xyz_j, float(dist[j]), turn))
-        return out
+        bearing = np.arctan2(dy, dx) - h
+        approx = np.abs(np.arctan2(np.sin(bearing), np.cos(bearing)) / RADIANS_PER_DEGREE)
+        lo, hi, m = turns[0], turns[1], TURN_MARGIN_DEG
+        keep = (approx >= lo + m) & (approx <= hi - m)
+        for j in np.flatnonzero(~keep & (approx >= lo - m) & (approx <= hi + m)):
+            keep[j] = lo <= _turn(float(dx[j]), float(dy[j]), h) <= hi
+        sel = np.flatnonzero(keep)
+        rows, dx, dy, dist = k[sel], dx[sel], dy[sel], dist[sel]
+        ids = self.ids[rows]  # ascending, as the SQL's ORDER BY id
+
+        def fetch(drawn: list[int]) -> list[Candidate]:
+            out = []
+            for i in drawn:
+                j = int(np.searchsorted(ids, i))
+                if j < len(ids) and ids[j] == i:
+                    r = int(rows[j])
+                    xyz_j = (float(self.x[r]), float(self.y[r]), float(self.z[r]))
+                    turn = _turn(float(dx[j]), float(dy[j]), h)
+                    out.append(Candidate(i, xyz_j, float(dist[j]), turn))
+            return out
+
+        return CandidatePool(ids.tolist(), fetch)
 
     def _reachable(self, source: int, box: Box) -> frozenset[int]:
         """The rows of the navpoints reachable from `source` over the reachspecs whose box
@@ -219,12 +265,22 @@ class CachedPlannerDb(PlannerDb):
         return frozenset(found.tolist())
 
     def edges_sql(self, box: Box | None, noise: RouteNoise | None = None) -> str:
+        """`PlannerDb.edges_sql`'s rows, a box's through `iia_api.box_edges` (its plan kept
+        for the session, not planned at every pgr_aStar call); memoised."""
         if not self.cached:
             return super().edges_sql(box, noise)
         key = (box, noise if noise is not None and noise.active else None)
         text: str | None = self.memo.edges.get(key)
         if text is None:
-            text = super().edges_sql(box, noise)
+            if box is None:
+                text = super().edges_sql(box, noise)
+            else:
+                query: sql.Composable = _BOX_EDGES.format(
+                    *(sql.Literal(v) for v in (self.frame.id, *map(float, box), self.frame.srid))
+                )
+                if noise is not None:
+                    query = noise.wrap(query)
+                text = query.as_string(self.conn)
             self.memo.edges.put(key, text)
         return text
 

@@ -18,6 +18,25 @@ SELECT r.id,
        r.geom
 FROM iia.reachspec r;
 
+-- The edges of routing_edge whose geometry's box meets a box (PostGIS `&&`), in id order:
+-- the batch planner's segment A* edge query (service/batch_db.py), the same rows as the
+-- single route's query. PL/pgSQL keeps its query's plan for the session, so the hundreds of
+-- edge queries of a batch are not planned one by one, as the SQL text pgr_aStar is given is
+-- at every call.
+CREATE FUNCTION iia_api.box_edges(p_terrain_id integer, p_x0 float8, p_y0 float8,
+                                  p_x1 float8, p_y1 float8, p_srid integer)
+RETURNS TABLE (id bigint, source bigint, target bigint, cost float8, reverse_cost float8,
+               x1 float8, y1 float8, x2 float8, y2 float8)
+LANGUAGE plpgsql STABLE AS $$
+BEGIN
+    RETURN QUERY
+    SELECT e.id, e.source, e.target, e.cost, e.reverse_cost, e.x1, e.y1, e.x2, e.y2
+    FROM iia_api.routing_edge e
+    WHERE e.terrain_id + 0 = p_terrain_id
+      AND e.geom && ST_MakeEnvelope(p_x0, p_y0, p_x1, p_y1, p_srid)
+    ORDER BY e.id;
+END $$;
+
 -- Connected components of a terrain's graph (edges taken as undirected); a navpoint
 -- without reachspecs is a component of its own.
 CREATE FUNCTION iia_api.terrain_components(p_terrain_id integer)

@@ -104,6 +104,29 @@ def test_batch_routes_equal_single_routes(client: TestClient, grid: Grid) -> Non
     assert any(s["fallback"] is None for s in lines[0]["segments"])
 
 
+def test_navpoint_ends_resolved_set_based(
+    client: TestClient, grid: Grid, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Pairs of navpoint ends are resolved for the chunk at once: the single route's
+    resolution (`_ends`) runs only for a route configuration, coordinates and an unknown
+    navpoint (whose 404 it gives); the lines equal the single requests' (the test above)."""
+    from service.routing import _ends as original
+
+    alone: list[dict[str, Any]] = []
+
+    def spy(conn: Any, tid: int, req: Any) -> Any:
+        alone.append(req.model_dump(include={"config", "start", "destination"}))
+        return original(conn, tid, req)
+
+    monkeypatch.setattr("service.batch_ends._ends", spy)
+    r = client.post(f"/terrains/{grid.name}/routes/batch", json={"routes": ITEMS})
+    lines = [json.loads(line) for line in r.text.splitlines()]
+    assert [line.get("status") for line in lines] == [None, None, None, None, 404, None]
+    assert lines[0]["route_config"] == "across"  # found for the pair set-based
+    assert [a.get("config") for a in alone] == ["across", None, None]
+    assert alone[2]["destination"] == {"navpoint": "nowhere", "x": None, "y": None}
+
+
 def test_batch_stores_one_run_per_route(client: TestClient, grid: Grid, database_url: str) -> None:
     with psycopg.connect(database_url) as conn:
         before = conn.execute("SELECT count(*) FROM iia.run").fetchone()
