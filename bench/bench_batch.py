@@ -213,8 +213,8 @@ def _fmt(ms: dict[str, float]) -> str:
         f" sets, hand-overs) {ms['walkers']:.2f}, storing (INSERT, COPY, external ids,"
         f" answers) {ms['store']:.2f}, COMMIT with the metric flush {ms['commit']:.2f},"
         f" NDJSON {ms['encode']:.2f}, the rest (ends, terrain cache, chunks) {ms['rest']:.2f}"
-        f" = **{ms['wall']:.2f} ms** a route on one connection, {ms['halves']:.2f} ms in two"
-        f" half-groups on two; segment searches a route: {ms['memo_hits']:.1f} answered from"
+        f" = **{ms['wall']:.2f} ms** a route on one connection ({ms['halves']:.2f} ms in two"
+        f" half-groups on two, `IIA_BATCH_OVERLAP`); segment searches a route: {ms['memo_hits']:.1f} answered from"
         f" the memo, {ms['asked']:.1f} asked of the lockstep, {ms['sent']:.1f} run by"
         " pgr_aStar"
     )
@@ -281,8 +281,9 @@ def main() -> None:
         " 127.0.0.1, httpx clients. IIA* with the default parameters on Altona OSM (routes"
         f" ~250 m straight), {ROUTES} routes a client: single POST /terrains/altona/routes"
         " one after another, or one POST /terrains/altona/routes/batch of them (planned in"
-        " lockstep in two half-groups on two connections: every walker's segment A* of a"
-        " planning step in one statement, its sight lines in one more: the terrain has"
+        " lockstep on one connection, `IIA_BATCH_OVERLAP` off as by default: every walker's"
+        " segment A* of a planning step in one statement, its sight lines in one more: the"
+        " terrain has"
         f" {obstacles} obstacles, so {'no' if not obstacles else 'its'} sight-line"
         " statements). Rows 1-3: every route between one pair of ends (bench_planner's), as"
         " before; row 3 with route noise (perceived costs); row 4: each route between its own"
@@ -324,8 +325,8 @@ def main() -> None:
         f"* distinct ends: {_fmt(parts['distinct'])}.",
         "",
         "The HTTP request (validation of the items, the streamed answer, the client reading"
-        f" it) adds {per_batch_route - parts['same']['halves']:.2f} ms a route to the"
-        " in-process two-half-group time.",
+        f" it) adds {per_batch_route - parts['same']['wall']:.2f} ms a route to the"
+        " in-process time.",
         "",
         "Batch routes identical to the single routes for the same seeds (every row, the"
         f" noisy and the distinct-ends ones included): **{identical}**.",

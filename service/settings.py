@@ -66,6 +66,12 @@ class Settings(BaseSettings):
         description="Most route requests in one POST /terrains/{name}/routes/batch or"
         " `iia route --batch` (docs/batch.md).",
     )
+    batch_overlap: bool = Field(
+        default=False,
+        description="Plan a batch's lockstep groups in two half-groups on two connections, so"
+        " the database and the service work at the same time (pays off when the database"
+        " has cores of its own; docs/batch.md).",
+    )
     max_body_bytes: int = Field(
         default=512 * 1024 * 1024, ge=1024, description="Largest accepted request body."
     )

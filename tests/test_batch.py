@@ -48,7 +48,8 @@ def grid(database_url: str) -> Grid:
 
 @pytest.fixture(scope="module")
 def client(settings: Settings) -> Iterator[TestClient]:
-    with TestClient(create_app(settings.model_copy(update={"batch_max_routes": 8}))) as c:
+    limits = {"batch_max_routes": 8, "batch_overlap": True}  # half-groups from 8 routes on
+    with TestClient(create_app(settings.model_copy(update=limits))) as c:
         yield c
 
 

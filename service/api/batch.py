@@ -25,8 +25,9 @@ SPARE_WAIT_S = 0.1
 
 @contextmanager
 def _spare(pool: ConnectionPool, wanted: bool) -> Iterator[psycopg.Connection | None]:
-    """A second connection for the lockstep's other half-group, if the pool has one to
-    spare at once (else None: the batch plans on one connection, never waits for two)."""
+    """A second connection for the lockstep's other half-group (IIA_BATCH_OVERLAP), if the
+    pool has one to spare at once (else None: the batch plans on one connection, never
+    waits for two)."""
     if not wanted:
         yield None
         return
@@ -42,14 +43,11 @@ def _spare(pool: ConnectionPool, wanted: bool) -> Iterator[psycopg.Connection | 
 
 
 def _lines(
-    pool: ConnectionPool, name: str, batch: BatchRequest, deadline_s: float
+    pool: ConnectionPool, name: str, batch: BatchRequest, settings: Settings
 ) -> Iterator[bytes]:
-    with (
-        translate_errors(),
-        pool.connection() as conn,
-        _spare(pool, len(batch.routes) >= MIN_SPLIT) as second,
-    ):
-        for out in plan_batch(conn, name, batch, deadline_s, second):
+    halves = settings.batch_overlap and len(batch.routes) >= MIN_SPLIT
+    with translate_errors(), pool.connection() as conn, _spare(pool, halves) as second:
+        for out in plan_batch(conn, name, batch, settings.route_deadline_s, second):
             yield ndjson_line(out)
 
 
@@ -87,5 +85,5 @@ def post_route_batch(
     terrain; 422: an invalid item (nothing planned) or too many routes.
     """
     check_size(batch, settings.batch_max_routes)
-    lines = _first(_lines(request.app.state.pool, name, batch, settings.route_deadline_s))
+    lines = _first(_lines(request.app.state.pool, name, batch, settings))
     return StreamingResponse(lines, media_type="application/x-ndjson")

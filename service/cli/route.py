@@ -136,7 +136,8 @@ def _batch(terrain: str, path: Path) -> None:
     with cli_connection() as conn, ExitStack() as spare:
         check_size(req, settings.batch_max_routes)
         # the lockstep's second half-group reads on a connection of its own
-        second = spare.enter_context(connect(settings)) if len(req.routes) >= MIN_SPLIT else None
+        halves = settings.batch_overlap and len(req.routes) >= MIN_SPLIT
+        second = spare.enter_context(connect(settings)) if halves else None
         for out in plan_batch(conn, terrain, req, settings.route_deadline_s, second):
             failed += "error" in out
             sys.stdout.write(ndjson_line(out).decode())
