@@ -193,6 +193,18 @@ def plan_batch(
     that plans longer than its deadline (`deadline_s`, see `_plan_group`) is a
     `deadline_exceeded` error (503). `second`: a connection to the same database for the
     second half-group's reads (`service.batch_lockstep`); it only reads."""
+    for chunk in plan_chunks(conn, terrain_name, batch, deadline_s, second):
+        yield from chunk
+
+
+def plan_chunks(
+    conn: psycopg.Connection,
+    terrain_name: str,
+    batch: BatchRequest,
+    deadline_s: float | None = None,
+    second: psycopg.Connection | None = None,
+) -> Iterator[list[dict[str, Any]]]:
+    """`plan_batch`'s answers a chunk (CHUNK routes, committed together) at a time."""
     with translate_errors():
         tid = terrain_id(conn, terrain_name)
         db = CachedPlannerDb(conn, tid)
@@ -205,9 +217,10 @@ def plan_batch(
         with translate_errors():
             stored = iter(store_runs(conn, [p.run for p in planned]))
             conn.commit()
+        chunk = []
         for r in results:
             if isinstance(r, dict):
-                yield r
+                chunk.append(r)
                 continue
             out = next(stored)
             out["algorithm"] = r.algorithm
@@ -216,7 +229,8 @@ def plan_batch(
                 "planning_ms": round(r.planning_ms, 3),
                 "planning_queries": r.queries,
             }
-            yield {"index": r.index, **out}
+            chunk.append({"index": r.index, **out})
+        yield chunk
 
 
 def ndjson_line(out: dict[str, Any]) -> bytes:

@@ -12,7 +12,7 @@ from fastapi.responses import StreamingResponse
 from psycopg_pool import ConnectionPool, PoolTimeout
 
 from service.api.deps import TerrainName, WriteAccess, get_settings
-from service.batch import BatchRequest, check_size, ndjson_line, plan_batch
+from service.batch import BatchRequest, check_size, ndjson_line, plan_chunks
 from service.batch_lockstep import MIN_SPLIT
 from service.db import translate_errors
 from service.settings import Settings
@@ -47,12 +47,13 @@ def _lines(
 ) -> Iterator[bytes]:
     halves = settings.batch_overlap and len(batch.routes) >= MIN_SPLIT
     with translate_errors(), pool.connection() as conn, _spare(pool, halves) as second:
-        for out in plan_batch(conn, name, batch, settings.route_deadline_s, second):
-            yield ndjson_line(out)
+        # a chunk's lines in one piece: the response sends each piece from a worker thread
+        for chunk in plan_chunks(conn, name, batch, settings.route_deadline_s, second):
+            yield b"".join(ndjson_line(out) for out in chunk)
 
 
 def _first(lines: Iterator[bytes]) -> Iterator[bytes]:
-    """Run the stream up to its first line now, so an unknown terrain is a 404, not a stream."""
+    """Run the stream up to its first chunk now, so an unknown terrain is a 404, not a stream."""
     head = next(lines)
 
     def rest() -> Iterator[bytes]:
