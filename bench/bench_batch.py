@@ -267,10 +267,8 @@ def main() -> None:
         spread_bodies = [
             {"start": x, "destination": y, "seed": s} for s, (x, y) in enumerate(spread)
         ]
-        parts = {
-            "same": breakdown(url, "altona", same_bodies),
-            "distinct": breakdown(url, "altona", spread_bodies),
-        }
+        same = breakdown(url, "altona", same_bodies)
+        spread_ms = breakdown(url, "altona", spread_bodies)
         trips = {noise: round_trips(url, noise) for noise in (0.0, NOISE["route_noise"])}
     load_end = os.getloadavg()
     single_1 = res["single", "1"][0]
@@ -321,17 +319,18 @@ def main() -> None:
         f" ({4 * ROUTES} routes, `plan_batch` on one connection so the phases can be told"
         " apart, bench/batch_breakdown.py; best of 3):",
         "",
-        f"* one pair of ends: {_fmt(parts['same'])};",
-        f"* distinct ends: {_fmt(parts['distinct'])}.",
+        f"* one pair of ends: {_fmt(same)};",
+        f"* distinct ends: {_fmt(spread_ms)}.",
         "",
         "The HTTP request (validation of the items, the streamed answer, the client reading"
-        f" it) adds {per_batch_route - parts['same']['wall']:.2f} ms a route to the"
+        f" it) adds {per_batch_route - same['wall']:.2f} ms a route to the"
         " in-process time.",
         "",
         "Batch routes identical to the single routes for the same seeds (every row, the"
         f" noisy and the distinct-ends ones included): **{identical}**.",
         "",
-        f"Per-route floor (the stored segments' searches, {floor['segments']:.1f} a route"
+        f"Per-route floor (the stored segments' searches, pgr_aStar on each visible box with the"
+        f" batch's edge query, {floor['segments']:.1f} a route"
         f" with one pair of ends, {floor_spread['segments']:.1f} with distinct ends): one"
         f" after another (a round trip each, as a single request runs them) {floor['one']:.2f}"
         f" / {floor_spread['one']:.2f} ms a route; in one set-based statement"
@@ -344,9 +343,27 @@ def main() -> None:
         "",
         f"10× the single routes/s would be {10 * single_1:.0f} routes/s, i.e."
         f" {100 / single_1:.2f} ms a batch route (1 client); the batch is"
-        f" {res['batch', '1'][0] / single_1:.1f}× with one pair of ends and"
+        f" {res['batch', '1'][0] / single_1:.1f}× with one pair of ends,"
+        f" {res['batch', '4'][0] / res['single', '4'][0]:.1f}× with 4 clients,"
+        f" {res['batch', 'noise'][0] / res['single', 'noise'][0]:.1f}× with route noise and"
         f" {res['batch', 'distinct'][0] / res['single', 'distinct'][0]:.1f}× with distinct"
-        " ends.",
+        " ends. Why not 10× everywhere: with one pair of ends the walkers ask the same"
+        f" searches ({same['memo_hits']:.1f} of {same['memo_hits'] + same['asked']:.1f} a"
+        " route answered from the memo), so the database does little and the batch route is"
+        " its Python and its storing; with distinct ends nothing is shared and the"
+        f" database's set statements take {spread_ms['db_astar']:.2f} ms of the"
+        f" {spread_ms['wall']:.2f} ms of a batch route (one connection), where 10× of the"
+        f" single route would leave {100 / res['single', 'distinct'][0]:.2f} ms for all of"
+        f" it: the segment searches alone, set-based, are {floor_spread['set']:.2f} ms (the"
+        " floor above), each pgr_aStar call running its edge query and building the box's"
+        " graph anew; with route noise no search is shared either (each run perceives its"
+        " own costs) and each noisy edge query computes the run's noise per edge. The"
+        " rest of a batch route is the walkers' Python"
+        f" ({spread_ms['walkers']:.2f} ms), storing ({spread_ms['store']:.2f} ms: the runs' INSERT"
+        " with its per-row metric triggers and GeoJSON paths, the segments' COPY with its"
+        " foreign-key checks) and HTTP; the database and the Python run one after the other"
+        " on one connection, and overlapping them (`IIA_BATCH_OVERLAP`) gained little on"
+        " these 2 cores shared with other work.",
     ]
     lines += [
         "",
