@@ -220,6 +220,11 @@ def _fmt(ms: dict[str, float]) -> str:
     )
 
 
+def _change(ms: dict[str, float]) -> str:
+    """The two half-groups' time against one connection's, as a signed percentage."""
+    return f"{(ms['halves'] / ms['wall'] - 1) * 100:+.0f} %"
+
+
 def main() -> None:
     load_start = os.getloadavg()
     with fresh_database("iia_bench") as url:
@@ -361,9 +366,12 @@ def main() -> None:
         " rest of a batch route is the walkers' Python"
         f" ({spread_ms['walkers']:.2f} ms), storing ({spread_ms['store']:.2f} ms: the runs' INSERT"
         " with its per-row metric triggers and GeoJSON paths, the segments' COPY with its"
-        " foreign-key checks) and HTTP; the database and the Python run one after the other"
-        " on one connection, and overlapping them (`IIA_BATCH_OVERLAP`) gained little on"
-        " these 2 cores shared with other work.",
+        " foreign-key checks) and HTTP. On one connection the database and the Python run"
+        " one after the other; overlapping them in two half-groups (`IIA_BATCH_OVERLAP`)"
+        f" changed the in-process time by {_change(same)} with one pair of ends and"
+        f" {_change(spread_ms)} with distinct ends in this run (on these 2 cores shared with"
+        " other work the change has ranged from about 30 % slower to 30 % faster between"
+        " runs).",
     ]
     lines += [
         "",
