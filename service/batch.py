@@ -1,10 +1,12 @@
-"""Batch route planning: many route requests on one terrain, planned on one connection and
-stored as runs in chunks (one transaction and two pipelined inserts a chunk).
+"""Batch route planning: many route requests on one terrain, planned in lockstep and stored
+as runs in chunks (one transaction a chunk: one INSERT for its runs, one COPY for their
+segments, `service.batch_store`).
 
 What a batch saves over single requests (docs/batch.md): the HTTP request and pool checkout
-of each route, the terrain's frame, one COMMIT (and its metric flush) a route, and the run
-inserts' round trips. Every route is planned exactly as `service.routing.plan_and_store`
-plans it, so a route of a batch equals the single route for the same request and seed.
+of each route, the terrain's frame, one COMMIT (and its metric flush) a route, the run
+inserts' round trips and reading the runs back. Every route is planned exactly as
+`service.routing.plan_and_store` plans it, so a route of a batch equals the single route for
+the same request and seed.
 """
 
 from __future__ import annotations
@@ -14,16 +16,19 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any, cast
 
+import orjson
 import psycopg
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from service.batch_db import CachedPlannerDb
+from service.batch_ends import Ends, EndsMemo
 from service.batch_lockstep import Lockstep, ProxyConn, WalkerDb
+from service.batch_store import store_runs
 from service.db import translate_errors
-from service.errors import DeadlineExceeded, DomainError, InvalidInput, NotConnected
-from service.planner.queries import XYZ, PlannerDb
-from service.routing import MAX_SEED, RouteRequest, _ends, plan_request
-from service.runs import NewRun, get_runs, store_runs
+from service.errors import DeadlineExceeded, DomainError, InvalidInput
+from service.planner.queries import PlannerDb
+from service.routing import MAX_SEED, RouteRequest, plan_request
+from service.runs import NewRun
 from service.terrains import terrain_id
 
 #: Routes planned before their runs are stored and committed together.
@@ -62,55 +67,11 @@ class _Planned:
     wall_ms: float
 
 
-@dataclass(frozen=True)
-class _Ends:
-    start: int
-    dest: int
-    config_id: int | None
-    snaps: dict[str, Any]
-    a: XYZ
-    b: XYZ
-
-
-class _EndsMemo:
-    """Each distinct pair of ends of a batch resolved once (as `plan_and_store` resolves
-    them: `_ends`, positions, the component check), its answer or its error."""
-
-    def __init__(self, conn: psycopg.Connection, db: PlannerDb) -> None:
-        self.conn, self.db = conn, db
-        self.known: dict[str, _Ends | DomainError] = {}
-
-    def __call__(self, req: RouteRequest) -> _Ends:
-        key = req.model_dump_json(include={"config", "start", "destination", "max_snap_distance"})
-        if key not in self.known:
-            try:
-                with translate_errors():
-                    self.known[key] = self._resolve(req)
-            except DomainError as exc:
-                self.conn.rollback()
-                self.known[key] = exc
-        found = self.known[key]
-        if isinstance(found, DomainError):
-            raise found
-        return found
-
-    def _resolve(self, req: RouteRequest) -> _Ends:
-        start, dest, config_id, snaps = _ends(self.conn, self.db.frame.id, req)
-        a, b = self.db.position(start), self.db.position(dest)
-        if not self.db.connected(start, dest):
-            raise NotConnected(
-                "start and destination are not connected: they lie in different components of"
-                " the terrain's navigation graph",
-                field="destination",
-            )
-        return _Ends(start, dest, config_id, snaps, a, b)
-
-
 def _plan(
     conn: psycopg.Connection,
     db: PlannerDb,
     req: RouteRequest,
-    ends: _Ends,
+    ends: Ends,
     seed: int | None,
     index: int,
     deadline: float | None,
@@ -157,14 +118,17 @@ def _plan_group(
     db: CachedPlannerDb,
     batch: BatchRequest,
     indexes: range,
-    memo: _EndsMemo,
+    memo: EndsMemo,
     deadline_s: float | None,
+    second: psycopg.Connection | None = None,
 ) -> list[_Planned | dict[str, Any]]:
-    """Plan the routes `indexes` of the batch: in lockstep (`service.batch_lockstep`) on a
-    cached terrain, else one after the other. A lockstep group's routes share its wall time,
-    so each gets the deadline of a single route times the group's size."""
+    """Plan the routes `indexes` of the batch: in lockstep (`service.batch_lockstep`, in two
+    half-groups with a `second` connection) on a cached terrain, else one after the other. A
+    lockstep group's routes share its wall time, so each gets the deadline of a single route
+    times the group's size."""
     out: dict[int, _Planned | dict[str, Any]] = {}
-    ready: dict[int, _Ends] = {}
+    ready: dict[int, Ends] = {}
+    memo.prefetch([batch.routes[i] for i in indexes])
     for i in indexes:
         try:
             ready[i] = memo(batch.routes[i])
@@ -173,7 +137,7 @@ def _plan_group(
     todo = sorted(ready)
     if db.cached and len(todo) > 1:
         t0 = time.perf_counter()
-        driver = Lockstep(conn, db)
+        driver = Lockstep(conn, db, second)
         span = None if deadline_s is None else deadline_s * len(todo)
         deadline = None if span is None else time.monotonic() + span
 
@@ -183,7 +147,11 @@ def _plan_group(
                 batch.seed(i), i, deadline,
             )  # fmt: skip
 
-        results = driver.run([job(i) for i in todo])
+        try:
+            results = driver.run([job(i) for i in todo])
+        finally:
+            if second is not None:
+                second.rollback()  # end its read transaction: no snapshot held while storing
         share = (time.perf_counter() - t0) * 1000.0 / len(todo)
         for i, r in zip(todo, results, strict=True):
             if isinstance(r, _Planned):
@@ -217,38 +185,59 @@ def plan_batch(
     terrain_name: str,
     batch: BatchRequest,
     deadline_s: float | None = None,
+    second: psycopg.Connection | None = None,
 ) -> Iterator[dict[str, Any]]:
     """Plan every route of the batch and store them as runs; yields, in request order, each
     route as `plan_and_store` returns it (with its `index`) or its error body (with `index`
     and `status`). A route's error stores nothing of it and does not stop the others; a route
     that plans longer than its deadline (`deadline_s`, see `_plan_group`) is a
-    `deadline_exceeded` error (503)."""
+    `deadline_exceeded` error (503). `second`: a connection to the same database for the
+    second half-group's reads (`service.batch_lockstep`); it only reads."""
+    for chunk in plan_chunks(conn, terrain_name, batch, deadline_s, second):
+        yield from chunk
+
+
+def plan_chunks(
+    conn: psycopg.Connection,
+    terrain_name: str,
+    batch: BatchRequest,
+    deadline_s: float | None = None,
+    second: psycopg.Connection | None = None,
+) -> Iterator[list[dict[str, Any]]]:
+    """`plan_batch`'s answers a chunk (CHUNK routes, committed together) at a time."""
     with translate_errors():
         tid = terrain_id(conn, terrain_name)
         db = CachedPlannerDb(conn, tid)
         conn.commit()
-    memo = _EndsMemo(conn, db)
+    memo = EndsMemo(conn, db)
     for first in range(0, len(batch.routes), CHUNK):
         indexes = range(first, min(first + CHUNK, len(batch.routes)))
-        results = _plan_group(conn, db, batch, indexes, memo, deadline_s)
+        results = _plan_group(conn, db, batch, indexes, memo, deadline_s, second)
         planned = [r for r in results if isinstance(r, _Planned)]
         with translate_errors():
-            ids = store_runs(conn, [p.run for p in planned])
+            stored = iter(store_runs(conn, [p.run for p in planned]))
             conn.commit()
-            stored = iter(get_runs(conn, ids))
-            for r in results:
-                if isinstance(r, dict):
-                    yield r
-                    continue
-                out = next(stored)
-                out["algorithm"] = r.algorithm
-                out["timings"] = {
-                    "total_ms": round(r.wall_ms, 3),
-                    "planning_ms": round(r.planning_ms, 3),
-                    "planning_queries": r.queries,
-                }
-                yield {"index": r.index, **out}
-            conn.rollback()  # end the read transaction of get_runs
+        chunk = []
+        for r in results:
+            if isinstance(r, dict):
+                chunk.append(r)
+                continue
+            out = next(stored)
+            out["algorithm"] = r.algorithm
+            out["timings"] = {
+                "total_ms": round(r.wall_ms, 3),
+                "planning_ms": round(r.planning_ms, 3),
+                "planning_queries": r.queries,
+            }
+            chunk.append({"index": r.index, **out})
+        yield chunk
+
+
+def ndjson_line(out: dict[str, Any]) -> bytes:
+    """A batch answer's line: compact JSON and a newline (orjson, a tenth of `json.dumps`'s
+    time; numpy numbers as numbers, anything else unknown as its text, NaN as null)."""
+    options = orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_APPEND_NEWLINE
+    return orjson.dumps(out, default=str, option=options)
 
 
 def check_size(batch: BatchRequest, limit: int) -> None:

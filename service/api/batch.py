@@ -2,32 +2,58 @@
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Annotated, Any
 
+import psycopg
 from fastapi import APIRouter, Depends, Request
 from fastapi.responses import StreamingResponse
-from psycopg_pool import ConnectionPool
+from psycopg_pool import ConnectionPool, PoolTimeout
 
 from service.api.deps import TerrainName, WriteAccess, get_settings
-from service.batch import BatchRequest, check_size, plan_batch
+from service.batch import BatchRequest, check_size, ndjson_line, plan_chunks
+from service.batch_lockstep import MIN_SPLIT
 from service.db import translate_errors
 from service.settings import Settings
 
 router = APIRouter(tags=["routes"])
 
+#: How long a batch waits for the pool's second connection before planning on one.
+SPARE_WAIT_S = 0.1
+
+
+@contextmanager
+def _spare(pool: ConnectionPool, wanted: bool) -> Iterator[psycopg.Connection | None]:
+    """A second connection for the lockstep's other half-group (IIA_BATCH_OVERLAP), if the
+    pool has one to spare at once (else None: the batch plans on one connection, never
+    waits for two)."""
+    if not wanted:
+        yield None
+        return
+    try:
+        conn = pool.getconn(timeout=SPARE_WAIT_S)
+    except PoolTimeout:
+        yield None
+        return
+    try:
+        yield conn
+    finally:
+        pool.putconn(conn)
+
 
 def _lines(
-    pool: ConnectionPool, name: str, batch: BatchRequest, deadline_s: float
+    pool: ConnectionPool, name: str, batch: BatchRequest, settings: Settings
 ) -> Iterator[bytes]:
-    with translate_errors(), pool.connection() as conn:
-        for out in plan_batch(conn, name, batch, deadline_s):
-            yield json.dumps(out, separators=(",", ":"), default=str).encode() + b"\n"
+    halves = settings.batch_overlap and len(batch.routes) >= MIN_SPLIT
+    with translate_errors(), pool.connection() as conn, _spare(pool, halves) as second:
+        # a chunk's lines in one piece: the response sends each piece from a worker thread
+        for chunk in plan_chunks(conn, name, batch, settings.route_deadline_s, second):
+            yield b"".join(ndjson_line(out) for out in chunk)
 
 
 def _first(lines: Iterator[bytes]) -> Iterator[bytes]:
-    """Run the stream up to its first line now, so an unknown terrain is a 404, not a stream."""
+    """Run the stream up to its first chunk now, so an unknown terrain is a 404, not a stream."""
     head = next(lines)
 
     def rest() -> Iterator[bytes]:
@@ -60,5 +86,5 @@ def post_route_batch(
     terrain; 422: an invalid item (nothing planned) or too many routes.
     """
     check_size(batch, settings.batch_max_routes)
-    lines = _first(_lines(request.app.state.pool, name, batch, settings.route_deadline_s))
+    lines = _first(_lines(request.app.state.pool, name, batch, settings))
     return StreamingResponse(lines, media_type="application/x-ndjson")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
@@ -114,7 +115,7 @@ def _batch(terrain: str, path: Path) -> None:
     """`iia route --batch FILE`: the batch endpoint's NDJSON on stdout; exit 1 if a route failed."""
     from pydantic import ValidationError
 
-    from service.batch import BatchRequest, check_size, plan_batch
+    from service.batch import BatchRequest, check_size, ndjson_line, plan_batch
     from service.settings import Settings
 
     try:
@@ -127,13 +128,19 @@ def _batch(terrain: str, path: Path) -> None:
         e = exc.errors()[0]
         where = ".".join(str(p) for p in e["loc"]) or "request"
         fail(f"{path}: {where}: {e['msg']}", 2)
+    from service.batch_lockstep import MIN_SPLIT
+    from service.db import connect
+
     failed = 0
     settings = Settings()
-    with cli_connection() as conn:
+    with cli_connection() as conn, ExitStack() as spare:
         check_size(req, settings.batch_max_routes)
-        for out in plan_batch(conn, terrain, req, settings.route_deadline_s):
+        # the lockstep's second half-group reads on a connection of its own
+        halves = settings.batch_overlap and len(req.routes) >= MIN_SPLIT
+        second = spare.enter_context(connect(settings)) if halves else None
+        for out in plan_batch(conn, terrain, req, settings.route_deadline_s, second):
             failed += "error" in out
-            sys.stdout.write(json.dumps(out, separators=(",", ":"), default=str) + "\n")
+            sys.stdout.write(ndjson_line(out).decode())
     if failed:
         fail(f"{failed} of {len(req.routes)} routes failed (their lines hold the errors)")
 
