@@ -22,7 +22,7 @@ from psycopg.rows import dict_row
 from psycopg.types.json import Jsonb
 
 from service.planner.iia import Segment
-from service.runs import RUN_OUT, NewRun, _ext_ids, _run_out
+from service.runs import RUN_OUT, NewRun, ext_ids, run_out
 
 _IDS = "SELECT nextval(pg_get_serial_sequence('iia.run', 'id')) FROM generate_series(1, %s)"
 
@@ -119,8 +119,8 @@ def store_runs(conn: psycopg.Connection, runs: Sequence[NewRun]) -> list[dict[st
         for s in r.plan.segments:
             named.update(s.path)
             named.update((s.from_id, s.target_id))
-    ext = _ext_ids(conn, named)
+    ext = ext_ids(conn, named)
     return [
-        _run_out(stored[i], [_segment_answer(i, s) for s in r.plan.segments], ext)
+        run_out(stored[i], [_segment_answer(i, s) for s in r.plan.segments], ext)
         for i, r in zip(ids, runs, strict=True)
     ]

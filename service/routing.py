@@ -97,7 +97,7 @@ class RouteRequest(BaseModel):
         return value
 
     @model_validator(mode="after")
-    def _ends(self) -> RouteRequest:
+    def _ends_given(self) -> RouteRequest:
         by_config = self.config is not None and self.start is None and self.destination is None
         by_ends = self.config is None and self.start is not None and self.destination is not None
         if not (by_config or by_ends):
@@ -127,7 +127,7 @@ def _endpoint(
     }
 
 
-def _ends(
+def resolve_ends(
     conn: psycopg.Connection, tid: int, req: RouteRequest
 ) -> tuple[int, int, int | None, dict[str, Any]]:
     """start id, destination id, route configuration id, snaps of coordinate ends."""
@@ -268,7 +268,7 @@ def _plan_and_store(
     was_idle = conn.info.transaction_status == TransactionStatus.IDLE
     tid = terrain_id(read, terrain_name)
     db = PlannerDb(read, tid, writer=conn)
-    start, dest, config_id, snaps = _ends(read, tid, req)
+    start, dest, config_id, snaps = resolve_ends(read, tid, req)
     a, b = db.position(start), db.position(dest)
     if not db.connected(start, dest):
         raise NotConnected(

@@ -226,7 +226,7 @@ FROM iia.run_segment WHERE run_id = ANY(%s) ORDER BY run_id, k
 """
 
 
-def _ext_ids(conn: psycopg.Connection, ids: set[int]) -> dict[int, str]:
+def ext_ids(conn: psycopg.Connection, ids: set[int]) -> dict[int, str]:
     if not ids:
         return {}
     rows = conn.execute(
@@ -282,11 +282,11 @@ def get_runs(conn: psycopg.Connection, run_ids: Sequence[int]) -> list[dict[str,
     for s in (s for group in segments.values() for s in group):
         ids.update(s["path"])
         ids.update((s["from_id"], s["target_id"]))
-    ext = _ext_ids(conn, ids)
-    return [_run_out(runs[i], segments[i], ext) for i in run_ids if i in runs]
+    ext = ext_ids(conn, ids)
+    return [run_out(runs[i], segments[i], ext) for i in run_ids if i in runs]
 
 
-def _run_out(
+def run_out(
     run: dict[str, Any], segments: list[dict[str, Any]], ext: dict[int, str]
 ) -> dict[str, Any]:
     out = {

@@ -109,9 +109,9 @@ def test_navpoint_ends_resolved_set_based(
     client: TestClient, grid: Grid, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Pairs of navpoint ends are resolved for the chunk at once: the single route's
-    resolution (`_ends`) runs only for a route configuration, coordinates and an unknown
+    resolution (`resolve_ends`) runs only for a route configuration, coordinates and an unknown
     navpoint (whose 404 it gives); the lines equal the single requests' (the test above)."""
-    from service.routing import _ends as original
+    from service.routing import resolve_ends as original
 
     alone: list[dict[str, Any]] = []
 
@@ -119,7 +119,7 @@ def test_navpoint_ends_resolved_set_based(
         alone.append(req.model_dump(include={"config", "start", "destination"}))
         return original(conn, tid, req)
 
-    monkeypatch.setattr("service.batch_ends._ends", spy)
+    monkeypatch.setattr("service.batch_ends.resolve_ends", spy)
     r = client.post(f"/terrains/{grid.name}/routes/batch", json={"routes": ITEMS})
     lines = [json.loads(line) for line in r.text.splitlines()]
     assert [line.get("status") for line in lines] == [None, None, None, None, 404, None]
