@@ -30,12 +30,13 @@ from psycopg import errors as pgerr
 
 from loaders import observation_metrics
 from loaders.observations import (
+    CHUNK_ROWS,
     LoadResult,
-    Record,
     Row,
     RunMeta,
     RunOutcome,
     RunRows,
+    RunSamples,
     RunWriter,
     not_contiguous,
     stored_run_with_hash,
@@ -62,16 +63,19 @@ class _Duplicate(Exception):
 
 @dataclass
 class _Pending:
-    """A validated short run, not written yet: its run row and its COPY text."""
+    """A validated short run, not written yet: its run row and its samples."""
 
     outcome: RunOutcome
     values: RunValues
-    body: str
-    records: list[Record] | None = None
+    samples: RunSamples
 
     @property
     def sha(self) -> str:
         return self.values[7]
+
+    @property
+    def run(self) -> tuple[int, RunSamples]:
+        return self.values[0], self.samples
 
 
 class _Batch:
@@ -168,7 +172,7 @@ class _Batch:
         columns = [list(c) for c in zip(*(p.values for p in fresh), strict=True)]
         try:
             with self.conn.transaction():
-                self.writer.copy_bodies(p.body for p in fresh)
+                self.writer.copy_runs(p.run for p in fresh)
                 self.conn.execute(_INSERT_RUNS, columns)
                 _store_metrics(self.conn, fresh)
         except psycopg.Error:
@@ -187,7 +191,7 @@ class _Batch:
                 if other is not None:
                     o.status, o.run_id = "duplicate", other
                     return
-                self.writer.copy_bodies([p.body])
+                self.writer.copy_runs([p.run])
                 self.conn.execute(_INSERT_RUNS, [[v] for v in p.values])
                 _store_metrics(self.conn, [p])
             o.status, o.run_id = "loaded", p.values[0]
@@ -202,8 +206,7 @@ class _Batch:
 
 def _store_metrics(conn: psycopg.Connection, runs: list[_Pending]) -> None:
     """The written short runs' metrics, from their samples in memory (not at COMMIT)."""
-    done = [(p.values[0], p.records) for p in runs if p.records is not None]
-    observation_metrics.store_loaded_metrics(conn, done)
+    observation_metrics.store_loaded_metrics(conn, [(p.values[0], p.samples.array) for p in runs])
 
 
 def _reason(exc: psycopg.Error) -> str:
@@ -273,8 +276,7 @@ def _load_all(
                 if row.key in seen:
                     raise not_contiguous(file, row.key, row.line)
                 seen.add(row.key)
-                with conn.transaction():  # a savepoint: a long run that fails rolls back alone
-                    pending = _load_one(writer, row, group, meta, key, outcome, on_rows)
+                pending = _load_one(writer, row, group, meta, key, outcome, on_rows)
             except _Duplicate:
                 pass
             except pgerr.UniqueViolation:  # another session stored the same samples first
@@ -305,8 +307,9 @@ def _load_one(
     outcome: RunOutcome,
     on_rows: Callable[[int], None],
 ) -> _Pending | None:
-    """Validate one run; a short one is returned for the batch's combined write, a long one
-    is written here (streamed) and None is returned."""
+    """Validate one run; a short one is returned for the batch's combined write (nothing of
+    it is written yet), a long one is written here, streamed inside its own savepoint (a long
+    run that fails rolls back alone), and None is returned."""
     category, subject, config = meta.category, meta.subject, meta.config
     if first.meta is not None:
         category = first.meta[0] or category
@@ -331,19 +334,36 @@ def _load_one(
             )
     config_id = writer.config_id(config, first.line)
     run_id = writer.next_run_id()
-    n, sha, body = writer.write_deferred(group, first, run_id, on_rows)
-    values: RunValues = (
-        run_id, writer.terrain_id, config_id, category, subject, meta.source, key, sha,
-        f"loaded from {writer.file}",
-    )  # fmt: skip
-    outcome.observations = n
-    if body is not None:
-        outcome.status = "pending"
-        return _Pending(outcome, values, body, writer.last_records)
-    other = stored_run_with_hash(writer.conn, writer.terrain_id, sha)
-    if other is not None:  # the same samples are stored (or loaded earlier in this batch)
-        outcome.status, outcome.run_id = "duplicate", other
-        raise _Duplicate
-    writer.conn.execute(_INSERT_RUNS, [[v] for v in values])
+    rows = writer.start(first, group)
+    head = writer.take(rows)
+    if len(head) < CHUNK_ROWS:
+        samples = writer.finish(head)
+        on_rows(len(samples))
+        outcome.observations, outcome.status = len(samples), "pending"
+        return _Pending(outcome, _values(writer, run_id, config_id, category, subject, meta,
+                                         key, samples.sha), samples)  # fmt: skip
+    with writer.conn.transaction():
+        n, sha = writer.stream(head, rows, run_id, on_rows)
+        outcome.observations = n
+        other = stored_run_with_hash(writer.conn, writer.terrain_id, sha)
+        if other is not None:  # the same samples are stored (or loaded earlier in this batch)
+            outcome.status, outcome.run_id = "duplicate", other
+            raise _Duplicate
+        values = _values(writer, run_id, config_id, category, subject, meta, key, sha)
+        writer.conn.execute(_INSERT_RUNS, [[v] for v in values])
     outcome.status, outcome.run_id = "loaded", run_id
     return None
+
+
+def _values(
+    writer: RunWriter,
+    run_id: int,
+    config_id: int | None,
+    category: str,
+    subject: str | None,
+    meta: RunMeta,
+    key: str | None,
+    sha: str,
+) -> RunValues:
+    return (run_id, writer.terrain_id, config_id, category, subject, meta.source, key, sha,
+            f"loaded from {writer.file}")  # fmt: skip

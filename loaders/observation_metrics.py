@@ -22,7 +22,6 @@ import numpy as np
 import psycopg
 from psycopg import sql
 
-from loaders.observations import Record
 from service.measure.metrics import INT_KEYS, METRIC_KEYS, batch_metrics
 from service.measure.store import run_contexts
 from service.measure.trace import Trace
@@ -41,22 +40,17 @@ _INSERT = sql.SQL(
 )
 
 
-def _trace(records: Sequence[Record]) -> Trace:
-    return Trace.from_rows(records)
-
-
-def store_loaded_metrics(
-    conn: psycopg.Connection, runs: Sequence[tuple[int, Sequence[Record]]]
-) -> None:
-    """Compute and insert the metrics of freshly written runs (id, samples in time order) and
-    clear their dirty marks; the caller's transaction holds their runs and observations."""
-    runs = [(rid, recs) for rid, recs in runs if recs]
+def store_loaded_metrics(conn: psycopg.Connection, runs: Sequence[tuple[int, np.ndarray]]) -> None:
+    """Compute and insert the metrics of freshly written runs (id, samples in time order as
+    the array of `loaders.observation_copy.samples`) and clear their dirty marks; the
+    caller's transaction holds their runs and observations."""
+    runs = [(rid, a) for rid, a in runs if len(a)]
     if not runs:
         return
     ids = [rid for rid, _ in runs]
     ctx = run_contexts(conn, ids)
     cols = batch_metrics(
-        [_trace(recs) for _, recs in runs],
+        [Trace.from_array(a) for _, a in runs],
         sl_from=[ctx[r].sl_points for r in ids],
         v_min=np.array([V_MIN / ctx[r].unit_m for r in ids]),
         ccd_jitter_deg=CCD_JITTER_DEG,

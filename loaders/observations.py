@@ -1,22 +1,24 @@
 """Observation logs (Table 5.1) → `iia.observation`: rows, run outcomes, and the run writer.
 
 Sources are iterators of `Row`s (`loaders.observation_formats` parses CSV and NDJSON,
-`loaders.gpx` GPX). `RunWriter` validates one run's rows (time order), hashes its
-normalized samples (the content hash that makes loads idempotent) and COPYs them, in chunks
-for long runs (constant memory). `loaders.observation_batches.load_rows` loads a whole log;
+`loaders.gpx` GPX). `RunWriter` validates one run's rows (time order), hashes its samples
+(the content hash that makes loads idempotent) and COPYs them in PostgreSQL's binary format
+(`loaders.observation_copy`), in chunks for long runs (constant memory). `loaders.observation_batches.load_rows` loads a whole log;
 `load_into_run` fills one existing run (the HTTP upload).
 """
 
 from __future__ import annotations
 
 import hashlib
-import struct
-from collections.abc import Callable, Iterable
+import itertools
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
+import numpy as np
 import psycopg
 
+from loaders import observation_copy as oc
 from service.errors import LoadError
 from service.terrains import route_config_id
 
@@ -101,41 +103,31 @@ def not_contiguous(file: str, key: str | None, line: int) -> LoadError:
     )
 
 
-def ewkb_prefix(srid: int) -> str:
-    """Hex EWKB header of a little-endian PointZ (with the SRID when it is not 0)."""
-    if srid:
-        return struct.pack("<BII", 1, 0xA0000001, srid).hex()
-    return struct.pack("<BI", 1, 0x80000001).hex()
+@dataclass(frozen=True)
+class RunSamples:
+    """The validated samples of one whole run, not written yet: the array of
+    `loaders.observation_copy.samples` and their content hash."""
 
+    array: np.ndarray
+    sha: str
 
-_XYZ = struct.Struct("<ddd").pack
-
-
-def _fmt(v: float | None) -> str:
-    return "\\N" if v is None else repr(v)
-
-
-def copy_text(rec: Record, prefix: str) -> str:
-    """A record as the COPY text of iia.observation after run_id and seq (EWKB `prefix`)."""
-    t, x, y, z, vx, vy, vz, yaw = rec
-    return f"{t}\t{prefix}{_XYZ(x, y, z).hex()}\t{vx!r}\t{vy!r}\t{_fmt(vz)}\t{_fmt(yaw)}\n"
+    def __len__(self) -> int:
+        return len(self.array)
 
 
 class RunWriter:
-    """Writes the samples of one run: validation of time order, hashing, chunked COPY."""
+    """Writes the samples of one run: validation of time order, hashing, chunked binary COPY."""
 
     def __init__(self, conn: psycopg.Connection, terrain_id: int, srid: int, file: str) -> None:
         self.conn = conn
         self.terrain_id = terrain_id
-        self.prefix = ewkb_prefix(srid)
+        self.srid = srid
         self.file = file
         self._configs: dict[str, int] = {}
         self._ids: list[int] = []
         self._batch = 1
         self.last_sha = ""
-        #: The samples of the last run `write_deferred` returned a text for (a short run),
-        #: for the loader's in-memory metrics; None after a streamed run.
-        self.last_records: list[Record] | None = None
+        self._last: tuple[int, int] | None = None  # time stamp and line of the last row
 
     def next_run_id(self) -> int:
         """A fresh run id from the run sequence, drawn in batches that double up to 256, so
@@ -176,30 +168,32 @@ class RunWriter:
 
         Raises LoadError on the first bad row; the caller rolls the transaction back.
         """
-        n, sha, body = self.write_deferred(rows, first, run_id, on_rows)
-        if body is not None:
-            self.copy_bodies([body])
-        return n, sha
+        it = self.start(first, rows)
+        head = self.take(it)
+        if len(head) < CHUNK_ROWS:
+            short = self.finish(head)
+            on_rows(len(short))
+            self.copy_runs([(run_id, short)])
+            return len(short), short.sha
+        return self.stream(head, it, run_id, on_rows)
 
-    def write_deferred(
-        self, rows: Iterable[Row], first: Row, run_id: int, on_rows: Callable[[int], None]
-    ) -> tuple[int, str, str | None]:
-        """Like `write`, but a run of fewer than CHUNK_ROWS samples is not written: its
-        validated COPY text is returned (count, sha256, text) for the caller to COPY with
-        other runs. A longer run is streamed by COPY in chunks, and the text is None."""
-        digest = hashlib.sha256()
-        rid = f"{run_id}\t"
-        prefix = self.prefix
-        rests: list[str] = []
-        last_t: int | None = None
-        last_line = 0
-        seq = 0
-        records: list[Record] | None = []
-        for row in _chain(first, rows):
+    def start(self, first: Row, rows: Iterable[Row]) -> Iterator[Row]:
+        """Begin a run at row `first`: the rows to `take` from."""
+        self._last = None
+        self._digest = hashlib.sha256()
+        return itertools.chain((first,), rows)
+
+    def take(self, rows: Iterator[Row], limit: int = CHUNK_ROWS) -> list[Record]:
+        """Up to `limit` records of the run, validated (a bad row, time not increasing: a
+        LoadError naming its line and field)."""
+        out: list[Record] = []
+        append = out.append
+        last_t, last_line = self._last if self._last is not None else (None, 0)
+        for row in rows:
             rec = row.rec
             if isinstance(rec, LoadError):
                 raise rec
-            t, x, y, z, vx, vy, vz, yaw = rec
+            t = rec[0]
             if last_t is not None and t <= last_t:
                 what = "duplicate time stamp" if t == last_t else "time goes backwards:"
                 raise LoadError(
@@ -209,46 +203,40 @@ class RunWriter:
                     field="timestamp_ms",
                 )
             last_t, last_line = t, row.line
-            rests.append(f"{seq}\t{copy_text(rec, prefix)}")
-            if records is not None:
-                records.append(rec)
-            seq += 1
-            if len(rests) >= CHUNK_ROWS:
-                records = None  # streamed: its metrics are the SQL's, at COMMIT
-                self.copy_bodies([self._body(rests, rid, digest)])
-                on_rows(len(rests))
-                rests = []
-        body = None
-        if rests:
-            body = self._body(rests, rid, digest)
-            on_rows(len(rests))
-            if seq > len(rests):  # the run was streamed: write its last chunk too
-                self.copy_bodies([body])
-                body = None
-        self.last_sha = digest.hexdigest()
-        self.last_records = records if body is not None else None
-        return seq, self.last_sha, body
+            append(rec)
+            if len(out) >= limit:
+                break
+        if last_t is not None:
+            self._last = (last_t, last_line)
+        return out
 
-    @staticmethod
-    def _body(rests: list[str], rid: str, digest: Any) -> str:
-        digest.update("".join(rests).encode())
-        return "".join([rid + r for r in rests])
+    def finish(self, records: list[Record]) -> RunSamples:
+        """The whole run's records (all taken) as samples with their content hash."""
+        a = oc.samples(records)
+        self._digest.update(oc.hash_bytes(a))
+        self.last_sha = self._digest.hexdigest()
+        return RunSamples(a, self.last_sha)
 
-    def copy_bodies(self, bodies: Iterable[str]) -> None:
-        """COPY the texts of `write_deferred` (one or many runs) in one statement."""
-        with (
-            self.conn.cursor() as cur,
-            cur.copy(
-                "COPY iia.observation (run_id, seq, t_ms, geom, vx, vy, vz, yaw) FROM STDIN"
-            ) as copy,
-        ):
-            for body in bodies:
-                copy.write(body)
+    def copy_runs(self, runs: Iterable[tuple[int, RunSamples]]) -> None:
+        """COPY whole runs (run id, samples) in one statement."""
+        oc.copy_bodies(self.conn, [oc.copy_rows(rid, 0, s.array, self.srid) for rid, s in runs])
 
-
-def _chain(first: Row, rest: Iterable[Row]) -> Iterable[Row]:
-    yield first
-    yield from rest
+    def stream(
+        self, head: list[Record], rows: Iterator[Row], run_id: int, on_rows: Callable[[int], None]
+    ) -> tuple[int, str]:
+        """COPY a long run chunk by chunk, `head` first, then the rest of `rows`; returns
+        (count, sha256). Its metrics are the SQL's, at COMMIT (not held in memory)."""
+        seq = 0
+        chunk = head
+        while chunk:
+            a = oc.samples(chunk)
+            self._digest.update(oc.hash_bytes(a))
+            oc.copy_bodies(self.conn, [oc.copy_rows(run_id, seq, a, self.srid)])
+            on_rows(len(a))
+            seq += len(a)
+            chunk = self.take(rows)
+        self.last_sha = self._digest.hexdigest()
+        return seq, self.last_sha
 
 
 class RunRows:

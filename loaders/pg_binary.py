@@ -61,8 +61,10 @@ def number(values: np.ndarray, kind: str) -> Piece:
 
 
 def nullable_float(values: np.ndarray) -> Piece:
-    """A float8 column where NaN is NULL."""
+    """A float8 column where NaN is NULL (fixed-width when no value or every value is NULL)."""
     null = np.isnan(values)
+    if len(values) and null.all():
+        return Piece(np.broadcast_to(np.frombuffer(_NULL, dtype=np.uint8), (len(values), 4)))
     mat = _matrix(len(values), np.dtype([("n", ">i4"), ("v", ">f8")]), n=8, v=values)
     if not null.any():
         return Piece(mat)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import struct
 from pathlib import Path
 
 import psycopg
@@ -144,6 +145,8 @@ def test_upgrade_from_version_21_keeps_the_metrics() -> None:
                 " RETURNING id"
             ).fetchone()[0]  # type: ignore[index]
             rids = [_store_walk(conn, tid, c, t) for c, t in (("H1", 0.3), ("H2", 0.8))]
+            # a loaded run's content hash of the release (of its COPY text): 0024 recomputes it
+            conn.execute("UPDATE iia.run SET content_sha256 = 'text' WHERE id = %s", (rids[0],))
             conn.commit()
             with conn.cursor(row_factory=dict_row) as cur:
                 cur.execute("SELECT * FROM iia.run_metrics ORDER BY run_id")
@@ -152,10 +155,24 @@ def test_upgrade_from_version_21_keeps_the_metrics() -> None:
 
         report = migrate(url)
         assert (
-            report.applied == ["0022_metric_store.sql", "0023_reachspec_ends.sql"]
+            report.applied
+            == ["0022_metric_store.sql", "0023_reachspec_ends.sql", "0024_content_hash_binary.sql"]
             and report.sql_reapplied
         )
         with psycopg.connect(url) as conn:
+            samples = conn.execute(
+                "SELECT t_ms, ST_X(geom), ST_Y(geom), ST_Z(geom), vx, vy, vz, yaw"
+                " FROM iia.observation WHERE run_id = %s ORDER BY seq",
+                (rids[0],),
+            ).fetchall()
+            raw = b"".join(
+                struct.pack(">8d", *(math.nan if v is None else float(v) for v in s))
+                for s in samples
+            )
+            hashes = conn.execute(
+                "SELECT content_sha256 FROM iia.run WHERE id = ANY(%s) ORDER BY id", (rids,)
+            ).fetchall()
+            assert hashes == [(hashlib.sha256(raw).hexdigest(),), (None,)]
             with conn.cursor(row_factory=dict_row) as cur:
                 cur.execute("SELECT * FROM iia_api.run_metrics ORDER BY run_id")
                 after = cur.fetchall()

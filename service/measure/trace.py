@@ -45,6 +45,11 @@ class Trace:
         a = np.array(
             [[np.nan if v is None else float(v) for v in r] for r in rows], dtype=float
         ).reshape(-1, 8)
+        return cls.from_array(a)
+
+    @classmethod
+    def from_array(cls, a: np.ndarray) -> Trace:
+        """From an (n, 8) float array of the columns of `from_rows`, NaN for None."""
         yaw = None if len(a) == 0 or np.isnan(a[:, 7]).all() else a[:, 7].copy()
         v = a[:, 4:7].copy()
         v[np.isnan(v[:, 2]), 2] = 0.0
