@@ -9,6 +9,7 @@ A bad line becomes a `Row` holding a `LoadError` (file:line, field, reason).
 from __future__ import annotations
 
 import csv
+import functools
 import math
 from collections.abc import Callable, Iterator
 from typing import IO, Any
@@ -82,6 +83,10 @@ def _line_text(raw: bytes) -> tuple[str, str | None]:
     return text, None
 
 
+#: `Row(*fields)` without the Python-level `__new__` of a NamedTuple (once per line).
+new_row: Callable[[tuple[Any, ...]], Row] = functools.partial(tuple.__new__, Row)
+
+
 def _header(names: list[str], file: str, run_column: str) -> dict[str, int]:
     cols = {ALIASES.get(n.strip().lower(), n.strip().lower()): i for i, n in enumerate(names)}
     missing = [c for c in REQUIRED if c not in cols]
@@ -132,15 +137,20 @@ def csv_rows(
     mine, of = share if share is not None else (0, 1)
     group, prev_key, again = -1, object(), False
     keys: set[str | None] = set()
+    big = MAX_ABS
     for raw in stream:
         lineno += 1
         done += len(raw)
         if on_bytes is not None and lineno % 8192 == 0:
             on_bytes(done)
             done = 0
-        text, unusable = _line_text(raw)
+        try:  # the common case inline: valid UTF-8 without NUL
+            text = raw.decode("utf-8")
+            unusable = None if "\x00" not in text else _line_text(raw)[1]
+        except UnicodeDecodeError:
+            text, unusable = _line_text(raw)
         text = text.rstrip("\r\n")
-        if not text.strip():
+        if not text or text.isspace():
             continue
         try:
             p = next(csv.reader([text])) if '"' in text else text.split(",")
@@ -175,7 +185,9 @@ def csv_rows(
             continue
         try:
             x, y, z, vx, vy = float(p[ix]), float(p[iy]), float(p[iz]), float(p[ivx]), float(p[ivy])
-            ok = abs(x) + abs(y) + abs(z) + abs(vx) + abs(vy) <= MAX_ABS  # false for NaN, inf
+            # the checks of _number, in line (false for NaN, inf)
+            ok = (-big <= x <= big and -big <= y <= big and -big <= z <= big
+                  and -big <= vx <= big and -big <= vy <= big)  # fmt: skip
         except ValueError:
             ok = False
         try:
@@ -199,7 +211,7 @@ def csv_rows(
         except LoadError as exc:
             yield Row(lineno, key, meta, exc)  # type: ignore[arg-type]
             continue
-        yield Row(lineno, key, meta, (t, x, y, z, vx, vy, vz, yaw))  # type: ignore[arg-type]
+        yield new_row((lineno, key, meta, (t, x, y, z, vx, vy, vz, yaw)))
     if on_bytes is not None:
         on_bytes(done)
 

@@ -242,20 +242,19 @@ class RunWriter:
 class RunRows:
     """Iterates the rows of one run key from a shared iterator; remembers the next run's row."""
 
-    def __init__(self, it: Any, key: str | None) -> None:
+    def __init__(self, it: Iterator[Row], key: str | None) -> None:
         self.it = it
         self.key = key
         self.next_row: Row | None = None
 
-    def __iter__(self) -> RunRows:
-        return self
-
-    def __next__(self) -> Row:
-        row: Row = next(self.it)
-        if row.key != self.key:
-            self.next_row = row
-            raise StopIteration
-        return row
+    def __iter__(self) -> Iterator[Row]:
+        # a generator, not __next__: one frame resume per row instead of a method call
+        key = self.key
+        for row in self.it:
+            if row.key != key:
+                self.next_row = row
+                return
+            yield row
 
     def drain(self) -> None:
         """Skip the rest of this run (after an error)."""
