@@ -114,7 +114,7 @@ def layout_rows(n: int) -> tuple[bytes, str]:
         a[:, 0] = 1_288_187_592_014 + 250 * np.arange(per)
         a[:, 1:6] = np.round(rng.random((per, 5)) * 1000, 3)
         a[:, 6:] = np.nan
-        body.append(oc.copy_rows(1_000_000_000 + k, 0, a, 0))
+        body.append(oc.copy_rows([1_000_000_000 + k], [a], 0))
         head = struct.pack("<BI", 1, 0x80000001).hex()
         text.extend(
             f"{1_000_000_000 + k}\t{i}\t{int(r[0])}\t{head}{struct.pack('<ddd', *r[1:4]).hex()}"

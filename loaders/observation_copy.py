@@ -5,9 +5,9 @@ float64 array of the columns t_ms, x, y, z, vx, vy, vz, yaw, NaN where vz or yaw
 (a parsed value is never NaN: the parsers reject it). Time stamps are exact in a double
 (|t_ms| <= 10^15 < 2^53).
 
-- `copy_rows(run_id, seq0, a, srid)`: the rows in PostgreSQL's binary COPY format
-  (`loaders.pg_binary`), so the server stores the doubles and the EWKB point as sent,
-  without parsing text.
+- `copy_rows(run_ids, arrays, srid)`: the rows of whole runs in PostgreSQL's binary COPY
+  format (`loaders.pg_binary`), so the server stores the doubles and the EWKB point as sent,
+  without parsing text; `copy_chunk` for a chunk of a long run.
 - `hash_bytes(a)`: the canonical bytes of the content hash (`iia.run.content_sha256`):
   per sample the 8 values as big-endian IEEE doubles, NaN for an absent vz or yaw; the
   SHA-256 of a run is that of its samples' bytes in time order. Migration 0024 computes the
@@ -37,16 +37,29 @@ def hash_bytes(a: np.ndarray) -> bytes:
     return np.ascontiguousarray(a, dtype=">f8").tobytes()
 
 
-def copy_rows(run_id: int, seq0: int, a: np.ndarray, srid: int) -> bytes:
-    """The binary COPY rows (no signature or trailer) of samples `a` of run `run_id`, numbered
-    from `seq0`."""
-    n = len(a)
+def copy_rows(run_ids: Sequence[int], arrays: Sequence[np.ndarray], srid: int) -> bytes:
+    """The binary COPY rows (no signature or trailer) of whole runs: samples `arrays[i]` of
+    run `run_ids[i]`, numbered from 0; encoded together (numpy's cost per call is paid once)."""
+    return copy_chunk(run_ids, arrays, [0] * len(arrays), srid)
+
+
+def copy_chunk(
+    run_ids: Sequence[int], arrays: Sequence[np.ndarray], seq0: Sequence[int], srid: int
+) -> bytes:
+    """Like `copy_rows`, the samples of run i numbered from `seq0[i]` (a long run's chunk)."""
+    lengths = np.array([len(a) for a in arrays], dtype=np.int64)
+    n = int(lengths.sum())
+    a = np.concatenate(arrays) if len(arrays) != 1 else arrays[0]
+    starts = np.cumsum(lengths) - lengths
+    seq = np.arange(n, dtype=np.int64) + np.repeat(
+        np.asarray(seq0, dtype=np.int64) - starts, lengths
+    )
     return pb.encode(
         n,
         [
             pb.field_count(n, 8),
-            pb.number(np.full(n, run_id, dtype=np.int64), ">i8"),
-            pb.number(np.arange(seq0, seq0 + n, dtype=np.int32), ">i4"),
+            pb.number(np.repeat(np.asarray(run_ids, dtype=np.int64), lengths), ">i8"),
+            pb.number(seq.astype(np.int32), ">i4"),
             pb.number(a[:, 0].astype(np.int64), ">i8"),
             pb.point_z(a[:, 1], a[:, 2], a[:, 3], srid),
             pb.number(a[:, 4], ">f8"),
@@ -57,10 +70,9 @@ def copy_rows(run_id: int, seq0: int, a: np.ndarray, srid: int) -> bytes:
     )
 
 
-def copy_bodies(conn: psycopg.Connection, bodies: Sequence[bytes]) -> None:
-    """COPY the rows of `copy_rows` (one or many runs) in one statement."""
+def copy_body(conn: psycopg.Connection, body: bytes) -> None:
+    """COPY the rows of `copy_rows` or `copy_chunk` in one statement."""
     with conn.cursor() as cur, cur.copy(COPY) as copy:
         copy.write(pb.SIGNATURE)
-        for body in bodies:
-            copy.write(body)
+        copy.write(body)
         copy.write(pb.TRAILER)

@@ -219,7 +219,10 @@ class RunWriter:
 
     def copy_runs(self, runs: Iterable[tuple[int, RunSamples]]) -> None:
         """COPY whole runs (run id, samples) in one statement."""
-        oc.copy_bodies(self.conn, [oc.copy_rows(rid, 0, s.array, self.srid) for rid, s in runs])
+        pairs = [(rid, s.array) for rid, s in runs]
+        if pairs:
+            ids, arrays = zip(*pairs, strict=True)
+            oc.copy_body(self.conn, oc.copy_rows(ids, arrays, self.srid))
 
     def stream(
         self, head: list[Record], rows: Iterator[Row], run_id: int, on_rows: Callable[[int], None]
@@ -231,7 +234,7 @@ class RunWriter:
         while chunk:
             a = oc.samples(chunk)
             self._digest.update(oc.hash_bytes(a))
-            oc.copy_bodies(self.conn, [oc.copy_rows(run_id, seq, a, self.srid)])
+            oc.copy_body(self.conn, oc.copy_chunk([run_id], [a], [seq], self.srid))
             on_rows(len(a))
             seq += len(a)
             chunk = self.take(rows)
