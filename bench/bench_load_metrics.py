@@ -106,7 +106,9 @@ def main() -> None:
         f" {n / best['numpy']:,.0f} | {raw / best['numpy']:.2f} |",
         "",
         f"Speed-up of the load: **{best['sql'] / best['numpy']:.2f}×**. Stored metrics of the"
-        f" two loads equal run by run (1e-9): **{equal}**.",
+        f" two loads equal run by run (1e-9): **{equal}**. Both loads send the rows by binary"
+        " COPY (loaders/observation_copy.py); bench_observations has the load with 2 processes"
+        " and the COPY into the table's layout by binary and text.",
     ]
     write_section("load_metrics", lines)
     print("\n".join(lines))
