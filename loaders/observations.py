@@ -24,6 +24,12 @@ from service.terrains import route_config_id
 
 #: Samples handed to COPY per statement; a shorter run is COPYed with other runs.
 CHUNK_ROWS = 20_000
+#: Smallest magnitude of a value other than 0. The metrics square and multiply values and
+#: their differences; PostgreSQL refuses a product that underflows to 0 (numpy rounds it),
+#: so a run with values such as 1e-200 would load, and its metrics fail in SQL later.
+MIN_ABS = 1e-100
+#: The fields of a record, in order (the parsed sample: `oc.samples`).
+FIELDS = ("timestamp_ms", "x", "y", "z", "vx", "vy", "vz", "yaw")
 
 #: (t_ms, x, y, z, vx, vy, vz | None, yaw | None)
 Record = tuple[int, float, float, float, float, float, float | None, float | None]
@@ -128,6 +134,7 @@ class RunWriter:
         self._batch = 1
         self.last_sha = ""
         self._last: tuple[int, int] | None = None  # time stamp and line of the last row
+        self._lines: list[int] = []  # the lines of the records last taken
 
     def next_run_id(self) -> int:
         """A fresh run id from the run sequence, drawn in batches that double up to 256, so
@@ -188,6 +195,8 @@ class RunWriter:
         LoadError naming its line and field)."""
         out: list[Record] = []
         append = out.append
+        self._lines = []
+        line = self._lines.append
         last_t, last_line = self._last if self._last is not None else (None, 0)
         for row in rows:
             rec = row.rec
@@ -204,6 +213,7 @@ class RunWriter:
                 )
             last_t, last_line = t, row.line
             append(rec)
+            line(row.line)
             if len(out) >= limit:
                 break
         if last_t is not None:
@@ -212,10 +222,24 @@ class RunWriter:
 
     def finish(self, records: list[Record]) -> RunSamples:
         """The whole run's records (all taken) as samples with their content hash."""
-        a = oc.samples(records)
+        a = self._checked(oc.samples(records))
         self._digest.update(oc.hash_bytes(a))
         self.last_sha = self._digest.hexdigest()
         return RunSamples(a, self.last_sha)
+
+    def _checked(self, a: np.ndarray) -> np.ndarray:
+        """`a`, the samples of the records last taken, unless one has a value nearer 0 than
+        MIN_ABS (a LoadError naming its line and field)."""
+        small = (a != 0) & (np.abs(a) < MIN_ABS)  # NaN (absent vz, yaw) is never small
+        if small.any():
+            i, j = (int(k[0]) for k in np.nonzero(small))
+            raise LoadError(
+                self.file,
+                f"a value nearer 0 than ±{MIN_ABS:g} other than 0: {float(a[i, j])!r} (write 0)",
+                line=self._lines[i],
+                field=FIELDS[j],
+            )
+        return a
 
     def copy_runs(self, runs: Iterable[tuple[int, RunSamples]]) -> None:
         """COPY whole runs (run id, samples) in one statement."""
@@ -232,7 +256,7 @@ class RunWriter:
         seq = 0
         chunk = head
         while chunk:
-            a = oc.samples(chunk)
+            a = self._checked(oc.samples(chunk))
             self._digest.update(oc.hash_bytes(a))
             oc.copy_body(self.conn, oc.copy_chunk([run_id], [a], [seq], self.srid))
             on_rows(len(a))

@@ -291,6 +291,29 @@ def test_bad_input_is_rejected_with_line_and_field(
     ).fetchone() == (0,)
 
 
+@pytest.mark.parametrize(("n", "at", "column"), [(1500, 700, 1), (25_000, 22_000, 4)])
+def test_a_value_nearer_0_than_the_metrics_bear_rejects_its_run(
+    db: psycopg.Connection, tmp_path: Path, n: int, at: int, column: int
+) -> None:
+    """1e-200 squared underflows, which PostgreSQL refuses: a short run (metrics in memory)
+    and a long one (streamed in chunks, metrics by SQL) are both rejected at the value's line
+    (the long one's in its second chunk), and nothing is stored; 0 and 1e-90 load."""
+    name = make_terrain(db)
+    rows = [[str(i * 250), str(i), "0", "0", "4", "0"] for i in range(n)]
+    rows[at][column] = "1e-200"
+    rows[1][column] = "1e-90"
+    f = _bad(tmp_path, HEADER + "\n".join(",".join(r) for r in rows))
+    result = load(db, name, f)
+    assert result.count("rejected") == 1 and result.count("loaded") == 0
+    error = result.runs[0].error or ""
+    field = ("timestamp_ms", "x", "y", "z", "vx", "vy")[column]
+    assert f":{at + 2}:" in error and repr(field) in error and "1e-200" in error, error
+    assert count_obs(db, name) == 0
+    rows[at][column] = "0"
+    f = _bad(tmp_path, HEADER + "\n".join(",".join(r) for r in rows))
+    assert load(db, name, f).count("loaded") == 1 and count_obs(db, name) == n
+
+
 def test_ndjson_loads_like_csv(db: psycopg.Connection, tmp_path: Path) -> None:
     name = make_terrain(db)
     f = tmp_path / "trace.ndjson"
