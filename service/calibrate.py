@@ -227,7 +227,7 @@ def calibration_start(
     `sensor`: True adds the default sensor model when the start has none, False drops it;
     None (default) keeps the profile's, or adds one when any human terrain is a real-world
     one (its walks were recorded by GPS)."""
-    from service.locomotion import default_locomotion
+    from service.locomotion import terrain_locomotion
     from service.profiles import merge_params, profile_walk, usable_profile
     from service.sensor import SensorParams
     from service.terrains import real_world, terrain_id
@@ -248,7 +248,7 @@ def calibration_start(
         params = merge_params(stored, IIAParams())
         loco, sens = profile_walk(stored)
     end_read(conn)
-    loco = loco or default_locomotion(real_world(int(own[0])), float(own[1]))
+    loco = terrain_locomotion(loco, real_world(int(own[0])), float(own[1]))
     gps = any(real_world(s) for s in srids)
     if sensor is True or (sensor is None and sens is None and profile is None and gps):
         sens = sens or SensorParams()

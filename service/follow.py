@@ -30,7 +30,7 @@ from service.errors import InvalidInput, NotFound
 from service.locomotion import (
     MAX_SAMPLES,
     LocomotionParams,
-    default_locomotion,
+    terrain_locomotion,
     walk,
     walk_constant,
 )
@@ -193,7 +193,7 @@ def resolve_walk(
         except NotFound:  # deleted since the run was planned: the terrain's walker
             profile = None
     p_loco, p_sensor = profile_walk(profile) if profile is not None else (None, None)
-    loco = req.locomotion or p_loco or default_locomotion(real_world(srid), unit_m)
+    loco = terrain_locomotion(req.locomotion or p_loco, real_world(srid), unit_m)
     sensor = req.sensor or p_sensor
     used = None
     if profile is not None and (req.profile is not None or p_loco or p_sensor):

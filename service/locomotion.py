@@ -50,7 +50,9 @@ class LocomotionParams(BaseModel):
     model: Literal["constant", "human", "ut2004"] = Field(
         default="human",
         description="constant: a constant-speed follower; human: a human walker; ut2004: the"
-        " dissertation's Pogamut bot in the Unreal engine (service/ut2004_walker.py).",
+        " dissertation's Pogamut bot in the Unreal engine (service/ut2004_walker.py). Not"
+        " given: the terrain's walker (human on real-world terrains, ut2004 on UT2004 maps,"
+        " constant on other game frames).",
     )
     speed_m_s: float | None = Field(
         default=None,
@@ -146,6 +148,20 @@ def default_locomotion(real_world: bool, unit_m: float) -> LocomotionParams:
     if real_world:
         return LocomotionParams(model="human")
     return LocomotionParams(model="ut2004" if is_ut2004_unit(unit_m) else "constant")
+
+
+def terrain_locomotion(
+    loco: LocomotionParams | None, real_world: bool, unit_m: float
+) -> LocomotionParams:
+    """`loco` on a terrain: the terrain's walker (`default_locomotion`) when it is None, and
+    the terrain's model with `loco`'s parameters when `loco` names no model (e.g.
+    `{"speed_m_s": 1.2}` or `{}`), as if the model had been omitted altogether."""
+    default = default_locomotion(real_world, unit_m)
+    if loco is None:
+        return default
+    if "model" in loco.model_fields_set:
+        return loco
+    return loco.model_copy(update={"model": default.model})
 
 
 def sample_times(

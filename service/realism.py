@@ -82,7 +82,7 @@ def profile_generator(
     """The generator of a stored parameter profile: its IIA* parameters on the factory's
     terrain, walked by `walker`, else by the profile's locomotion and sensor (the terrain's
     walker when it has none), as `iia follow` walks the profile's runs."""
-    from service.locomotion import default_locomotion
+    from service.locomotion import terrain_locomotion
     from service.profiles import merge_params, profile_walk, usable_profile
 
     stored = usable_profile(conn, name, factory.tid)
@@ -91,7 +91,7 @@ def profile_generator(
     end_read(conn)
     if walker is None:
         walker = RouteWalker(
-            loco or default_locomotion(factory.real_world, factory.units.unit_m), sensor
+            terrain_locomotion(loco, factory.real_world, factory.units.unit_m), sensor
         )
     return RunSpec(f"profile {name}", factory.resolve(params), walker)
 

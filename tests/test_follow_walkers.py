@@ -81,6 +81,34 @@ def test_real_world_terrains_walk_human_and_game_terrains_the_bot(
     assert np.allclose(speed, 1.4 / 0.01905)
 
 
+def test_locomotion_without_a_model_is_the_terrains_model(
+    grids: tuple[Grid, Grid], conn: psycopg.Connection, client: TestClient
+) -> None:
+    """A locomotion that names no model (`{}`, or parameters only) walks with the terrain's
+    model, as a follow without locomotion does: ut2004 on the UT2004 map, human on the
+    real-world terrain; the parameters given are kept."""
+    game = planned(conn, GAME)
+    empty = follow_run(conn, game, locomotion=LocomotionParams.model_validate({}), seed=2)
+    assert empty.model == "ut2004" and empty.speed == pytest.approx(1.4 / 0.01905)
+    fast = LocomotionParams.model_validate({"tick_hz": 40})
+    assert follow_run(conn, game, locomotion=fast, seed=2).model == "ut2004"
+    rec = followed_with(conn, game)["locomotion"]
+    assert rec["model"] == "ut2004" and rec["tick_hz"] == 40
+    r = client.post(f"/runs/{game}/follow", json={"locomotion": {}, "seed": 2})
+    assert r.status_code == 200, r.text
+    assert r.json()["model"] == "ut2004"
+    real = planned(conn, REAL)
+    slow = LocomotionParams.model_validate({"speed_m_s": 1.1, "pause_per_km": 0})
+    human = follow_run(conn, real, locomotion=slow, seed=2)
+    assert human.model == "human"
+    assert followed_with(conn, real)["locomotion"]["speed_m_s"] == 1.1
+    r = client.post(f"/runs/{real}/follow", json={"locomotion": {}, "seed": 2})
+    assert r.status_code == 200 and r.json()["model"] == "human"
+    # a named model stays what it is named on either terrain
+    named = LocomotionParams.model_validate({"model": "human"})
+    assert follow_run(conn, game, locomotion=named, seed=2).model == "human"
+
+
 def test_inline_locomotion_and_sensor(grids: tuple[Grid, Grid], conn: psycopg.Connection) -> None:
     rid = planned(conn, REAL)
     loco = LocomotionParams(speed_m_s=1.1, speed_sd_m_s=0.0, pause_per_km=0.0)
