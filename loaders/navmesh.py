@@ -44,6 +44,8 @@ class NavmeshOptions:
     jump_gap: float | None = None
     max_drop: float = 0.0
     max_climb: float = 0.0
+    #: keep only the largest strongly connected component's navpoints
+    largest_only: bool = False
 
     def __post_init__(self) -> None:
         for name in ("unit_m", "tolerance", "jump_gap", "max_drop", "max_climb"):
@@ -144,7 +146,9 @@ def load_navmesh(
     tol = opts.tolerance if opts.tolerance is not None else RELATIVE_TOLERANCE * extent
     shapes = polygon_shapes(mesh)
     links = read_links(opts.links, mesh, shapes, tol) if opts.links else []
-    graph = build_graph(mesh, shapes, tol, links, opts.jump_gap, opts.max_drop, opts.max_climb)
+    graph = build_graph(
+        mesh, shapes, tol, links, opts.jump_gap, opts.max_drop, opts.max_climb, opts.largest_only
+    )
     report = LoadReport(terrain)
     report.dropped.update(mesh.dropped)
     report.counts.update(
@@ -153,6 +157,8 @@ def load_navmesh(
         components_before_links=graph.components_before,
         components_after_links=graph.components_after,
     )  # fmt: skip
+    if graph.kept is not None:
+        report.dropped["polygons_outside_largest_strong_component"] = int((~graph.kept).sum())
     ut = math.isclose(opts.unit_m, UT2004_UNIT_M)
     meta = TerrainMeta(
         unit_m=opts.unit_m,
@@ -182,5 +188,10 @@ def load_navmesh(
             f"{graph.components_before} components before links; {len(links)} links from "
             f"the file and {len(graph.links) - len(links)} generated; "
             f"{graph.components_after} after"
+        )
+    if graph.kept is not None:
+        report.messages.append(
+            f"kept the largest strongly connected component: {int(graph.kept.sum())} of "
+            f"{len(mesh.polygons)} polygons have navpoints (all stay walkable for sight lines)"
         )
     return report

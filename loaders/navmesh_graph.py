@@ -11,6 +11,9 @@
   components whose horizontal gap is at most `jump_gap` and whose drop is at most
   `max_drop`; one link per pair of components; two-way when the rise is at most
   `max_climb`, else one-way downwards.
+- With `largest_only`, only the polygons of the largest strongly connected component are
+  kept as navpoints (portals two-way, links one-way unless two-way): on a game map whose
+  pieces are joined by drops, the others are places a walker can fall into but not leave.
 """
 
 from __future__ import annotations
@@ -50,23 +53,35 @@ class NavGraph:
     links: list[Link] = field(default_factory=list)
     components_before: int = 0
     components_after: int = 0
+    #: the polygons that get navpoints (None: all); see `keep_largest_strong`
+    kept: np.ndarray | None = None
+
+    def _keeps(self, *polygons: int) -> bool:
+        return self.kept is None or all(self.kept[k] for k in polygons)
 
     def navpoints(self, ids: list[int]) -> Iterator[tuple[str, str, float, float, float]]:
         for k, (x, y, z) in enumerate(self.centroids):
-            yield f"poly/{ids[k]}", "polygon", float(x), float(y), float(z)
+            if self._keeps(k):
+                yield f"poly/{ids[k]}", "polygon", float(x), float(y), float(z)
         for (a, b), (x, y, z) in self.portals.items():
-            yield f"portal/{ids[a]}/{ids[b]}", "portal", x, y, z
+            if self._keeps(a, b):
+                yield f"portal/{ids[a]}/{ids[b]}", "portal", x, y, z
         for n, link in enumerate(self.links):
-            yield f"link/{n}/from", "link", *link.a_xyz
-            yield f"link/{n}/to", "link", *link.b_xyz
+            if self._keeps(link.a, link.b):
+                yield f"link/{n}/from", "link", *link.a_xyz
+                yield f"link/{n}/to", "link", *link.b_xyz
 
     def reachspecs(self, ids: list[int]) -> Iterator[tuple[str, str, str, bool]]:
         """(from, to, flags, one_way): two-way unless one_way."""
         for a, b in self.portals:
+            if not self._keeps(a, b):
+                continue
             portal = f"portal/{ids[a]}/{ids[b]}"
             yield f"poly/{ids[a]}", portal, "", False
             yield portal, f"poly/{ids[b]}", "", False
         for n, link in enumerate(self.links):
+            if not self._keeps(link.a, link.b):
+                continue
             yield f"poly/{ids[link.a]}", f"link/{n}/from", "", False
             yield f"link/{n}/from", f"link/{n}/to", "jump", not link.two_way
             yield f"link/{n}/to", f"poly/{ids[link.b]}", "", False
@@ -169,6 +184,28 @@ def component_labels(n: int, pairs: list[tuple[int, int]]) -> tuple[int, np.ndar
     return int(count), labels
 
 
+def keep_largest_strong(graph: NavGraph, n: int) -> int:
+    """Keep only the polygons of the largest strongly connected component (ties: the one
+    holding the lowest polygon); the number of polygons left without navpoints."""
+    rows = [a for a, b in graph.portals] + [b for a, b in graph.portals]
+    cols = [b for a, b in graph.portals] + [a for a, b in graph.portals]
+    for link in graph.links:
+        rows.append(link.a)
+        cols.append(link.b)
+        if link.two_way:
+            rows.append(link.b)
+            cols.append(link.a)
+    edges = coo_matrix(
+        (np.ones(len(rows)), (np.array(rows, dtype=np.int64), np.array(cols, dtype=np.int64))),
+        shape=(n, n),
+    )
+    _, labels = connected_components(edges, directed=True, connection="strong")
+    sizes = np.bincount(labels)
+    first = int(np.flatnonzero(sizes[labels] == sizes.max())[0])  # the lowest such polygon
+    graph.kept = labels == labels[first]
+    return int(n - graph.kept.sum())
+
+
 def generated_links(
     mesh: Mesh, boundary: np.ndarray, labels: np.ndarray, jump_gap: float, max_drop: float,
     max_climb: float,
@@ -220,6 +257,7 @@ def build_graph(
     jump_gap: float | None,
     max_drop: float,
     max_climb: float,
+    largest_only: bool = False,
 ) -> NavGraph:
     """The navgraph of a mesh (see the module doc); `jump_gap` None: no generated links."""
     portals, contacts, boundary = neighbours(mesh, tol)
@@ -233,4 +271,6 @@ def build_graph(
         graph.links += generated_links(mesh, boundary, labels, jump_gap, max_drop, max_climb)
         pairs += [(link.a, link.b) for link in graph.links]
     graph.components_after, _ = component_labels(n, pairs)
+    if largest_only:
+        keep_largest_strong(graph, n)
     return graph

@@ -155,6 +155,48 @@ def test_two_islands_joined_by_a_generated_link(tmp_path: Path, conn: psycopg.Co
     assert ids["link/0/from"] in plan.navpoints and ids["link/0/to"] in plan.navpoints
 
 
+# An upper floor of three squares (z 0) and a lower one of two (z -200), 30 apart: the
+# generated link is a drop (one-way), so the five polygons are one component (weakly) but
+# the strongly connected ones are the floors; the upper, with three, is the largest.
+FLOORS: list[Poly] = [
+    square(0, 0), square(100, 0), square(200, 0), square(330, 0, z=-200), square(430, 0, z=-200),
+]  # fmt: skip
+
+
+def test_largest_component_keeps_the_polygons_one_cannot_fall_out_of(
+    tmp_path: Path, conn: psycopg.Connection
+) -> None:
+    """A real map's pieces are often joined by drops only (Pogamut's CTF-1on1-Joust: 18
+    pieces, one component with drops but no piece to return from below): a route into the
+    lower piece cannot come back. `largest_only` keeps the navpoints of the largest strongly
+    connected component; every polygon stays walkable (sight lines)."""
+    path = pogamut(tmp_path / "f.navmesh", FLOORS)
+    both = load_navmesh(conn, "floors", path, NavmeshOptions(jump_gap=40.0, max_drop=250.0))
+    assert (both.counts["components_after_links"], both.counts["links_generated"]) == (1, 1)
+    assert both.counts["navpoints"] == 5 + 3 + 2  # centroids, portals, the link's two ends
+    upper = NavmeshOptions(jump_gap=40.0, max_drop=250.0, largest_only=True)
+    report = load_navmesh(conn, "upper", path, upper)
+    assert report.dropped["polygons_outside_largest_strong_component"] == 2
+    tid, g = terrain_graph(conn, "upper")
+    assert set(navpoint_ids(conn, tid)) == {
+        "poly/0",
+        "poly/1",
+        "poly/2",
+        "portal/0/1",
+        "portal/1/2",
+    }
+    assert nx.is_strongly_connected(g) and g.number_of_edges() == 8
+    area = conn.execute(
+        "SELECT count(*) FROM iia.walkable_area WHERE terrain_id = %s", (tid,)
+    ).fetchone()
+    assert area == (5,)
+    # the drop made two-way (a climb of 200 allowed): one strong component, nothing dropped
+    climb = NavmeshOptions(jump_gap=40.0, max_drop=250.0, max_climb=200.0, largest_only=True)
+    whole = load_navmesh(conn, "climb", path, climb)
+    assert whole.dropped["polygons_outside_largest_strong_component"] == 0
+    assert whole.counts["navpoints"] == 10
+
+
 def test_links_from_a_file(tmp_path: Path, conn: psycopg.Connection) -> None:
     path = pogamut(tmp_path / "i.navmesh", ISLANDS)
     links = tmp_path / "links.csv"

@@ -131,6 +131,11 @@ def navmesh_cmd(
         "--max-climb",
         help="A generated link rising at most this much is two-way (else a drop).",
     ),
+    largest: bool = typer.Option(
+        False,
+        "--largest-component",
+        help="Keep navpoints only on the largest strongly connected component (drops one-way).",
+    ),
     replace: bool = REPLACE,
     as_json: bool = AS_JSON,
 ) -> None:
@@ -140,7 +145,7 @@ def navmesh_cmd(
     with cli_connection() as conn:
         options = NavmeshOptions(
             fmt=fmt, unit_m=unit_m, up=up, tolerance=tolerance, links=links,
-            jump_gap=jump_gap, max_drop=max_drop, max_climb=max_climb,
+            jump_gap=jump_gap, max_drop=max_drop, max_climb=max_climb, largest_only=largest,
         )  # fmt: skip
         report = load_navmesh(conn, terrain, file, options, replace=replace)
     print_report(report, as_json)
