@@ -1,8 +1,8 @@
 """The dissertation's chapter 6 experiment on a loaded UT2004 map, without human runs
 (docs/algorithm.md, "Reproducing chapter 6").
 
-Route pairs (start, destination) are drawn from the largest component, a distance window
-apart; IIA* with the tuned parameters of §6.2.2 plans `seeds` routes per pair and A* one;
+Route pairs (start, destination) are drawn from the largest strongly connected component, a
+distance window apart; IIA* with the tuned parameters of §6.2.2 plans `seeds` routes per pair and A* one;
 the routes are stored as runs (categories IIA and BOT), followed by the UT2004 bot (the
 `ut2004` locomotion model: the engine's acceleration, friction and 440 uu/s, the pawn's yaw
 rate, Pogamut's corner switching, a sample every 250 ms; `constant` is the earlier follower
@@ -122,9 +122,11 @@ def ut2004_terrain(conn: psycopg.Connection, terrain: str) -> tuple[int, float]:
 
 
 def largest_component(conn: psycopg.Connection, tid: int) -> tuple[np.ndarray, np.ndarray]:
-    """Ids and x, y of the navpoints of the terrain's largest component (ties: lowest id)."""
+    """Ids and x, y of the navpoints of the terrain's largest strongly connected component
+    (ties: lowest id): every start reaches every destination, whatever one-way drops the
+    map has."""
     rows = conn.execute(
-        "WITH c AS (SELECT * FROM iia_api.terrain_components(%s)),"
+        "WITH c AS (SELECT * FROM iia_api.terrain_strong_components(%s)),"
         " big AS (SELECT component FROM c GROUP BY component"
         "         ORDER BY count(*) DESC, component LIMIT 1)"
         " SELECT n.id, ST_X(n.geom), ST_Y(n.geom) FROM c JOIN big USING (component)"

@@ -36,6 +36,26 @@ BEGIN
     WHERE n.terrain_id = p_terrain_id;
 END $$;
 
+-- Strongly connected components of a terrain's graph (one-way reachspecs one way only):
+-- navpoints of one component can each reach every other. A navpoint without reachspecs is
+-- a component of its own.
+CREATE FUNCTION iia_api.terrain_strong_components(p_terrain_id integer)
+RETURNS TABLE (navpoint_id bigint, component bigint)
+LANGUAGE plpgsql STABLE AS $$
+BEGIN
+    RETURN QUERY
+    WITH sc AS (
+        SELECT c.node, c.component
+        FROM pgr_strongComponents(format(
+            'SELECT id, source, target, 1.0::float8 AS cost,
+                    CASE WHEN two_way THEN 1.0 ELSE -1.0 END::float8 AS reverse_cost
+               FROM iia.reachspec WHERE terrain_id = %s', p_terrain_id)) c
+    )
+    SELECT n.id, coalesce(sc.component, n.id)
+    FROM iia.navpoint n LEFT JOIN sc ON sc.node = n.id
+    WHERE n.terrain_id = p_terrain_id;
+END $$;
+
 -- The exact nearest of a terrain's navpoints within the box of radius p_d around (x, y): the
 -- fallback of iia_api.nearest_navpoint below. PL/pgSQL, so that it is planned when it runs and
 -- weighs little on the plans of its callers (a batch of snaps would otherwise cost enough

@@ -11,6 +11,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import networkx as nx
 import psycopg
 import pytest
 from typer.testing import CliRunner
@@ -18,10 +19,11 @@ from typer.testing import CliRunner
 from loaders.navmesh import NavmeshOptions, load_navmesh
 from service.cli.main import app
 from service.errors import InvalidInput, NotConnected
-from service.reproduce import ALL_FOUR, ReproduceOptions, reproduce_ut2004
+from service.reproduce import ALL_FOUR, ReproduceOptions, largest_component, reproduce_ut2004
 from service.stats.bands import BAND_METRICS
 from service.stats.published import PUBLISHED_SHARES
 from tests.conftest import DISSERTATION
+from tests.support.graphs import graph, navpoint_ids
 from tests.support.navmesh_maps import grid_mesh, write_pogamut
 
 TERRAIN = "repro-grid15"
@@ -169,3 +171,36 @@ def test_errors(grid: str, conn: psycopg.Connection) -> None:
         reproduce_ut2004(conn, grid, ReproduceOptions(pairs=50, seeds=100))
     res = runner.invoke(app, ["reproduce", "ut2004", "--terrain", grid, "--seeds", "500"])
     assert res.exit_code != 0
+
+
+def test_pairs_come_from_the_largest_strongly_connected_component(
+    database_url: str, tmp_path: Path
+) -> None:
+    """A floor of 4 × 4 cells above one of 6 × 6, joined by a drop (one-way): one component
+    without directions, but from the lower floor the upper cannot be reached, so every pair
+    lies on the lower floor (networkx's strongly connected components, independently)."""
+    upper = grid_mesh(4, holes=0.0)
+    lower = [[(x + 3100.0, y, z - 300.0) for x, y, z in poly] for poly in grid_mesh(6, holes=0.0)]
+    path = write_pogamut(tmp_path / "drop.navmesh", upper + lower)
+    with psycopg.connect(database_url, autocommit=True) as c:
+        report = load_navmesh(
+            c, "repro-drop", path, NavmeshOptions(jump_gap=150, max_drop=400), replace=True
+        )
+        assert report.counts["components_after_links"] == 1
+        try:
+            row = c.execute("SELECT id FROM iia.terrain WHERE name = 'repro-drop'").fetchone()
+            assert row is not None
+            tid = int(row[0])
+            g = graph(c, tid)
+            strong = max(nx.strongly_connected_components(g), key=len)
+            assert nx.is_weakly_connected(g) and len(strong) < g.number_of_nodes()
+            ids, _ = largest_component(c, tid)
+            assert set(int(i) for i in ids) == strong
+            res = reproduce_ut2004(c, "repro-drop", ReproduceOptions(pairs=3, seeds=1, keep=False))
+            ext = navpoint_ids(c, tid)
+            assert len(res["pairs"]) == 3 and res["component_navpoints"] == len(strong)
+            for pair in res["pairs"]:
+                assert ext[pair["start"]] in strong and ext[pair["destination"]] in strong
+            assert res["categories"]["IIA"]["runs"] == 3 and res["categories"]["BOT"]["runs"] == 3
+        finally:
+            c.execute("DELETE FROM iia.terrain WHERE name = 'repro-drop'")
