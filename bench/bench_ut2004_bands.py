@@ -112,6 +112,7 @@ def measure_terrain(
                 out[("IIA-cd", label)] = band_counts(cd_in, base)
                 hrl = [float(r["hrl"]) for r in rows if r["hrl"] is not None]
                 out[("hrl", label)] = [float(q) for q in np.percentile(hrl, [10, 50, 90])]
+                out[("rows", label)], out[("traces", label)] = rows, traces
     out["planning_s"] = factory.seconds["planning"]
     factory.close()
     return out
@@ -122,8 +123,21 @@ def cell(c: dict[str, Any]) -> str:
     return f"{c['inside']}/{total} ({100 * c['inside'] / total:.0f} %)" if total else "—"
 
 
-def report(results: dict[str, dict[Any, Any]], pairs: int, seeds: int) -> list[str]:
+def share_cells(counts: dict[str, Any]) -> str:
+    """The band shares of `band_counts` as table cells, in KEYS order."""
+    return " | ".join(cell(counts[k]) for k in KEYS)
+
+
+def published_cells() -> str:
+    """The dissertation's IIA* shares (Tables 6.2–6.8) as table cells, in KEYS order."""
     pub = PUBLISHED_SHARES["IIA"]
+    return " | ".join(
+        f"{pub[k].inside}/{pub[k].total} ({100 * pub[k].share:.0f} %)" if k in pub else "—"
+        for k in KEYS
+    )
+
+
+def report(results: dict[str, dict[Any, Any]], pairs: int, seeds: int) -> list[str]:
     lines = [
         "## UT2004 locomotion and the band shares (`bench/bench_ut2004_bands.py`)",
         "",
@@ -136,20 +150,13 @@ def report(results: dict[str, dict[Any, Any]], pairs: int, seeds: int) -> list[s
         "",
         "| terrain | navpoints | runs | follower | " + " | ".join(LABEL[k] for k in KEYS) + " |",
         "|---|---|---|---|" + "---|" * len(KEYS),
-        "| dissertation | | 37 | the Pogamut bot | "
-        + " | ".join(
-            f"{pub[k].inside}/{pub[k].total} ({100 * pub[k].share:.0f} %)" if k in pub else "—"
-            for k in KEYS
-        )
-        + " |",
+        f"| dissertation | | 37 | the Pogamut bot | {published_cells()} |",
     ]
     for name, r in results.items():
         for label in ("constant", "ut2004"):
             c = r[("IIA", label)]
             lines.append(
-                f"| {name} | {r['navpoints']:,} | {c['hrl']['runs']} | {label} | "
-                + " | ".join(cell(c[k]) for k in KEYS)
-                + " |"
+                f"| {name} | {r['navpoints']:,} | {c['hrl']['runs']} | {label} | {share_cells(c)} |"
             )
     lines += [
         "",
@@ -177,7 +184,7 @@ def report(results: dict[str, dict[Any, Any]], pairs: int, seeds: int) -> list[s
     for name, r in results.items():
         for label in ("constant", "ut2004"):
             c = r[("BOT", label)]
-            lines.append(f"| {name} | {label} | " + " | ".join(cell(c[k]) for k in KEYS) + " |")
+            lines.append(f"| {name} | {label} | {share_cells(c)} |")
     lines += ["", "Seconds (planning once, then following and measuring per follower):", ""]
     for name, r in results.items():
         s = r["seconds"]

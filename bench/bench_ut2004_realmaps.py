@@ -1,0 +1,250 @@
+"""`iia reproduce ut2004` on real UT2004 maps: the band shares of IIA\\* and A\\* routes on
+Pogamut's navigation meshes of the game's own maps, next to the dissertation's.
+
+The meshes are not shipped and never fetched (they are GPL-3.0; `kefik/Pogamut3`,
+`Addons/UT2004/Map/UT2004NavMeshTools/04-NavMeshes/`): give a directory of `.navmesh`
+files with `--dir` or the environment variable IIA_UT2004_NAVMESHES; without one the
+benchmark says so and stops. Each map is loaded as `iia load navmesh` loads it with
+plain-jump links and the largest strongly connected component (`--jump-gap 315 --max-drop
+758 --max-climb 60.8 --largest-component`, docs/navmesh.md), then measured as
+bench_ut2004_bands.py measures its generated maps (the experiment's pairs, IIA\\* with the
+tuned parameters and A\\*, every route followed by `constant` and by `ut2004`, the SQL's
+metrics in memory). Beyond the shares it reports what HRL depends on: the routes' lengths,
+HRL's percentiles, and what ends the heading runs.
+Usage: .venv/bin/python bench/bench_ut2004_realmaps.py --dir DIR [--maps A,B] [--pairs 8]
+[--seeds 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import psycopg
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from bench.bench_ut2004_bands import (  # noqa: E402
+    HRL_MIN_PATH_UU,
+    KEYS,
+    LABEL,
+    cell,
+    measure_terrain,
+    published_cells,
+    share_cells,
+)
+from bench.benchlib import machine, write_section  # noqa: E402
+from loaders.navmesh import NavmeshOptions, load_navmesh  # noqa: E402
+from service.measure.trace import Trace  # noqa: E402
+from service.metric_catalogue import HRL_JITTER_DEG  # noqa: E402
+from tests.support.database import fresh_database  # noqa: E402
+
+MARK = "ut2004_realmaps"
+ENV = "IIA_UT2004_NAVMESHES"
+#: Plain-jump links and the largest strongly connected component (docs/navmesh.md).
+OPTIONS = NavmeshOptions(jump_gap=315.0, max_drop=758.0, max_climb=60.8, largest_only=True)
+HRL_BAND = (0.271, 0.884)
+#: A heading change between consecutive samples above this is a corner (degrees).
+TURN_DEG = 1.0
+FOLLOWERS = ("constant", "ut2004")
+
+
+def navmesh_files(directory: Path, names: list[str]) -> list[Path]:
+    """The maps to measure: `names` (file stems) in `directory`, else all its .navmesh."""
+    if names:
+        files = [directory / f"{n}.navmesh" for n in names]
+        missing = [f.name for f in files if not f.is_file()]
+        if missing:
+            raise SystemExit(f"not in {directory}: {', '.join(missing)}")
+        return files
+    return sorted(directory.glob("*.navmesh"))
+
+
+def load_map(conn: psycopg.Connection, path: Path) -> dict[str, Any]:
+    """Load one map; the loader's figures."""
+    report = load_navmesh(conn, path.stem, path, OPTIONS)
+    c = report.counts
+    return {
+        "chars": path.stat().st_size,
+        "polygons": c["polygons"],
+        "components": c["components_before_links"],
+        "links": c["links_generated"],
+        "after": c["components_after_links"],
+        "kept": c["polygons"] - report.dropped["polygons_outside_largest_strong_component"],
+        "navpoints": c["navpoints"],
+    }
+
+
+def heading_breaks(trace: Trace, jitter_deg: float, v_min: float) -> np.ndarray:
+    """The turn (degrees) from the previous moving sample at every sample that starts a new
+    heading run (docs/metrics.md, HRL: a run ends at the first sample whose velocity heading
+    differs from the run's first by more than the jitter), computed here on its own."""
+    v = trace.v[:, :2]
+    moving = np.hypot(v[:, 0], v[:, 1]) >= v_min
+    h = np.degrees(np.arctan2(v[moving, 1], v[moving, 0]))
+    turns = []
+    if len(h):
+        first = h[0]
+        for i in range(1, len(h)):
+            if abs((h[i] - first + 180.0) % 360.0 - 180.0) > jitter_deg:
+                turns.append(abs((h[i] - h[i - 1] + 180.0) % 360.0 - 180.0))
+                first = h[i]
+    return np.array(turns)
+
+
+def break_causes(traces: list[Trace], unit_m: float) -> dict[str, float]:
+    """What starts the heading runs of `traces`: shares of corners (a turn above TURN_DEG
+    from the previous sample), settling (above the jitter, up to TURN_DEG) and drift (a turn
+    within the jitter from the previous sample, more than it from the run's first); and the
+    median number of runs per route and of samples per run."""
+    v_min = 0.01905 / unit_m  # 1 uu/s, as the metrics' v_min
+    per_route, samples, turns = [], [], []
+    for tr in traces:
+        t = heading_breaks(tr, HRL_JITTER_DEG, v_min)
+        per_route.append(len(t) + 1)
+        samples.append(len(tr.t_ms) / (len(t) + 1))
+        turns.append(t)
+    every = np.concatenate(turns) if turns else np.zeros(0)
+    n = max(len(every), 1)
+    return {
+        "corner": float((every > TURN_DEG).sum()) / n,
+        "settle": float(((every > HRL_JITTER_DEG) & (every <= TURN_DEG)).sum()) / n,
+        "drift": float((every <= HRL_JITTER_DEG).sum()) / n,
+        "runs": float(np.median(per_route)),
+        "samples_per_run": float(np.median(samples)),
+    }
+
+
+def hrl_sides(rows: list[dict[str, Any]]) -> tuple[int, int, int]:
+    """IIA\\* routes with HRL below, inside and above the band."""
+    hrl = [float(r["hrl"]) for r in rows if r["hrl"] is not None and not math.isnan(r["hrl"])]
+    lo, hi = HRL_BAND
+    return (sum(h < lo for h in hrl), sum(lo <= h <= hi for h in hrl), sum(h > hi for h in hrl))
+
+
+def report(
+    maps: dict[str, dict[str, Any]], results: dict[str, dict[Any, Any]], pairs: int, seeds: int
+) -> list[str]:
+    lines = [
+        "## UT2004 band shares on real UT2004 maps (`bench/bench_ut2004_realmaps.py`)",
+        "",
+        f"Machine: {machine()}.",
+        "Pogamut's navigation meshes of UT2004's own maps (`kefik/Pogamut3`, "
+        "`Addons/UT2004/Map/UT2004NavMeshTools/04-NavMeshes/`, GPL-3.0, not shipped: the "
+        f"benchmark reads a directory given by the user, `--dir` or {ENV}), loaded with "
+        "plain-jump links and the largest strongly connected component (`--jump-gap 315 "
+        "--max-drop 758 --max-climb 60.8 --largest-component`, docs/navmesh.md). The "
+        f"experiment of `iia reproduce ut2004` ({pairs} pairs × {seeds} IIA\\* seeds, tuned "
+        "parameters, A\\* once per pair, seed 0, the default window clipped to the map); "
+        "every route followed by `constant` and by `ut2004`, the same routes in the same run. "
+        "The dissertation's map (DM-UnrealVille, about 1,300 navpoints) is not among "
+        "Pogamut's meshes.",
+        "",
+        "| map | file chars | polygons | pieces | links | pieces after | polygons kept "
+        "| navpoints | window (uu) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, m in maps.items():
+        lo, hi = results[name]["window"]
+        lines.append(
+            f"| {name} | {m['chars']:,} | {m['polygons']:,} | {m['components']} | {m['links']} "
+            f"| {m['after']} | {m['kept']:,} | {m['navpoints']:,} | {lo:,.0f}–{hi:,.0f} |"
+        )
+    lines += [
+        "",
+        "IIA\\* routes inside the published bands (published: Tables 6.2–6.8, 37 runs):",
+        "",
+        "| map | follower | runs | " + " | ".join(LABEL[k] for k in KEYS) + " |",
+        "|---|---|---|" + "---|" * len(KEYS),
+        f"| dissertation | the Pogamut bot | 37 | {published_cells()} |",
+    ]
+    for name, r in results.items():
+        for label in FOLLOWERS:
+            c = r[("IIA", label)]
+            lines.append(f"| {name} | {label} | {c['hrl']['runs']} | {share_cells(c)} |")
+    lines += [
+        "",
+        f"What HRL depends on (IIA\\*): the routes at least {HRL_MIN_PATH_UU:,.0f} uu long "
+        "(shorter ones cannot get below 0.884 even when every 250 ms sample starts a heading "
+        "run) and their HRL inside the band; HRL inside the band among the routes whose CD is "
+        "inside its band (1.3–5.9); HRL below / inside / above the band "
+        "(0.271–0.884); its 10th / 50th / 90th percentile; what starts the heading runs "
+        f"(corner: a turn of more than {TURN_DEG:g}° from the previous sample; settling: "
+        f"{HRL_JITTER_DEG}°–{TURN_DEG:g}°; drift: within {HRL_JITTER_DEG}° of the previous "
+        "sample); the median heading runs per route and samples per run:",
+        "",
+        "| map | follower | long routes | HRL inside (long) | HRL inside (CD inside) "
+        "| below / inside / above | HRL p10 / p50 / p90 | corner / settling / drift "
+        "| runs per route | samples per run |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, r in results.items():
+        for label in FOLLOWERS:
+            long = r[("IIA-long", label)]["hrl"]
+            b, i, a = hrl_sides(r[("rows", label)])
+            q = " / ".join(f"{v:.3f}" for v in r[("hrl", label)])
+            k = r[("causes", label)]
+            lines.append(
+                f"| {name} | {label} | {long['runs']} of {r[('IIA', label)]['hrl']['runs']} "
+                f"| {cell(long)} | {cell(r[('IIA-cd', label)]['hrl'])} | {b} / {i} / {a} | {q} "
+                f"| {100 * k['corner']:.0f} / "
+                f"{100 * k['settle']:.0f} / {100 * k['drift']:.0f} % | {k['runs']:.0f} "
+                f"| {k['samples_per_run']:.1f} |"
+            )
+    lines += ["", "A\\* (BOT; published: HRL 0/6, CD 1/6, CCD 2/6, NRD R 1/6):", ""]
+    lines += ["| map | follower | " + " | ".join(LABEL[k] for k in KEYS) + " |"]
+    lines += ["|---|---|" + "---|" * len(KEYS)]
+    for name, r in results.items():
+        for label in FOLLOWERS:
+            c = r[("BOT", label)]
+            lines.append(f"| {name} | {label} | {share_cells(c)} |")
+    lines += ["", "Seconds (planning once, then following and measuring per follower):", ""]
+    for name, r in results.items():
+        s = r["seconds"]
+        lines.append(
+            f"- {name}: load {r['load_s']:.1f} s, planning {r['planning_s']:.1f} s; IIA\\* "
+            f"ut2004 following and measuring {s[('IIA', 'ut2004')]:.1f} s"
+        )
+    return lines
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--dir", default=os.environ.get(ENV), help=f"default: ${ENV}")
+    parser.add_argument("--maps", default="", help="file stems, comma-separated; default all")
+    parser.add_argument("--pairs", type=int, default=8)
+    parser.add_argument("--seeds", type=int, default=20)
+    args = parser.parse_args()
+    if not args.dir or not Path(args.dir).is_dir():
+        print(f"no directory of UT2004 navmeshes (--dir or {ENV}): skipped")
+        return
+    files = navmesh_files(Path(args.dir), [m for m in args.maps.split(",") if m])
+    maps: dict[str, dict[str, Any]] = {}
+    results: dict[str, dict[Any, Any]] = {}
+    with fresh_database("iia_bench") as url, psycopg.connect(url) as conn:
+        for path in files:
+            conn.autocommit = True
+            t0 = time.perf_counter()
+            maps[path.stem] = load_map(conn, path)
+            load_s = time.perf_counter() - t0
+            conn.autocommit = False
+            r = measure_terrain(conn, path.stem, args.pairs, args.seeds)
+            r["load_s"] = load_s
+            for label in FOLLOWERS:
+                r[("causes", label)] = break_causes(r[("traces", label)], 0.01905)
+            results[path.stem] = r
+            conn.rollback()
+    lines = report(maps, results, args.pairs, args.seeds)
+    write_section(MARK, lines)
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
