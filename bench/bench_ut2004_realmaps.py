@@ -82,35 +82,50 @@ def load_map(conn: psycopg.Connection, path: Path) -> dict[str, Any]:
     }
 
 
-def heading_breaks(trace: Trace, jitter_deg: float, v_min: float) -> np.ndarray:
+def heading_breaks(trace: Trace, jitter_deg: float, v_min: float) -> tuple[np.ndarray, np.ndarray]:
     """The turn (degrees) from the previous moving sample at every sample that starts a new
     heading run (docs/metrics.md, HRL: a run ends at the first sample whose velocity heading
-    differs from the run's first by more than the jitter), computed here on its own."""
-    v = trace.v[:, :2]
-    moving = np.hypot(v[:, 0], v[:, 1]) >= v_min
+    differs from the run's first by more than the jitter), and the runs' lengths S (from a
+    run's first sample to the next run's, the last to the last moving sample), computed here
+    on their own."""
+    v = trace.v
+    moving = np.linalg.norm(v, axis=1) >= v_min  # the speed in 3-D, as the metrics take it
     h = np.degrees(np.arctan2(v[moving, 1], v[moving, 0]))
-    turns = []
+    xy = trace.xyz[moving, :2]
+    turns, starts = [], [0]
     if len(h):
         first = h[0]
         for i in range(1, len(h)):
             if abs((h[i] - first + 180.0) % 360.0 - 180.0) > jitter_deg:
                 turns.append(abs((h[i] - h[i - 1] + 180.0) % 360.0 - 180.0))
+                starts.append(i)
                 first = h[i]
-    return np.array(turns)
+    ends = [*starts[1:], len(h) - 1]
+    runs = [
+        float(np.linalg.norm(xy[e] - xy[b])) for b, e in zip(starts, ends, strict=True) if e > b
+    ]
+    return np.array(turns), np.array(runs)
 
 
-def break_causes(traces: list[Trace], unit_m: float) -> dict[str, float]:
+def break_causes(
+    traces: list[Trace], rows: list[dict[str, Any]], unit_m: float
+) -> dict[str, float]:
     """What starts the heading runs of `traces`: shares of corners (a turn above TURN_DEG
     from the previous sample), settling (above the jitter, up to TURN_DEG) and drift (a turn
-    within the jitter from the previous sample, more than it from the run's first); and the
-    median number of runs per route and of samples per run."""
+    within the jitter from the previous sample, more than it from the run's first); the
+    median number of runs per route and of samples per run; and the largest difference
+    between HRL from these runs and the metrics' HRL (`rows`, the same traces in order)."""
     v_min = 0.01905 / unit_m  # 1 uu/s, as the metrics' v_min
-    per_route, samples, turns = [], [], []
-    for tr in traces:
-        t = heading_breaks(tr, HRL_JITTER_DEG, v_min)
+    per_route, samples, turns, gap = [], [], [], [0.0]
+    off = 0  # routes whose HRL from these runs is off the metrics' by more than 1e-9
+    for tr, row in zip(traces, rows, strict=True):
+        t, runs = heading_breaks(tr, HRL_JITTER_DEG, v_min)
         per_route.append(len(t) + 1)
         samples.append(len(tr.t_ms) / (len(t) + 1))
         turns.append(t)
+        if len(runs) and row["hrl"] is not None and not math.isnan(row["hrl"]):
+            gap.append(abs(100 * float(runs.mean()) / float(row["path_length"]) - row["hrl"]))
+            off += gap[-1] > 1e-9
     every = np.concatenate(turns) if turns else np.zeros(0)
     n = max(len(every), 1)
     return {
@@ -119,6 +134,8 @@ def break_causes(traces: list[Trace], unit_m: float) -> dict[str, float]:
         "drift": float((every <= HRL_JITTER_DEG).sum()) / n,
         "runs": float(np.median(per_route)),
         "samples_per_run": float(np.median(samples)),
+        "hrl_gap": max(gap),
+        "hrl_off": float(off),
     }
 
 
@@ -198,6 +215,14 @@ def report(
                 f"{100 * k['settle']:.0f} / {100 * k['drift']:.0f} % | {k['runs']:.0f} "
                 f"| {k['samples_per_run']:.1f} |"
             )
+    gap = max(r[("causes", label)]["hrl_gap"] for r in results.values() for label in FOLLOWERS)
+    off = sum(r[("causes", label)]["hrl_off"] for r in results.values() for label in FOLLOWERS)
+    lines += [
+        "",
+        "The runs are found here on their own (`heading_breaks`); HRL computed from them "
+        f"differs from the metrics' HRL by more than 1e-9 on {off:.0f} of the routes, by at "
+        f"most {gap:.1e}.",
+    ]
     lines += ["", "A\\* (BOT; published: HRL 0/6, CD 1/6, CCD 2/6, NRD R 1/6):", ""]
     lines += ["| map | follower | " + " | ".join(LABEL[k] for k in KEYS) + " |"]
     lines += ["|---|---|" + "---|" * len(KEYS)]
@@ -238,7 +263,9 @@ def main() -> None:
             r = measure_terrain(conn, path.stem, args.pairs, args.seeds)
             r["load_s"] = load_s
             for label in FOLLOWERS:
-                r[("causes", label)] = break_causes(r[("traces", label)], 0.01905)
+                r[("causes", label)] = break_causes(
+                    r[("traces", label)], r[("rows", label)], 0.01905
+                )
             results[path.stem] = r
             conn.rollback()
     lines = report(maps, results, args.pairs, args.seeds)
