@@ -40,11 +40,10 @@ from service.reproduce import (  # noqa: E402
     TUNED,
     ReproduceOptions,
     band_counts,
-    clip_window,
-    draw_pairs,
     largest_component,
     store_configs,
 )
+from service.reproduce_pairs import clip_window, draw_pairs, start_candidates  # noqa: E402
 from service.stats.published import PUBLISHED_SHARES  # noqa: E402
 from service.units import UT2004_UNIT_M  # noqa: E402
 from tests.support.database import fresh_database  # noqa: E402
@@ -81,18 +80,22 @@ def load_terrains(conn: psycopg.Connection, grids: list[int], tmp: Path) -> list
 
 
 def measure_terrain(
-    conn: psycopg.Connection, terrain: str, pairs: int, seeds: int
+    conn: psycopg.Connection, terrain: str, pairs: int, seeds: int, starts: str = "uniform"
 ) -> dict[Any, Any]:
-    opts = ReproduceOptions(pairs=pairs, seeds=seeds)
+    """The experiment on `terrain` (`starts`: the start rule; this benchmark's section was
+    measured with uniform starts), each route followed by both walkers."""
+    opts = ReproduceOptions(pairs=pairs, seeds=seeds, starts=starts)
     tid = int(conn.execute("SELECT id FROM iia.terrain WHERE name = %s", (terrain,)).fetchone()[0])  # type: ignore[index]
     ids, xy = largest_component(conn, tid)
     conn.commit()
     lo, hi = clip_window(xy, None, opts.max_distance)
-    configs, _ = store_configs(conn, tid, draw_pairs(ids, xy, pairs, 0, lo, hi), opts)
+    pool = start_candidates(xy, starts)
+    configs, _ = store_configs(conn, tid, draw_pairs(ids, xy, pairs, 0, lo, hi, pool), opts)
     names = [c.name for c in configs]
     factory = RunFactory(conn, terrain)
     params = factory.resolve(IIAParams.model_validate({**TUNED, "no_candidate": "widen"}))
     out: dict[Any, Any] = {"navpoints": len(ids), "window": (lo, hi), "seconds": {}}
+    out["starts"] = pool.describe()
     measurer = Measurer()
     for base, gen_params, runs in (("IIA", params, seeds), ("BOT", None, 1)):
         todo = config_pairs(conn, factory.db, runs, names)

@@ -12,7 +12,7 @@ tuned parameters and A\\*, every route followed by `constant` and by `ut2004`, t
 metrics in memory). Beyond the shares it reports what HRL depends on: the routes' lengths,
 HRL's percentiles, and what ends the heading runs.
 Usage: .venv/bin/python bench/bench_ut2004_realmaps.py --dir DIR [--maps A,B] [--pairs 8]
-[--seeds 20]
+[--seeds 20] [--starts perimeter,uniform]
 """
 
 from __future__ import annotations
@@ -44,6 +44,7 @@ from bench.benchlib import machine, write_section  # noqa: E402
 from loaders.navmesh import NavmeshOptions, load_navmesh  # noqa: E402
 from service.measure.trace import Trace  # noqa: E402
 from service.metric_catalogue import HRL_JITTER_DEG  # noqa: E402
+from service.reproduce_pairs import START_RULES  # noqa: E402
 from tests.support.database import fresh_database  # noqa: E402
 
 MARK = "ut2004_realmaps"
@@ -147,8 +148,14 @@ def hrl_sides(rows: list[dict[str, Any]]) -> tuple[int, int, int]:
 
 
 def report(
-    maps: dict[str, dict[str, Any]], results: dict[str, dict[Any, Any]], pairs: int, seeds: int
+    maps: dict[str, dict[str, Any]],
+    by_rule: dict[str, dict[str, dict[Any, Any]]],
+    pairs: int,
+    seeds: int,
 ) -> list[str]:
+    """The section: per start rule (`by_rule[rule][map]`) the maps' shares and HRL's causes."""
+    rules = list(by_rule)
+    results = by_rule[rules[0]]
     lines = [
         "## UT2004 band shares on real UT2004 maps (`bench/bench_ut2004_realmaps.py`)",
         "",
@@ -159,33 +166,40 @@ def report(
         "plain-jump links and the largest strongly connected component (`--jump-gap 315 "
         "--max-drop 758 --max-climb 60.8 --largest-component`, docs/navmesh.md). The "
         f"experiment of `iia reproduce ut2004` ({pairs} pairs × {seeds} IIA\\* seeds, tuned "
-        "parameters, A\\* once per pair, seed 0, the default window clipped to the map); "
-        "every route followed by `constant` and by `ut2004`, the same routes in the same run. "
+        "parameters, A\\* once per pair, seed 0, the default window clipped to the map) with "
+        f"each start rule ({', '.join(f'`{r}`' for r in rules)}; `perimeter`, the default, "
+        "draws the start among the navpoints within 5 % of the bounding-box diagonal of the "
+        "convex hull's boundary, as the dissertation's subjects started on the terrain's "
+        "perimeter, Appendix D.1; `uniform` among all); every route followed by `constant` "
+        "and by `ut2004`, the same routes in the same run. "
         "The dissertation's map (DM-UnrealVille, about 1,300 navpoints) is not among "
         "Pogamut's meshes.",
         "",
         "| map | file chars | polygons | pieces | links | pieces after | polygons kept "
-        "| navpoints | window (uu) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| navpoints | window (uu) | perimeter starts (farthest from the hull, uu) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, m in maps.items():
         lo, hi = results[name]["window"]
+        per = by_rule.get("perimeter", results)[name]["starts"]
+        band = "" if per["band_uu"] is None else f" ({per['farthest_from_hull_uu']:,.0f})"
         lines.append(
             f"| {name} | {m['chars']:,} | {m['polygons']:,} | {m['components']} | {m['links']} "
-            f"| {m['after']} | {m['kept']:,} | {m['navpoints']:,} | {lo:,.0f}–{hi:,.0f} |"
+            f"| {m['after']} | {m['kept']:,} | {m['navpoints']:,} | {lo:,.0f}–{hi:,.0f} "
+            f"| {per['navpoints']:,}{band} |"
         )
     lines += [
         "",
         "IIA\\* routes inside the published bands (published: Tables 6.2–6.8, 37 runs):",
         "",
-        "| map | follower | runs | " + " | ".join(LABEL[k] for k in KEYS) + " |",
-        "|---|---|---|" + "---|" * len(KEYS),
-        f"| dissertation | the Pogamut bot | 37 | {published_cells()} |",
+        "| map | starts | follower | runs | " + " | ".join(LABEL[k] for k in KEYS) + " |",
+        "|---|---|---|---|" + "---|" * len(KEYS),
+        f"| dissertation | perimeter | the Pogamut bot | 37 | {published_cells()} |",
     ]
-    for name, r in results.items():
+    for rule, name, r in each(by_rule):
         for label in FOLLOWERS:
             c = r[("IIA", label)]
-            lines.append(f"| {name} | {label} | {c['hrl']['runs']} | {share_cells(c)} |")
+            lines.append(f"| {name} | {rule} | {label} | {c['hrl']['runs']} | {share_cells(c)} |")
     lines += [
         "",
         f"What HRL depends on (IIA\\*): the routes at least {HRL_MIN_PATH_UU:,.0f} uu long "
@@ -197,26 +211,26 @@ def report(
         f"{HRL_JITTER_DEG}°–{TURN_DEG:g}°; drift: within {HRL_JITTER_DEG}° of the previous "
         "sample); the median heading runs per route and samples per run:",
         "",
-        "| map | follower | long routes | HRL inside (long) | HRL inside (CD inside) "
+        "| map | starts | follower | long routes | HRL inside (long) | HRL inside (CD inside) "
         "| below / inside / above | HRL p10 / p50 / p90 | corner / settling / drift "
         "| runs per route | samples per run |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for name, r in results.items():
+    for rule, name, r in each(by_rule):
         for label in FOLLOWERS:
             long = r[("IIA-long", label)]["hrl"]
             b, i, a = hrl_sides(r[("rows", label)])
             q = " / ".join(f"{v:.3f}" for v in r[("hrl", label)])
             k = r[("causes", label)]
             lines.append(
-                f"| {name} | {label} | {long['runs']} of {r[('IIA', label)]['hrl']['runs']} "
+                f"| {name} | {rule} | {label} | {long['runs']} of {r[('IIA', label)]['hrl']['runs']} "
                 f"| {cell(long)} | {cell(r[('IIA-cd', label)]['hrl'])} | {b} / {i} / {a} | {q} "
                 f"| {100 * k['corner']:.0f} / "
                 f"{100 * k['settle']:.0f} / {100 * k['drift']:.0f} % | {k['runs']:.0f} "
                 f"| {k['samples_per_run']:.1f} |"
             )
-    gap = max(r[("causes", label)]["hrl_gap"] for r in results.values() for label in FOLLOWERS)
-    off = sum(r[("causes", label)]["hrl_off"] for r in results.values() for label in FOLLOWERS)
+    every = [r[("causes", label)] for _, _, r in each(by_rule) for label in FOLLOWERS]
+    gap, off = max(k["hrl_gap"] for k in every), sum(k["hrl_off"] for k in every)
     lines += [
         "",
         "The runs are found here on their own (`heading_breaks`); HRL computed from them "
@@ -224,20 +238,26 @@ def report(
         f"most {gap:.1e}.",
     ]
     lines += ["", "A\\* (BOT; published: HRL 0/6, CD 1/6, CCD 2/6, NRD R 1/6):", ""]
-    lines += ["| map | follower | " + " | ".join(LABEL[k] for k in KEYS) + " |"]
-    lines += ["|---|---|" + "---|" * len(KEYS)]
-    for name, r in results.items():
+    lines += ["| map | starts | follower | " + " | ".join(LABEL[k] for k in KEYS) + " |"]
+    lines += ["|---|---|---|" + "---|" * len(KEYS)]
+    for rule, name, r in each(by_rule):
         for label in FOLLOWERS:
             c = r[("BOT", label)]
-            lines.append(f"| {name} | {label} | {share_cells(c)} |")
+            lines.append(f"| {name} | {rule} | {label} | {share_cells(c)} |")
     lines += ["", "Seconds (planning once, then following and measuring per follower):", ""]
-    for name, r in results.items():
+    for rule, name, r in each(by_rule):
         s = r["seconds"]
         lines.append(
-            f"- {name}: load {r['load_s']:.1f} s, planning {r['planning_s']:.1f} s; IIA\\* "
-            f"ut2004 following and measuring {s[('IIA', 'ut2004')]:.1f} s"
+            f"- {name}, {rule} starts: load {r['load_s']:.1f} s, planning {r['planning_s']:.1f} s;"
+            f" IIA\\* ut2004 following and measuring {s[('IIA', 'ut2004')]:.1f} s"
         )
     return lines
+
+
+def each(by_rule: dict[str, dict[str, dict[Any, Any]]]) -> list[tuple[str, str, dict[Any, Any]]]:
+    """(rule, map, result) in map order, the rules of a map together."""
+    maps = next(iter(by_rule.values()))
+    return [(rule, name, by_rule[rule][name]) for name in maps for rule in by_rule]
 
 
 def main() -> None:
@@ -246,13 +266,19 @@ def main() -> None:
     parser.add_argument("--maps", default="", help="file stems, comma-separated; default all")
     parser.add_argument("--pairs", type=int, default=8)
     parser.add_argument("--seeds", type=int, default=20)
+    parser.add_argument(
+        "--starts", default="perimeter,uniform", help="start rules, comma-separated"
+    )
     args = parser.parse_args()
+    rules = [r for r in args.starts.split(",") if r]
+    if not rules or any(r not in START_RULES for r in rules):
+        raise SystemExit(f"--starts takes {', '.join(START_RULES)} (comma-separated)")
     if not args.dir or not Path(args.dir).is_dir():
         print(f"no directory of UT2004 navmeshes (--dir or {ENV}): skipped")
         return
     files = navmesh_files(Path(args.dir), [m for m in args.maps.split(",") if m])
     maps: dict[str, dict[str, Any]] = {}
-    results: dict[str, dict[Any, Any]] = {}
+    by_rule: dict[str, dict[str, dict[Any, Any]]] = {rule: {} for rule in rules}
     with fresh_database("iia_bench") as url, psycopg.connect(url) as conn:
         for path in files:
             conn.autocommit = True
@@ -260,15 +286,17 @@ def main() -> None:
             maps[path.stem] = load_map(conn, path)
             load_s = time.perf_counter() - t0
             conn.autocommit = False
-            r = measure_terrain(conn, path.stem, args.pairs, args.seeds)
-            r["load_s"] = load_s
-            for label in FOLLOWERS:
-                r[("causes", label)] = break_causes(
-                    r[("traces", label)], r[("rows", label)], 0.01905
-                )
-            results[path.stem] = r
-            conn.rollback()
-    lines = report(maps, results, args.pairs, args.seeds)
+            for rule in rules:
+                r = measure_terrain(conn, path.stem, args.pairs, args.seeds, rule)
+                r["load_s"] = load_s
+                for label in FOLLOWERS:
+                    r[("causes", label)] = break_causes(
+                        r[("traces", label)], r[("rows", label)], 0.01905
+                    )
+                    del r[("traces", label)]  # the traces of one rule at a time in memory
+                by_rule[rule][path.stem] = r
+                conn.rollback()
+    lines = report(maps, by_rule, args.pairs, args.seeds)
     write_section(MARK, lines)
     print("\n".join(lines))
 

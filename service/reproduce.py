@@ -2,7 +2,8 @@
 (docs/algorithm.md, "Reproducing chapter 6").
 
 Route pairs (start, destination) are drawn from the largest strongly connected component, a
-distance window apart; IIA* with the tuned parameters of §6.2.2 plans `seeds` routes per pair and A* one;
+distance window apart, the start on the component's perimeter as the dissertation's subjects
+started (or anywhere; service/reproduce_pairs.py); IIA* with the tuned parameters of §6.2.2 plans `seeds` routes per pair and A* one;
 the routes are stored as runs (categories IIA and BOT), followed by the UT2004 bot (the
 `ut2004` locomotion model: the engine's acceleration, friction and 440 uu/s, the pawn's yaw
 rate, Pogamut's corner switching, a sample every 250 ms; `constant` is the earlier follower
@@ -24,10 +25,16 @@ from service.calibration.factory import RunFactory, RunSpec
 from service.calibration.inmemory import RouteWalker
 from service.calibration.pairs import config_pairs
 from service.db import atomic, end_read
-from service.errors import Conflict, InvalidInput, NotConnected
+from service.errors import Conflict, InvalidInput
 from service.locomotion import YAW_UNITS_PER_DEG, LocomotionParams
 from service.metric_catalogue import BY_NAME, label
 from service.planner.params import IIAParams
+from service.reproduce_pairs import (
+    DEFAULT_WINDOW_UU,
+    START_RULES,
+    choose_pairs,
+    clip_window,
+)
 from service.stats.assess import assess_values
 from service.stats.bands import BAND_METRICS, VALIDATED_METRICS, published_profile
 from service.stats.published import PUBLISHED_SHARES
@@ -38,17 +45,12 @@ from service.units import is_ut2004_unit
 #: (RotationRate.Yaw, rotation units per second; 65536 units per turn).
 BOT_SPEED_UU_S = 440.0
 BOT_YAW_RATE_DEG_S = 20000.0 / YAW_UNITS_PER_DEG
-#: The default window of start–destination distances (uu). The dissertation prints no
-#: distances; its route plots span about ±9,500 uu (McKenna) and ±8,000 uu (Urban Village).
-DEFAULT_WINDOW_UU = (5000.0, 15000.0)
 #: The tuned parameters of §6.2.2 (uu and degrees).
 TUNED = {"td": 4500.0, "fov_deg": 105.0, "rl": 1500.0, "inc": 400.0}
 MAX_PAIRS = 50
 MAX_SEEDS = 100
 #: The most IIA* runs (pairs × seeds) one experiment plans.
 MAX_RUNS = 1000
-#: Starts tried per requested pair before the window counts as empty.
-DRAWS_PER_PAIR = 20
 #: The all-four verdict's key (CD, CCD, NRD R and HRL all inside their bands).
 ALL_FOUR = "all_four"
 
@@ -69,6 +71,9 @@ class ReproduceOptions:
     keep: bool = True
     #: ut2004: the engine-and-Pogamut bot; constant: constant speed along the polyline
     locomotion: str = "ut2004"
+    #: perimeter: starts near the component's outer boundary (the dissertation's briefing,
+    #: Appendix D.1); uniform: any navpoint of the component
+    starts: str = "perimeter"
 
     def check(self) -> None:
         """Refuse sizes beyond the bounds and an empty or reversed window."""
@@ -89,6 +94,8 @@ class ReproduceOptions:
             )
         if self.locomotion not in ("ut2004", "constant"):
             raise InvalidInput("locomotion is ut2004 or constant", field="locomotion")
+        if self.starts not in START_RULES:
+            raise InvalidInput("starts is perimeter or uniform", field="starts")
         if self.no_candidate not in ("widen", "final"):
             raise InvalidInput("no_candidate is widen or final", field="no_candidate")
         if len(self.category_prefix) > 50:
@@ -138,52 +145,21 @@ def largest_component(conn: psycopg.Connection, tid: int) -> tuple[np.ndarray, n
     return ids, xy
 
 
-def clip_window(xy: np.ndarray, lo: float | None, hi: float) -> tuple[float, float]:
-    """The window clipped to the map: its upper end to the diagonal of the component's
-    bounding box; the default lower end (lo None) to at most half the clipped upper end."""
-    diag = float(np.linalg.norm(np.ptp(xy, axis=0))) if len(xy) else 0.0
-    hi_eff = min(hi, diag)
-    if lo is None:
-        return min(DEFAULT_WINDOW_UU[0], hi_eff / 2.0), hi_eff
-    return lo, hi_eff
-
-
-def draw_pairs(
-    ids: np.ndarray, xy: np.ndarray, n: int, seed: int, lo: float, hi: float
-) -> list[tuple[int, int, float]]:
-    """Up to `n` distinct (start, destination, distance) pairs whose horizontal distance
-    lies in [lo, hi]: a uniform start, then a uniform destination in the window."""
-    rng = np.random.default_rng(seed)
-    out: list[tuple[int, int, float]] = []
-    seen: set[tuple[int, int]] = set()
-    for _ in range(DRAWS_PER_PAIR * n):
-        if len(out) == n or len(ids) < 2:
-            break
-        s = int(rng.integers(len(ids)))
-        d = np.linalg.norm(xy - xy[s], axis=1)
-        cand = np.flatnonzero((d >= lo) & (d <= hi))
-        cand = np.array([c for c in cand if (s, int(c)) not in seen], dtype=np.int64)
-        if len(cand) == 0:
-            continue
-        c = int(rng.choice(cand))
-        seen.add((s, c))
-        out.append((int(ids[s]), int(ids[c]), float(d[c])))
-    return out
-
-
 def store_configs(
     conn: psycopg.Connection,
     tid: int,
     drawn: Sequence[tuple[int, int, float]],
     opts: ReproduceOptions,
 ) -> tuple[list[Pair], list[int]]:
-    """The pairs as route configurations `<prefix>ut2004-<seed>-<i>` (reused when they exist
-    with the same ends); also the ids of those created now."""
+    """The pairs as route configurations `<prefix>ut2004-<seed>-<i>` (uniform starts) or
+    `<prefix>ut2004-perimeter-<seed>-<i>` (reused when they exist with the same ends); also
+    the ids of those created now. The name seeds the runs' planning and walking."""
     pairs: list[Pair] = []
     created: list[int] = []
+    rule = "" if opts.starts == "uniform" else f"{opts.starts}-"
     with atomic(conn):  # all the configurations or none
         for i, (s, d, dist) in enumerate(drawn, start=1):
-            name = f"{opts.category_prefix}ut2004-{opts.seed}-{i:02d}"
+            name = f"{opts.category_prefix}ut2004-{rule}{opts.seed}-{i:02d}"
             row = conn.execute(
                 "INSERT INTO iia.route_config (terrain_id, name, start_id, dest_id)"
                 " VALUES (%s, %s, %s, %s) ON CONFLICT (terrain_id, name) DO NOTHING RETURNING id",
@@ -255,19 +231,7 @@ def reproduce_ut2004(
     ids, xy = largest_component(conn, tid)
     end_read(conn)
     lo, hi = clip_window(xy, opts.min_distance, opts.max_distance)
-    drawn = draw_pairs(ids, xy, opts.pairs, opts.seed, lo, hi) if lo <= hi else []
-    if lo > hi:
-        raise NotConnected(
-            f"terrain {terrain!r} has no connected pair {lo:,.0f} uu or more apart: its largest"
-            f" component ({len(ids)} navpoints) spans {hi:,.0f} uu",
-            field="min_distance",
-        )
-    if not drawn:
-        raise NotConnected(
-            f"terrain {terrain!r} has no connected pair {lo:,.0f}-{hi:,.0f} uu apart in its"
-            f" largest component ({len(ids)} navpoints)",
-            field="min_distance",
-        )
+    drawn, starts = choose_pairs(terrain, ids, xy, (lo, hi), opts.pairs, opts.seed, opts.starts)
     pairs, created = store_configs(conn, tid, drawn, opts)
     loco = LocomotionParams(
         model="ut2004" if opts.locomotion == "ut2004" else "constant",
@@ -323,6 +287,7 @@ def reproduce_ut2004(
             "requested": [opts.min_distance, opts.max_distance],  # min None: the default
             "used": [lo, hi],
         },
+        "starts": starts.describe(),
         "pairs": [
             {
                 "config": p.name,
@@ -370,10 +335,17 @@ def report_lines(result: Mapping[str, Any]) -> list[str]:
     reproduced shares inside the band for IIA* and BOT."""
     lo, hi = result["window_uu"]["used"]
     iia, bot = result["categories"]["IIA"], result["categories"]["BOT"]
+    st = result["starts"]
     lines = [
         f"Terrain {result['terrain']}: {len(result['pairs'])} pairs {lo:,.0f}-{hi:,.0f} uu apart"
-        f" (largest component: {result['component_navpoints']:,} navpoints),"
-        f" {result['seeds_per_pair']} IIA* seeds per pair, A* once per pair; seed {result['seed']}.",
+        f" (largest component: {result['component_navpoints']:,} navpoints; starts: "
+        + (
+            f"on the perimeter, {st['navpoints']:,} navpoints within {st['farthest_from_hull_uu']:,.0f}"
+            " uu of the convex hull's boundary),"
+            if st["rule"] == "perimeter"
+            else "any navpoint),"
+        )
+        + f" {result['seeds_per_pair']} IIA* seeds per pair, A* once per pair; seed {result['seed']}.",
         f"Runs: {iia['runs']} {iia['category']}, {bot['runs']} {bot['category']}"
         + ("" if result["kept"] else " (discarded)")
         + f"; followed by the {result['follow']['locomotion']['model']} walker"

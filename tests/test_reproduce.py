@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import networkx as nx
+import numpy as np
 import psycopg
 import pytest
 from typer.testing import CliRunner
@@ -20,6 +21,7 @@ from loaders.navmesh import NavmeshOptions, load_navmesh
 from service.cli.main import app
 from service.errors import InvalidInput, NotConnected
 from service.reproduce import ALL_FOUR, ReproduceOptions, largest_component, reproduce_ut2004
+from service.reproduce_pairs import PERIMETER_BAND, choose_pairs
 from service.stats.bands import BAND_METRICS
 from service.stats.published import PUBLISHED_SHARES
 from tests.conftest import DISSERTATION
@@ -137,6 +139,110 @@ def test_reproduce_end_to_end(grid: str, conn: psycopg.Connection) -> None:
     assert earlier["categories"]["IIA"]["bands"]["cd"]["runs"] == 6
 
 
+#: `iia reproduce ut2004 --starts uniform --seed 5` drew these pairs before the start rules
+#: existed (the pairs of the commit before them, on the same generated map).
+UNIFORM_SEED5 = [
+    ("portal/147/162", "portal/154/173", 7125.0),
+    ("poly/29", "portal/212/234", 9907.384),
+    ("portal/82/83", "portal/129/130", 8551.316),
+]
+
+
+def hull_boundary_distance(xy: np.ndarray) -> np.ndarray:
+    """Each point's distance to its convex hull's boundary, on its own: Andrew's monotone
+    chain, then the distance to the nearest hull edge."""
+    pts = sorted(map(tuple, xy.tolist()))
+
+    def half(seq: list[tuple[float, float]]) -> list[tuple[float, float]]:
+        out: list[tuple[float, float]] = []
+        for p in seq:
+            while (
+                len(out) >= 2
+                and (
+                    (out[-1][0] - out[-2][0]) * (p[1] - out[-2][1])
+                    - (out[-1][1] - out[-2][1]) * (p[0] - out[-2][0])
+                )
+                <= 0
+            ):
+                out.pop()
+            out.append(p)
+        return out[:-1]
+
+    hull = np.array(half(pts) + half(pts[::-1]))
+    a, b = hull, np.roll(hull, -1, axis=0)
+    ab = b - a
+    t = np.clip(((xy[:, None, :] - a) * ab).sum(-1) / (ab * ab).sum(-1), 0.0, 1.0)
+    foot = a + t[..., None] * ab
+    return np.asarray(np.linalg.norm(xy[:, None, :] - foot, axis=-1).min(axis=1))
+
+
+def test_perimeter_starts_lie_on_the_hull_band(grid: str, conn: psycopg.Connection) -> None:
+    """The default rule: every start within 5 % of the bounding-box diagonal of the convex
+    hull's boundary (computed here on its own), as many candidates as lie in that band; the
+    destinations still in the window; the same seed, the same pairs."""
+    tid = conn.execute("SELECT id FROM iia.terrain WHERE name = %s", (grid,)).fetchone()
+    assert tid is not None
+    ids, xy = largest_component(conn, int(tid[0]))
+    ext = {v: k for k, v in navpoint_ids(conn, int(tid[0])).items()}
+    at = {ext[int(i)]: k for k, i in enumerate(ids)}
+    dist = hull_boundary_distance(xy)
+    band = PERIMETER_BAND * float(np.hypot(*np.ptp(xy, axis=0)))
+    opts = ReproduceOptions(pairs=6, seeds=1, seed=3, keep=False)
+    out = reproduce_ut2004(conn, grid, opts)
+    assert ReproduceOptions().starts == "perimeter" and out["starts"]["rule"] == "perimeter"
+    assert math.isclose(out["starts"]["band_uu"], band)
+    assert out["starts"]["navpoints"] == int((dist <= band + 1e-6).sum())
+    assert 0 < out["starts"]["navpoints"] < len(ids) / 2
+    lo, hi = out["window_uu"]["used"]
+    for p in out["pairs"]:
+        assert dist[at[p["start"]]] <= band + 1e-6, p
+        assert lo <= p["distance_uu"] <= hi
+    assert {p["config"] for p in out["pairs"]} == {
+        f"ut2004-perimeter-3-{i:02d}" for i in range(1, 7)
+    }
+    assert reproduce_ut2004(conn, grid, opts)["pairs"] == out["pairs"]
+    uniform = reproduce_ut2004(conn, grid, ReproduceOptions(pairs=6, seeds=1, seed=3, keep=False,
+                                                            starts="uniform"))  # fmt: skip
+    assert max(dist[at[p["start"]]] for p in uniform["pairs"]) > band  # the rule matters here
+
+
+def test_uniform_starts_keep_the_earlier_pairs(grid: str, conn: psycopg.Connection) -> None:
+    args = ["reproduce", "ut2004", "--terrain", grid, "--pairs", "3", "--seeds", "1",
+            "--seed", "5", "--starts", "uniform", "--discard", "--json"]  # fmt: skip
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.output)
+    assert out["starts"] == {"rule": "uniform", "navpoints": out["component_navpoints"],
+                             "band_uu": None, "farthest_from_hull_uu": None}  # fmt: skip
+    got = [(p["start"], p["destination"], round(p["distance_uu"], 3)) for p in out["pairs"]]
+    assert got == UNIFORM_SEED5
+    assert [p["config"] for p in out["pairs"]] == ["ut2004-5-01", "ut2004-5-02", "ut2004-5-03"]
+    text = runner.invoke(app, args[:-1])
+    assert text.exit_code == 0 and "starts: any navpoint" in text.output
+    bad = runner.invoke(app, [*args[:-1], "--starts", "edge"])
+    assert bad.exit_code == 2 and "starts is perimeter or uniform" in bad.output
+
+
+def test_a_window_no_perimeter_start_fits_says_so() -> None:
+    """A ring of 24 navpoints 10,000 uu from a dense core: the ring is the perimeter, and no
+    ring navpoint has another within 50-200 uu, while the core's do."""
+    ring = [(1e4 * math.cos(a), 1e4 * math.sin(a)) for a in np.linspace(0, 2 * math.pi, 25)[:-1]]
+    core = [(100.0 * i, 100.0 * j) for i in range(10) for j in range(10)]
+    xy = np.array(ring + core)
+    ids = np.arange(len(xy), dtype=np.int64) + 1
+    with pytest.raises(
+        NotConnected, match="whose start lies on the perimeter .24 of .* use --starts"
+    ):
+        choose_pairs("ring", ids, xy, (50.0, 200.0), 2, 0, "perimeter")
+    drawn, starts = choose_pairs("ring", ids, xy, (50.0, 200.0), 2, 0, "uniform")
+    assert len(drawn) == 2 and all(s > 24 for s, _, _ in drawn) and starts.rule == "uniform"
+    drawn, starts = choose_pairs("ring", ids, xy, (5000.0, 21000.0), 3, 0, "perimeter")
+    assert sorted(starts.index.tolist()) == list(range(24))
+    assert len(drawn) == 3 and all(s <= 24 for s, _, _ in drawn)
+    with pytest.raises(NotConnected, match="no connected pair 1-2 uu apart in its largest"):
+        choose_pairs("ring", ids, xy, (1.0, 2.0), 2, 0, "perimeter")
+
+
 def test_cli_text_and_json(grid: str, conn: psycopg.Connection) -> None:
     args = ["reproduce", "ut2004", "--terrain", grid, "--pairs", "2", "--seeds", "3",
             "--seed", "7", "--category-prefix", "R7-", "--discard"]  # fmt: skip
@@ -165,6 +271,8 @@ def test_errors(grid: str, conn: psycopg.Connection) -> None:
         reproduce_ut2004(conn, "repro-metres", ReproduceOptions(pairs=1, seeds=1))
     with pytest.raises(NotConnected, match="no connected pair 20,000 uu or more apart"):
         reproduce_ut2004(conn, grid, ReproduceOptions(min_distance=20000, max_distance=30000))
+    with pytest.raises(InvalidInput, match="starts is perimeter or uniform"):
+        reproduce_ut2004(conn, grid, ReproduceOptions(starts="edge"))
     with pytest.raises(InvalidInput, match="locomotion is ut2004 or constant"):
         reproduce_ut2004(conn, grid, ReproduceOptions(locomotion="human"))
     with pytest.raises(InvalidInput, match="at most 1000"):

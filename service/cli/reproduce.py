@@ -47,6 +47,12 @@ def ut2004_command(
         help="ut2004 (the engine's physics and Pogamut's path following) or constant (a"
         " constant 440 uu/s along the polyline, the earlier follower).",
     ),
+    starts: str = typer.Option(
+        "perimeter",
+        "--starts",
+        help="perimeter (the dissertation's: starts near the map's outer boundary, Appendix"
+        " D.1) or uniform (any navpoint).",
+    ),
     discard: bool = typer.Option(False, "--discard", help="Delete the runs afterwards."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
@@ -70,6 +76,7 @@ def ut2004_command(
         yaw_rate_deg_s=BOT_YAW_RATE_DEG_S if yaw_rate is None else yaw_rate,
         keep=not discard,
         locomotion=locomotion,
+        starts=starts,
     )
     with cli_connection() as conn:
         result = reproduce_ut2004(conn, terrain, opts)
