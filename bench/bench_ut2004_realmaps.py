@@ -152,6 +152,7 @@ def report(
     by_rule: dict[str, dict[str, dict[Any, Any]]],
     pairs: int,
     seeds: int,
+    n_maps: int,
 ) -> list[str]:
     """The section: per start rule (`by_rule[rule][map]`) the maps' shares and HRL's causes."""
     rules = list(by_rule)
@@ -200,6 +201,10 @@ def report(
         for label in FOLLOWERS:
             c = r[("IIA", label)]
             lines.append(f"| {name} | {rule} | {label} | {c['hrl']['runs']} | {share_cells(c)} |")
+    for rule, label, c in pooled(by_rule, "IIA"):
+        lines.append(
+            f"| all {n_maps} maps | {rule} | {label} | {c['hrl']['runs']} | {share_cells(c)} |"
+        )
     lines += [
         "",
         f"What HRL depends on (IIA\\*): the routes at least {HRL_MIN_PATH_UU:,.0f} uu long "
@@ -244,6 +249,8 @@ def report(
         for label in FOLLOWERS:
             c = r[("BOT", label)]
             lines.append(f"| {name} | {rule} | {label} | {share_cells(c)} |")
+    for rule, label, c in pooled(by_rule, "BOT"):
+        lines.append(f"| all {n_maps} maps | {rule} | {label} | {share_cells(c)} |")
     lines += ["", "Seconds (planning once, then following and measuring per follower):", ""]
     for rule, name, r in each(by_rule):
         s = r["seconds"]
@@ -252,6 +259,22 @@ def report(
             f" IIA\\* ut2004 following and measuring {s[('IIA', 'ut2004')]:.1f} s"
         )
     return lines
+
+
+def pooled(
+    by_rule: dict[str, dict[str, dict[Any, Any]]], base: str
+) -> list[tuple[str, str, dict[str, dict[str, int]]]]:
+    """Per rule and follower the counts of `base`'s routes summed over the maps."""
+    out = []
+    for rule, maps in by_rule.items():
+        for label in FOLLOWERS:
+            c = {k: {"inside": 0, "outside": 0, "runs": 0} for k in KEYS}
+            for r in maps.values():
+                for k in KEYS:
+                    for f in ("inside", "outside", "runs"):
+                        c[k][f] += r[(base, label)][k][f]
+            out.append((rule, label, c))
+    return out
 
 
 def each(by_rule: dict[str, dict[str, dict[Any, Any]]]) -> list[tuple[str, str, dict[Any, Any]]]:
@@ -296,7 +319,7 @@ def main() -> None:
                     del r[("traces", label)]  # the traces of one rule at a time in memory
                 by_rule[rule][path.stem] = r
                 conn.rollback()
-    lines = report(maps, by_rule, args.pairs, args.seeds)
+    lines = report(maps, by_rule, args.pairs, args.seeds, len(files))
     write_section(MARK, lines)
     print("\n".join(lines))
 
