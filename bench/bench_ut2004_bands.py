@@ -4,7 +4,8 @@ the polyline) and with the `ut2004` locomotion model, on the same routes in the 
 Terrains: generated navmesh grids at UT2004 scale (tests/navmesh_maps.py, cells of 750 uu;
 15 × 15 has about the navpoints of DM-UnrealVille) and the shipped UT2004-style example map
 (data/examples/mini-mout.navgraph.json). Per terrain the experiment's pairs are drawn as
-`iia reproduce ut2004` draws them (service/reproduce.py), IIA* plans `--seeds` routes per pair
+`iia reproduce ut2004 --starts uniform` draws them (service/reproduce_pairs.py; its section
+was measured before the perimeter start rule), IIA* plans `--seeds` routes per pair
 with the tuned parameters and A* one; each route is followed by both walkers (the plans are
 cached, so both walk the same polylines) and measured in memory with the SQL's metrics.
 Usage: .venv/bin/python bench/bench_ut2004_bands.py [--pairs 8] [--seeds 20] [--grids 15,30]
