@@ -3,7 +3,7 @@
 The runs go in with **one** INSERT (their ids drawn from the run id sequence first, so each
 row is known to be its route's), whose returned rows are answered with the query `get_runs`
 reads a run with (`service.runs.RUN_OUT`: names, GeoJSON paths, the straight line); their
-segments go in with **one** COPY, and are answered from the planner's own segments, the
+segments go in with **one** COPY (`service.runs.copy_segments`, as a single run's), and are answered from the planner's own segments, the
 values the segment columns hold. One query more reads the external ids of the navpoints the
 answers name. The stored rows are the ones `service.runs.store_run` writes for a single
 route (the same navpoints, geometry, parameters and segment columns; a segment's box is the
@@ -22,7 +22,7 @@ from psycopg.rows import dict_row
 from psycopg.types.json import Jsonb
 
 from service.planner.iia import Segment
-from service.runs import RUN_OUT, NewRun, ext_ids, run_out
+from service.runs import RUN_OUT, NewRun, copy_segments, ext_ids, run_out
 
 _IDS = "SELECT nextval(pg_get_serial_sequence('iia.run', 'id')) FROM generate_series(1, %s)"
 
@@ -46,31 +46,6 @@ WITH ins AS (
          AS u(id, tid, config, category, source, params, seed, start, dest, nav, length, cost)
     RETURNING *
 )""") + sql.SQL(RUN_OUT).format(runs=sql.Identifier("ins"))
-_SEGMENT_COLUMNS = (
-    "run_id", "k", "from_id", "target_id", "kind", "reach", "box", "heading_deg",
-    "candidate_count", "path", "walked", "fallback", "window_min", "window_max",
-    "turn_min_deg", "turn_max_deg", "target_distance", "target_turn_deg", "rejected",
-)  # fmt: skip
-_COPY_SEGMENTS = sql.SQL("COPY iia.run_segment ({}) FROM STDIN").format(
-    sql.SQL(", ").join(map(sql.Identifier, _SEGMENT_COLUMNS))
-)
-
-
-def _envelope(box: tuple[float, float, float, float] | None, srid: int) -> str | None:
-    """The box as EWKT of the polygon ST_MakeEnvelope makes (the same ring, exact doubles)."""
-    if box is None:
-        return None
-    x0, y0, x1, y1 = (repr(float(v)) for v in box)
-    return f"SRID={srid};POLYGON(({x0} {y0},{x0} {y1},{x1} {y1},{x1} {y0},{x0} {y0}))"
-
-
-def _segment_row(run_id: int, srid: int, s: Segment) -> tuple[Any, ...]:
-    window, turns = s.window or (None, None), s.turn_limits or (None, None)
-    return (
-        run_id, s.k, s.from_id, s.target_id, s.kind, s.reach, _envelope(s.box, srid),
-        s.heading_deg, s.candidate_count, s.path, s.walked, s.fallback, window[0], window[1],
-        turns[0], turns[1], s.target_distance, s.target_turn_deg, s.rejected,
-    )  # fmt: skip
 
 
 def _segment_answer(run_id: int, s: Segment) -> dict[str, Any]:
@@ -109,10 +84,7 @@ def store_runs(conn: psycopg.Connection, runs: Sequence[NewRun]) -> list[dict[st
     }
     with conn.cursor(row_factory=dict_row) as cur:
         stored = {r["run_id"]: r for r in cur.execute(_INSERT_RUNS, params).fetchall()}
-        with cur.copy(_COPY_SEGMENTS) as copy:
-            for run_id, r in zip(ids, runs, strict=True):
-                for s in r.plan.segments:
-                    copy.write_row(_segment_row(run_id, r.srid, s))
+        copy_segments(cur, list(zip(ids, runs, strict=True)))
     named: set[int] = set()
     for r in runs:
         named.update(r.plan.navpoints)

@@ -16,7 +16,7 @@ from service.errors import InvalidInput, NotFound
 from service.terrains import find_terrain, route_config_id
 
 if TYPE_CHECKING:
-    from service.planner.iia import Plan
+    from service.planner.iia import Plan, Segment
 
 
 def no_run(run_id: int) -> NotFound:
@@ -96,16 +96,6 @@ SELECT %(tid)s, %(config)s, %(category)s, %(source)s, %(params)s, %(seed)s, %(st
 RETURNING id
 """
 
-_INSERT_SEGMENT = """
-INSERT INTO iia.run_segment (run_id, k, from_id, target_id, kind, reach, box, heading_deg,
-    candidate_count, path, walked, fallback, window_min, window_max, turn_min_deg,
-    turn_max_deg, target_distance, target_turn_deg, rejected)
-VALUES (%(run)s, %(k)s, %(from)s, %(target)s, %(kind)s, %(reach)s,
-        ST_MakeEnvelope(%(x0)s, %(y0)s, %(x1)s, %(y1)s, %(srid)s), %(heading)s, %(count)s,
-        %(path)s, %(walked)s, %(fallback)s, %(wmin)s, %(wmax)s, %(tmin)s, %(tmax)s,
-        %(tdist)s, %(tturn)s, %(rejected)s)
-"""
-
 
 @dataclass(frozen=True)
 class NewRun:
@@ -137,40 +127,39 @@ def _run_row(run: NewRun) -> dict[str, Any]:
     }
 
 
-def _segment_rows(run_id: int, srid: int, plan: Plan) -> list[dict[str, Any]]:
-    rows = []
-    for s in plan.segments:
-        box = s.box or (None, None, None, None)
-        window = s.window or (None, None)
-        turns = s.turn_limits or (None, None)
-        rows.append(
-            {
-                "run": run_id,
-                "k": s.k,
-                "from": s.from_id,
-                "target": s.target_id,
-                "kind": s.kind,
-                "reach": s.reach,
-                "x0": box[0],
-                "y0": box[1],
-                "x1": box[2],
-                "y1": box[3],
-                "srid": srid,
-                "heading": s.heading_deg,
-                "count": s.candidate_count,
-                "path": s.path,
-                "walked": s.walked,
-                "fallback": s.fallback,
-                "wmin": window[0],
-                "wmax": window[1],
-                "tmin": turns[0],
-                "tmax": turns[1],
-                "tdist": s.target_distance,
-                "tturn": s.target_turn_deg,
-                "rejected": s.rejected,
-            }
-        )
-    return rows
+_SEGMENT_COLUMNS = (
+    "run_id", "k", "from_id", "target_id", "kind", "reach", "box", "heading_deg",
+    "candidate_count", "path", "walked", "fallback", "window_min", "window_max",
+    "turn_min_deg", "turn_max_deg", "target_distance", "target_turn_deg", "rejected",
+)  # fmt: skip
+_COPY_SEGMENTS = sql.SQL("COPY iia.run_segment ({}) FROM STDIN").format(
+    sql.SQL(", ").join(map(sql.Identifier, _SEGMENT_COLUMNS))
+)
+
+
+def _envelope(box: tuple[float, float, float, float] | None, srid: int) -> str | None:
+    """The box as EWKT of the polygon ST_MakeEnvelope makes (the same ring, exact doubles)."""
+    if box is None:
+        return None
+    x0, y0, x1, y1 = (repr(float(v)) for v in box)
+    return f"SRID={srid};POLYGON(({x0} {y0},{x0} {y1},{x1} {y1},{x1} {y0},{x0} {y0}))"
+
+
+def _segment_row(run_id: int, srid: int, s: Segment) -> tuple[Any, ...]:
+    window, turns = s.window or (None, None), s.turn_limits or (None, None)
+    return (
+        run_id, s.k, s.from_id, s.target_id, s.kind, s.reach, _envelope(s.box, srid),
+        s.heading_deg, s.candidate_count, s.path, s.walked, s.fallback, window[0], window[1],
+        turns[0], turns[1], s.target_distance, s.target_turn_deg, s.rejected,
+    )  # fmt: skip
+
+
+def copy_segments(cur: psycopg.Cursor[Any], runs: Sequence[tuple[int, NewRun]]) -> None:
+    """COPY the segments of the stored runs (run id, run) into iia.run_segment."""
+    with cur.copy(_COPY_SEGMENTS) as copy:
+        for run_id, r in runs:
+            for s in r.plan.segments:
+                copy.write_row(_segment_row(run_id, r.srid, s))
 
 
 def store_run(
@@ -191,7 +180,7 @@ def store_run(
     assert row is not None
     run_id = int(row[0])
     with conn.cursor() as cur:
-        cur.executemany(_INSERT_SEGMENT, _segment_rows(run_id, srid, plan))
+        copy_segments(cur, [(run_id, run)])
     return run_id
 
 
