@@ -1,5 +1,5 @@
 """The ends of a batch's routes: each distinct pair resolved once, as `plan_and_store`
-resolves it (`routing.resolve_ends`, the positions, the component check), its answer or its error.
+resolves it (`routing.connected_ends`: the ends, their positions, the component check), its answer or its error.
 
 Routes whose ends are both navpoints by id are resolved for a whole chunk at once (`prefetch`:
 one query for the navpoint ids, one for their components, one for the route configurations
@@ -20,9 +20,9 @@ import psycopg
 
 from service.batch_db import CachedPlannerDb
 from service.db import translate_errors
-from service.errors import DomainError, NotConnected
+from service.errors import DomainError
 from service.planner.queries import XYZ
-from service.routing import RouteRequest, resolve_ends
+from service.routing import RouteRequest, connected_ends
 
 
 @dataclass(frozen=True)
@@ -129,12 +129,4 @@ class EndsMemo:
         return found
 
     def _resolve(self, req: RouteRequest) -> Ends:
-        start, dest, config_id, snaps = resolve_ends(self.conn, self.db.frame.id, req)
-        a, b = self.db.position(start), self.db.position(dest)
-        if not self.db.connected(start, dest):
-            raise NotConnected(
-                "start and destination are not connected: they lie in different components of"
-                " the terrain's navigation graph",
-                field="destination",
-            )
-        return Ends(start, dest, config_id, snaps, a, b)
+        return Ends(*connected_ends(self.conn, self.db, req))

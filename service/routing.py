@@ -255,6 +255,21 @@ def _replayed(conn: psycopg.Connection, run_id: int, t0: float) -> dict[str, Any
     return idempotency.replay(out)
 
 
+def connected_ends(
+    conn: psycopg.Connection, db: PlannerDb, req: RouteRequest
+) -> tuple[int, int, int | None, dict[str, Any], XYZ, XYZ]:
+    """`resolve_ends` and the ends' positions; NotConnected when no path can join them."""
+    start, dest, config_id, snaps = resolve_ends(conn, db.frame.id, req)
+    a, b = db.position(start), db.position(dest)
+    if not db.connected(start, dest):
+        raise NotConnected(
+            "start and destination are not connected: they lie in different components of the"
+            " terrain's navigation graph",
+            field="destination",
+        )
+    return start, dest, config_id, snaps, a, b
+
+
 def _plan_and_store(
     conn: psycopg.Connection,
     read: psycopg.Connection,
@@ -268,14 +283,7 @@ def _plan_and_store(
     was_idle = conn.info.transaction_status == TransactionStatus.IDLE
     tid = terrain_id(read, terrain_name)
     db = PlannerDb(read, tid, writer=conn)
-    start, dest, config_id, snaps = resolve_ends(read, tid, req)
-    a, b = db.position(start), db.position(dest)
-    if not db.connected(start, dest):
-        raise NotConnected(
-            "start and destination are not connected: they lie in different components of the"
-            " terrain's navigation graph",
-            field="destination",
-        )
+    start, dest, config_id, snaps, a, b = connected_ends(read, db, req)
     if was_idle:
         conn.commit()  # read-only so far (and the component cache): release its lock
     try:

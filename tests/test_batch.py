@@ -119,7 +119,7 @@ def test_navpoint_ends_resolved_set_based(
         alone.append(req.model_dump(include={"config", "start", "destination"}))
         return original(conn, tid, req)
 
-    monkeypatch.setattr("service.batch_ends.resolve_ends", spy)
+    monkeypatch.setattr("service.routing.resolve_ends", spy)
     r = client.post(f"/terrains/{grid.name}/routes/batch", json={"routes": ITEMS})
     lines = [json.loads(line) for line in r.text.splitlines()]
     assert [line.get("status") for line in lines] == [None, None, None, None, 404, None]
