@@ -12,7 +12,14 @@ import psycopg
 from psycopg import errors as pgerr
 from psycopg.pq import TransactionStatus
 
-from service.errors import Conflict, DomainError, Forbidden, InvalidInput, Unavailable
+from service.errors import (
+    Conflict,
+    DomainError,
+    Forbidden,
+    InvalidInput,
+    SchemaOutdated,
+    Unavailable,
+)
 from service.settings import Settings
 
 if TYPE_CHECKING:
@@ -139,6 +146,18 @@ def translate_errors(pool: ConnectionPool | None = None) -> Iterator[None]:
         raise _unavailable(exc, pool) from exc
     except (pgerr.InsufficientPrivilege, pgerr.ReadOnlySqlTransaction) as exc:
         raise Forbidden("the service's database role may not change data") from exc
+    except (
+        pgerr.UndefinedTable,
+        pgerr.UndefinedFunction,
+        pgerr.UndefinedColumn,
+        pgerr.InvalidSchemaName,
+    ) as exc:
+        # The project's SQL names only objects its migrations make: one missing means the
+        # database was not migrated to this version (or its schema iia_api was dropped).
+        raise SchemaOutdated(
+            "the database lacks a table, column, view or function this version of the service"
+            " needs: run `iia migrate`"
+        ) from exc
     except pgerr.UniqueViolation as exc:
         raise Conflict("that object exists already") from exc
     except psycopg.IntegrityError as exc:  # check, not-null, foreign key, exclusion

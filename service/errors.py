@@ -84,6 +84,13 @@ class Unavailable(DomainError):
     code = "unavailable"
 
 
+class SchemaOutdated(Unavailable):
+    """The database's schema is not the one this code needs (not migrated, older, or its
+    views and functions gone): `iia migrate` mends it."""
+
+    code = "schema_outdated"
+
+
 class DeadlineExceeded(Unavailable):
     """A request ran past its deadline (`IIA_ROUTE_DEADLINE_S`, …); says what was exceeded."""
 

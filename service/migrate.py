@@ -95,6 +95,34 @@ def current_version(conn: psycopg.Connection) -> int:
     return int(row[0]) if row else 0
 
 
+def latest_version() -> int:
+    """The schema version this code needs: its newest migration's."""
+    files = migration_files()
+    return files[-1][0] if files else 0
+
+
+def schema_problem(conn: psycopg.Connection) -> str | None:
+    """Why the database's schema is not the one this code needs (never migrated, an older
+    version, or the views and functions of `API_SCHEMA` gone), or None when it is. A schema
+    newer than the code's is no problem here: migrations only add."""
+    row = conn.execute(
+        "SELECT to_regclass('iia_meta.schema_migration') IS NOT NULL,"
+        " to_regnamespace(%s) IS NOT NULL",
+        (API_SCHEMA,),
+    ).fetchone()
+    if row is None or not row[0]:
+        return "the database is not migrated: run `iia migrate`"
+    have, need = current_version(conn), latest_version()
+    if have < need:
+        return (
+            f"the database is at schema version {have} and this version of the service needs"
+            f" {need}: run `iia migrate`"
+        )
+    if not row[1]:
+        return f"the schema {API_SCHEMA} (the views and functions) is missing: run `iia migrate`"
+    return None
+
+
 def migrate(url: str) -> MigrationReport:
     """Bring the database at `url` to the current schema version."""
     report = MigrationReport()
@@ -138,7 +166,8 @@ def _apply_sql(conn: psycopg.Connection, force: bool) -> bool:
     have: dict[str, str] = dict(
         conn.execute("SELECT name, checksum FROM iia_meta.sql_file").fetchall()
     )
-    if not force and wanted == have:
+    present = conn.execute("SELECT to_regnamespace(%s) IS NOT NULL", (API_SCHEMA,)).fetchone()
+    if not force and wanted == have and present is not None and present[0]:
         return False
     schema = sql.Identifier(API_SCHEMA)
     with conn.transaction():

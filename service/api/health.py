@@ -6,8 +6,8 @@ from fastapi import APIRouter, Request
 from psycopg_pool import PoolTimeout
 
 from service.db import pool_exhausted, translate_errors
-from service.errors import Unavailable
-from service.migrate import current_version
+from service.errors import SchemaOutdated, Unavailable
+from service.migrate import current_version, schema_problem
 from service.replicas import ReadRouter
 
 router = APIRouter(tags=["health"])
@@ -30,7 +30,8 @@ def ready(request: Request) -> dict[str, object]:
     timeout = min(2.0, request.app.state.settings.pool_timeout_s)
     try:
         with translate_errors(pool), pool.connection(timeout=timeout) as conn:
-            version = current_version(conn)
+            problem = schema_problem(conn)
+            version = 0 if problem else current_version(conn)
             lsn = (
                 conn.execute("SELECT pg_current_wal_lsn()::text").fetchone()
                 if router.replicas
@@ -40,7 +41,7 @@ def ready(request: Request) -> dict[str, object]:
         if isinstance(exc.__cause__, PoolTimeout) and (why := pool_exhausted(pool)):
             raise Unavailable(f"the connection pool is exhausted: {why}", retry_after=2) from exc
         raise
-    if version == 0:
-        raise Unavailable("the database is not migrated; run `iia migrate`")
+    if problem:
+        raise SchemaOutdated(problem)
     replicas = router.status(str(lsn[0])) if lsn else []
     return {"status": "ready", "schema_version": version, "replicas": replicas}

@@ -70,9 +70,13 @@ def cli_errors() -> Iterator[None]:
 def cli_connection() -> Iterator[psycopg.Connection]:
     """A database connection for a CLI command, with domain errors reported cleanly."""
     from service.db import connect
+    from service.migrate import schema_problem
     from service.settings import Settings
 
     with cli_errors(), connect(Settings()) as conn:
+        if why := schema_problem(conn):
+            fail(why, 3)
+        conn.rollback()  # the check's read transaction; the command starts its own
         yield conn
 
 
