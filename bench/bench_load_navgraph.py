@@ -244,7 +244,9 @@ def write(r: dict[str, Any]) -> None:
         f"The floor: the re-builds alone take {index_t:.1f} s of the direct load's "
         f"{d['total']:.1f} s (the rows' COPY {insert_t:.1f} s), so a load that keeps the "
         f"tables' keys, foreign keys and indexes reaches at most {raw_d / index_t:.2f} of the "
-        "raw COPY on this machine even if its rows cost nothing.",
+        "raw COPY on this machine even if its rows cost nothing. Graph tables partitioned by "
+        "terrain (each load building only its own partitions' indexes and keys) do not raise "
+        "it: the same builds remain (bench:navgraph_partition).",
         "",
         f"Row-by-row index maintenance against the bulk path, {small['n']:,} navpoints and "
         f"{small['m']:,} reachspecs (direct path, a fresh database each): row-by-row "
