@@ -11,7 +11,8 @@ from __future__ import annotations
 import csv
 import functools
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
 from typing import IO, Any
 
 from loaders.observations import Record, Row, not_contiguous
@@ -102,6 +103,45 @@ def _header(names: list[str], file: str, run_column: str) -> dict[str, int]:
     return cols
 
 
+@dataclass(frozen=True)
+class BlockParsing:
+    """How `csv_rows` reads a CSV log in blocks (`loaders.observation_blocks`): `block_bytes`
+    of whole lines at a time, parsed at array speed when the block has at least `min_lines`
+    lines and passes every check of the line parser; else line by line."""
+
+    block_bytes: int = 1 << 20
+    min_lines: int = 256
+
+
+#: The default: blocks of 1 MiB; a smaller file (or block) is parsed line by line, as it
+#: costs less than the array parser's start.
+BLOCKS = BlockParsing()
+
+
+@dataclass
+class CsvState:
+    """A CSV log's columns and the parse position, shared by the line and the block parser:
+    the line number, and the runs seen (counted for `share`, their keys for contiguity)."""
+
+    file: str
+    width: int
+    cols: dict[str, int]
+    share: tuple[int, int] | None
+    lineno: int = 1
+    group: int = -1
+    prev_key: object = field(default_factory=object)
+    again: bool = False
+    keys: set[str | None] = field(default_factory=set)
+
+    @property
+    def irun(self) -> int | None:
+        return self.cols.get("__run")
+
+    @property
+    def imeta(self) -> list[int | None]:
+        return [self.cols.get(c) for c in META]
+
+
 def csv_rows(
     stream: IO[bytes],
     file: str,
@@ -109,12 +149,15 @@ def csv_rows(
     run_column: str = "run",
     on_bytes: Callable[[int], None] | None = None,
     share: tuple[int, int] | None = None,
+    blocks: BlockParsing | None = BLOCKS,
 ) -> Iterator[Row]:
     """The rows of a CSV log (header line first). A header without the layout is a LoadError.
 
     `share=(k, n)`: only the runs whose position in the file (0, 1, 2, … counting runs of
     consecutive lines with one key) is k modulo n; the other lines are split for their key
     only (line numbers stay those of the file). n processes with k = 0 … n-1 share a log.
+    `blocks`: parse blocks of lines at once where they allow it (`Block` rows); None: line
+    by line only. Both give the same samples and the same errors.
     """
     head = stream.readline()
     if not head.strip():
@@ -125,95 +168,123 @@ def csv_rows(
         raise LoadError(file, "not UTF-8 text", line=1) from None
     except csv.Error as exc:
         raise LoadError(file, f"not a CSV header line: {exc}", line=1) from None
-    cols = _header(names, file, run_column)
+    st = CsvState(file, len(names), _header(names, file, run_column), share)
+    if on_bytes is not None:
+        on_bytes(len(head))
+    if blocks is not None:
+        from loaders.observation_blocks import block_rows
+
+        yield from block_rows(st, stream, blocks, on_bytes)
+    else:
+        yield from line_rows(st, stream, on_bytes)
+
+
+def line_rows(
+    st: CsvState, lines: Iterable[bytes], on_bytes: Callable[[int], None] | None = None
+) -> Iterator[Row]:
+    """The rows of CSV data lines (after the header), line by line, from position `st`."""
+    file = st.file
+    cols = st.cols
     it, ix, iy, iz, ivx, ivy = (cols[c] for c in REQUIRED)
     ivz, iyaw = cols.get("vz"), cols.get("yaw")
-    irun = cols.get("__run")
-    imeta = [cols.get(c) for c in META]
+    irun = st.irun
+    imeta = st.imeta
     has_meta = any(i is not None for i in imeta)
-    width = len(names)
-    lineno = 1
-    done = len(head)
+    width = st.width
+    share = st.share
+    lineno, done = st.lineno, 0
     mine, of = share if share is not None else (0, 1)
-    group, prev_key, again = -1, object(), False
-    keys: set[str | None] = set()
+    group, prev_key, again, keys = st.group, st.prev_key, st.again, st.keys
     big = MAX_ABS
-    for raw in stream:
-        lineno += 1
-        done += len(raw)
-        if on_bytes is not None and lineno % 8192 == 0:
-            on_bytes(done)
-            done = 0
-        try:  # the common case inline: valid UTF-8 without NUL
-            text = raw.decode("utf-8")
-            unusable = None if "\x00" not in text else _line_text(raw)[1]
-        except UnicodeDecodeError:
-            text, unusable = _line_text(raw)
-        text = text.rstrip("\r\n")
-        if not text or text.isspace():
-            continue
-        try:
-            p = next(csv.reader([text])) if '"' in text else text.split(",")
-        except csv.Error as exc:
-            if prev_key is not None:
-                group, prev_key = group + 1, None
-            if group % of == mine:
-                yield Row(lineno, None, None, LoadError(file, f"not CSV: {exc}", line=lineno))
-            continue
-        key = p[irun].strip() if irun is not None and irun < len(p) else None
-        if key != prev_key:
-            group, prev_key = group + 1, key
-            again = key in keys
-            keys.add(key)
-        if group % of != mine:
-            continue
-        if again and share is not None:  # its earlier rows went to another process
-            yield Row(lineno, key, None, not_contiguous(file, key, lineno))
-            again = False
-            continue
-        meta = None
-        if has_meta:
-            meta = tuple(
-                p[i].strip() or None if i is not None and i < len(p) else None for i in imeta
-            )
-        if unusable is not None:
-            yield Row(lineno, key, meta, LoadError(file, unusable, line=lineno))  # type: ignore[arg-type]
-            continue
-        if len(p) != width:
-            err = LoadError(file, f"expected {width} fields, found {len(p)}", line=lineno)
-            yield Row(lineno, key, meta, err)  # type: ignore[arg-type]
-            continue
-        try:
-            x, y, z, vx, vy = float(p[ix]), float(p[iy]), float(p[iz]), float(p[ivx]), float(p[ivy])
-            # the checks of _number, in line (false for NaN, inf)
-            ok = (-big <= x <= big and -big <= y <= big and -big <= z <= big
-                  and -big <= vx <= big and -big <= vy <= big)  # fmt: skip
-        except ValueError:
-            ok = False
-        try:
-            if not ok:
-                x, y, z, vx, vy = (
-                    _number(p[i], file, lineno, n)
-                    for i, n in zip((ix, iy, iz, ivx, ivy), REQUIRED[1:], strict=True)
-                )
+    try:
+        for raw in lines:
+            lineno += 1
+            done += len(raw)
+            if on_bytes is not None and lineno % 8192 == 0:
+                on_bytes(done)
+                done = 0
+            try:  # the common case inline: valid UTF-8 without NUL
+                text = raw.decode("utf-8")
+                unusable = None if "\x00" not in text else _line_text(raw)[1]
+            except UnicodeDecodeError:
+                text, unusable = _line_text(raw)
+            text = text.rstrip("\r\n")
+            if not text or text.isspace():
+                continue
             try:
-                t = int(p[it])
-                if not -MAX_T_MS <= t <= MAX_T_MS:
-                    t = _in_range(t, file, lineno)
+                p = next(csv.reader([text])) if '"' in text else text.split(",")
+            except csv.Error as exc:
+                if prev_key is not None:
+                    group, prev_key = group + 1, None
+                if group % of == mine:
+                    yield Row(lineno, None, None, LoadError(file, f"not CSV: {exc}", line=lineno))
+                continue
+            key = p[irun].strip() if irun is not None and irun < len(p) else None
+            if key != prev_key:
+                group, prev_key = group + 1, key
+                again = key in keys
+                keys.add(key)
+            if group % of != mine:
+                continue
+            if again and share is not None:  # its earlier rows went to another process
+                yield Row(lineno, key, None, not_contiguous(file, key, lineno))
+                again = False
+                continue
+            meta = None
+            if has_meta:
+                meta = tuple(
+                    p[i].strip() or None if i is not None and i < len(p) else None for i in imeta
+                )
+            if unusable is not None:
+                yield Row(lineno, key, meta, LoadError(file, unusable, line=lineno))  # type: ignore[arg-type]
+                continue
+            if len(p) != width:
+                err = LoadError(file, f"expected {width} fields, found {len(p)}", line=lineno)
+                yield Row(lineno, key, meta, err)  # type: ignore[arg-type]
+                continue
+            try:
+                x, y, z, vx, vy = (
+                    float(p[ix]),
+                    float(p[iy]),
+                    float(p[iz]),
+                    float(p[ivx]),
+                    float(p[ivy]),
+                )
+                # the checks of _number, in line (false for NaN, inf)
+                ok = (-big <= x <= big and -big <= y <= big and -big <= z <= big
+                      and -big <= vx <= big and -big <= vy <= big)  # fmt: skip
             except ValueError:
-                t = _timestamp(p[it], file, lineno)
-            vz = _number(p[ivz], file, lineno, "vz") if ivz is not None and p[ivz].strip() else None
-            yaw = (
-                _number(p[iyaw], file, lineno, "yaw")
-                if iyaw is not None and p[iyaw].strip()
-                else None
-            )
-        except LoadError as exc:
-            yield Row(lineno, key, meta, exc)  # type: ignore[arg-type]
-            continue
-        yield new_row((lineno, key, meta, (t, x, y, z, vx, vy, vz, yaw)))
-    if on_bytes is not None:
-        on_bytes(done)
+                ok = False
+            try:
+                if not ok:
+                    x, y, z, vx, vy = (
+                        _number(p[i], file, lineno, n)
+                        for i, n in zip((ix, iy, iz, ivx, ivy), REQUIRED[1:], strict=True)
+                    )
+                try:
+                    t = int(p[it])
+                    if not -MAX_T_MS <= t <= MAX_T_MS:
+                        t = _in_range(t, file, lineno)
+                except ValueError:
+                    t = _timestamp(p[it], file, lineno)
+                vz = (
+                    _number(p[ivz], file, lineno, "vz")
+                    if ivz is not None and p[ivz].strip()
+                    else None
+                )
+                yaw = (
+                    _number(p[iyaw], file, lineno, "yaw")
+                    if iyaw is not None and p[iyaw].strip()
+                    else None
+                )
+            except LoadError as exc:
+                yield Row(lineno, key, meta, exc)  # type: ignore[arg-type]
+                continue
+            yield new_row((lineno, key, meta, (t, x, y, z, vx, vy, vz, yaw)))
+    finally:
+        st.lineno, st.group, st.prev_key, st.again = lineno, group, prev_key, again
+        if on_bytes is not None and done:
+            on_bytes(done)
 
 
 def _json_number(

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import itertools
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
@@ -45,13 +45,27 @@ class RunMeta:
     source: str = "human"
 
 
+@dataclass(frozen=True)
+class Block:
+    """Consecutive samples of one run parsed at once (`loaders.observation_blocks`): their
+    (n, 8) array as `loaders.observation_copy.samples` makes it, and their line numbers.
+    Every value passed the parser's checks; time order and MIN_ABS are RunWriter's."""
+
+    array: np.ndarray
+    lines: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.lines)
+
+
 class Row(NamedTuple):
-    """One parsed line: its number, run key, metadata overrides, and a record or the error."""
+    """One parsed line (its number, run key, metadata overrides, and a record or the error),
+    or a `Block` of lines of one run (the number, key and metadata of its first line)."""
 
     line: int
     key: str | None
     meta: tuple[str | None, str | None, str | None] | None  # category, subject, config
-    rec: Record | LoadError
+    rec: Record | LoadError | Block
 
 
 @dataclass
@@ -134,7 +148,8 @@ class RunWriter:
         self._batch = 1
         self.last_sha = ""
         self._last: tuple[int, int] | None = None  # time stamp and line of the last row
-        self._lines: list[int] = []  # the lines of the records last taken
+        self._lines: Sequence[int] | np.ndarray = []  # the lines of the samples last taken
+        self._rest: Row | None = None  # the part of a block beyond the last `take`
 
     def next_run_id(self) -> int:
         """A fresh run id from the run sequence, drawn in batches that double up to 256, so
@@ -187,42 +202,96 @@ class RunWriter:
     def start(self, first: Row, rows: Iterable[Row]) -> Iterator[Row]:
         """Begin a run at row `first`: the rows to `take` from."""
         self._last = None
+        self._rest = None
         self._digest = hashlib.sha256()
         return itertools.chain((first,), rows)
 
-    def take(self, rows: Iterator[Row], limit: int = CHUNK_ROWS) -> list[Record]:
-        """Up to `limit` records of the run, validated (a bad row, time not increasing: a
-        LoadError naming its line and field)."""
+    def take(self, rows: Iterator[Row], limit: int | None = None) -> np.ndarray:
+        """Up to `limit` samples of the run as one array, validated (a bad row, time not
+        increasing: a LoadError naming its line and field). A block is split at the limit,
+        its rest taken first next time. `limit` defaults to CHUNK_ROWS."""
+        limit = CHUNK_ROWS if limit is None else limit
+        parts: list[np.ndarray] = []
+        line_parts: list[Any] = []
         out: list[Record] = []
-        append = out.append
-        self._lines = []
-        line = self._lines.append
+        lines: list[int] = []
+        append, line = out.append, lines.append
+        count = 0
         last_t, last_line = self._last if self._last is not None else (None, 0)
-        for row in rows:
+        pending = itertools.chain((self._rest,), rows) if self._rest is not None else rows
+        self._rest = None
+        for row in pending:
             rec = row.rec
+            if type(rec) is Block:
+                if out:
+                    parts.append(oc.samples(out))
+                    line_parts.append(lines)
+                    out, lines = [], []
+                    append, line = out.append, lines.append
+                block = rec
+                if len(block) > limit - count:
+                    cut = limit - count
+                    rest = Block(block.array[cut:], block.lines[cut:])
+                    self._rest = Row(int(rest.lines[0]), row.key, row.meta, rest)
+                    block = Block(block.array[:cut], block.lines[:cut])
+                last_t, last_line = self._in_order(block, last_t, last_line)
+                parts.append(block.array)
+                line_parts.append(block.lines)
+                count += len(block)
+                if count >= limit:
+                    break
+                continue
             if isinstance(rec, LoadError):
                 raise rec
+            assert isinstance(rec, tuple)
             t = rec[0]
             if last_t is not None and t <= last_t:
-                what = "duplicate time stamp" if t == last_t else "time goes backwards:"
-                raise LoadError(
-                    self.file,
-                    f"{what} {t} after {last_t} on line {last_line}",
-                    line=row.line,
-                    field="timestamp_ms",
-                )
+                raise self._order_error(t, last_t, last_line, row.line)
             last_t, last_line = t, row.line
             append(rec)
             line(row.line)
-            if len(out) >= limit:
+            count += 1
+            if count >= limit:
                 break
         if last_t is not None:
             self._last = (last_t, last_line)
-        return out
+        if not parts:
+            self._lines = lines
+            return oc.samples(out)
+        if out:
+            parts.append(oc.samples(out))
+            line_parts.append(lines)
+        self._lines = np.concatenate([np.asarray(p, dtype=np.int64) for p in line_parts])
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
-    def finish(self, records: list[Record]) -> RunSamples:
-        """The whole run's records (all taken) as samples with their content hash."""
-        a = self._checked(oc.samples(records))
+    def _in_order(self, block: Block, last_t: int | None, last_line: int) -> tuple[int | None, int]:
+        """The last time stamp and line of `block` after checking its time order (within
+        it and after `last_t`), as `take` checks row by row."""
+        if not len(block):
+            return last_t, last_line
+        t = block.array[:, 0]
+        if last_t is not None and t[0] <= last_t:
+            raise self._order_error(int(t[0]), last_t, last_line, int(block.lines[0]))
+        bad = np.flatnonzero(t[1:] <= t[:-1])
+        if len(bad):
+            i = int(bad[0])
+            raise self._order_error(
+                int(t[i + 1]), int(t[i]), int(block.lines[i]), int(block.lines[i + 1])
+            )
+        return int(t[-1]), int(block.lines[-1])
+
+    def _order_error(self, t: int, last_t: int, last_line: int, line: int) -> LoadError:
+        what = "duplicate time stamp" if t == last_t else "time goes backwards:"
+        return LoadError(
+            self.file,
+            f"{what} {t} after {last_t} on line {last_line}",
+            line=line,
+            field="timestamp_ms",
+        )
+
+    def finish(self, samples: np.ndarray) -> RunSamples:
+        """The whole run's samples (all taken) with their content hash."""
+        a = self._checked(samples)
         self._digest.update(oc.hash_bytes(a))
         self.last_sha = self._digest.hexdigest()
         return RunSamples(a, self.last_sha)
@@ -236,7 +305,7 @@ class RunWriter:
             raise LoadError(
                 self.file,
                 f"a value nearer 0 than ±{MIN_ABS:g} other than 0: {float(a[i, j])!r} (write 0)",
-                line=self._lines[i],
+                line=int(self._lines[i]),
                 field=FIELDS[j],
             )
         return a
@@ -249,14 +318,14 @@ class RunWriter:
             oc.copy_body(self.conn, oc.copy_rows(ids, arrays, self.srid))
 
     def stream(
-        self, head: list[Record], rows: Iterator[Row], run_id: int, on_rows: Callable[[int], None]
+        self, head: np.ndarray, rows: Iterator[Row], run_id: int, on_rows: Callable[[int], None]
     ) -> tuple[int, str]:
         """COPY a long run chunk by chunk, `head` first, then the rest of `rows`; returns
         (count, sha256). Its metrics are the SQL's, at COMMIT (not held in memory)."""
         seq = 0
         chunk = head
-        while chunk:
-            a = self._checked(oc.samples(chunk))
+        while len(chunk):
+            a = self._checked(chunk)
             self._digest.update(oc.hash_bytes(a))
             oc.copy_body(self.conn, oc.copy_chunk([run_id], [a], [seq], self.srid))
             on_rows(len(a))
@@ -273,18 +342,25 @@ class RunRows:
         self.it = it
         self.key = key
         self.next_row: Row | None = None
+        self.done = False  # the run's last row was read (and the next run's first)
 
     def __iter__(self) -> Iterator[Row]:
         # a generator, not __next__: one frame resume per row instead of a method call
         key = self.key
+        if self.done:
+            return
         for row in self.it:
             if row.key != key:
                 self.next_row = row
+                self.done = True
                 return
             yield row
+        self.done = True
 
     def drain(self) -> None:
-        """Skip the rest of this run (after an error)."""
+        """Skip the rest of this run (after an error). When its rows were all read already
+        (a short run found bad after it was taken whole), nothing more is read: the next
+        run's first row is `next_row`."""
         for _ in self:
             pass
 

@@ -70,7 +70,7 @@ def test_restart_during_a_bulk_load_fails_cleanly_and_a_retry_stores_once(
     data = _trace(ROWS)
 
     def restarting() -> Iterator[Row]:
-        for i, row in enumerate(csv_rows(io.BytesIO(data), "trace.csv")):
+        for i, row in enumerate(csv_rows(io.BytesIO(data), "trace.csv", blocks=None)):
             if i == ROWS // 2:
                 c.stop()
                 c.start()

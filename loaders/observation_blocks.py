@@ -1,0 +1,252 @@
+"""A CSV observation log parsed in blocks of lines at array speed, with the line parser's
+results exactly.
+
+`block_rows` reads the data lines in blocks of whole lines (constant memory) and parses a
+block with pandas' C reader (its float parser rounds correctly, as Python's `float` does)
+into one `Block` per run segment: the (n, 8) sample array RunWriter hashes and COPYs. A
+block is parsed this way only when it can be proved to hold nothing the line parser
+(`loaders.observation_formats.line_rows`) treats specially; otherwise that block goes to the
+line parser, so every error keeps its file, line, field and wording. A block is *plain* when:
+
+- it has at least `min_lines` lines, is valid UTF-8, and holds no byte below 0x20 but the
+  line feed (a carriage return only as CRLF), no DEL, no `"` (quoting), no byte order mark,
+  no empty line, and no `true`/`false` in any case (pandas reads those as 1 and 0);
+- every line has exactly the header's number of fields;
+- every time stamp parses as a whole number (pandas: as an integer, or a float with an
+  integral value, as the line parser accepts) within ±MAX_T_MS, every x, y, z, vx, vy as a
+  finite number within ±MAX_ABS, and every vz, yaw likewise or as an empty field (absent);
+  anything pandas rejects (`1_0`, non-ASCII digits, `nan`…) falls back, and every string
+  pandas accepts as a number Python's `float` accepts with the same value;
+- the run key that starts each segment is its own `strip()` (so consecutive lines are of one
+  run exactly when their keys are equal as read).
+
+Time order and the smallest magnitude (MIN_ABS) are checked by RunWriter on the arrays, as
+for parsed lines. Metadata are the segment's first line's, stripped as the line parser does.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import warnings
+from collections.abc import Callable, Iterator
+from typing import IO, Any, NamedTuple
+
+import numpy as np
+
+from loaders.observation_formats import (
+    MAX_ABS,
+    MAX_T_MS,
+    REQUIRED,
+    BlockParsing,
+    CsvState,
+    line_rows,
+)
+from loaders.observations import Block, Row, not_contiguous
+
+#: Bytes allowed in a plain block: printable ASCII but `"` and DEL, the line feed, and every
+#: byte of a multi-byte UTF-8 sequence (validity checked apart).
+_ALLOWED = bytes([10, *(b for b in range(0x20, 0x7F) if b != ord('"')), *range(0x80, 0x100)])
+_BOM = b"\xef\xbb\xbf"
+
+
+def block_rows(
+    st: CsvState,
+    stream: IO[bytes],
+    blocks: BlockParsing,
+    on_bytes: Callable[[int], None] | None = None,
+) -> Iterator[Row]:
+    """The rows of the data lines of `stream` (after its header), block by block."""
+    if not _plain_columns(st):
+        yield from line_rows(st, stream, on_bytes)
+        return
+    rest = b""
+    while True:
+        chunk = stream.read(blocks.block_bytes)
+        if not chunk:
+            if rest:  # a last line without a line feed
+                yield from line_rows(st, [rest], on_bytes)
+            return
+        buf = rest + chunk if rest else chunk
+        cut = buf.rfind(b"\n") + 1
+        if cut == 0:
+            rest = buf
+            continue
+        block, rest = buf[:cut], buf[cut:]
+        if on_bytes is not None:
+            on_bytes(len(block))
+        fast = _parse(st, block) if block.count(b"\n") >= blocks.min_lines else None
+        if fast is None:
+            yield from line_rows(st, io.BytesIO(block))
+        else:
+            yield from _segments(st, fast)
+
+
+def _plain_columns(st: CsvState) -> bool:
+    """Whether the columns the parser reads are distinct (a run or metadata column that is
+    also a sample column is left to the line parser)."""
+    used = [st.cols[c] for c in REQUIRED] + [
+        i for i in (st.cols.get("vz"), st.cols.get("yaw"), st.irun, *st.imeta) if i is not None
+    ]
+    return len(used) == len(set(used))
+
+
+def _plain_bytes(block: bytes) -> bytes | None:
+    """`block` with CRLF as LF when its bytes pass the block-level checks, else None."""
+    if b"\r" in block:
+        if block.count(b"\r") != block.count(b"\r\n"):
+            return None
+        block = block.replace(b"\r\n", b"\n")
+    if block.translate(None, _ALLOWED) or _BOM in block:
+        return None
+    lower = block.lower()
+    if b"true" in lower or b"false" in lower:
+        return None
+    if block.startswith(b"\n") or b"\n\n" in block:
+        return None
+    if not block.isascii():
+        try:
+            block.decode("utf-8")
+        except UnicodeDecodeError:
+            return None
+    return block
+
+
+def _field_spans(block: bytes, width: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """Where each line's fields start and end, (lines, width) each, or None when a line has
+    another number of fields."""
+    arr = np.frombuffer(block, dtype=np.uint8)
+    nl = np.flatnonzero(arr == 10)
+    commas = np.flatnonzero(arr == 44)
+    n = len(nl)
+    if len(commas) != n * (width - 1):
+        return None
+    line_start = np.empty(n, dtype=np.int64)
+    line_start[0] = 0
+    line_start[1:] = nl[:-1] + 1
+    c = commas.reshape(n, width - 1)
+    if width > 1 and ((c[:, 0] < line_start).any() or (c[:, -1] > nl).any()):
+        return None
+    starts = np.empty((n, width), dtype=np.int64)
+    ends = np.empty((n, width), dtype=np.int64)
+    starts[:, 0], ends[:, -1] = line_start, nl
+    starts[:, 1:], ends[:, :-1] = c + 1, c
+    return starts, ends
+
+
+def _read(block: bytes, st: CsvState) -> Any:
+    """The block's used columns by pandas' C reader (a DataFrame), or None if it refuses."""
+    import pandas as pd
+
+    cols = st.cols
+    optional = [cols[c] for c in ("vz", "yaw") if c in cols]
+    dtype: dict[int, Any] = {cols["timestamp_ms"]: np.int64}
+    dtype.update({cols[c]: np.float64 for c in REQUIRED[1:]})
+    dtype.update({i: np.float64 for i in optional})
+    dtype.update({i: object for i in (st.irun, *st.imeta) if i is not None})
+    try:
+        with warnings.catch_warnings():  # pandas warns of what it then refuses
+            warnings.simplefilter("ignore")
+            return pd.read_csv(
+                io.BytesIO(block),
+                header=None,
+                names=list(range(st.width)),
+                usecols=sorted(dtype),
+                dtype=dtype,
+                engine="c",
+                quoting=csv.QUOTE_NONE,
+                skip_blank_lines=False,
+                keep_default_na=False,
+                na_filter=bool(optional),
+                na_values={i: [""] for i in optional},
+            )
+    except Exception:  # any refusal: the line parser says why, or parses what pandas does not
+        return None
+
+
+def _parse(st: CsvState, block: bytes) -> _Parsed | None:
+    """A plain block parsed, or None when it is not plain (module docstring)."""
+    plain = _plain_bytes(block)
+    if plain is None:
+        return None
+    spans = _field_spans(plain, st.width)
+    if spans is None:
+        return None
+    df = _read(plain, st)
+    n = len(spans[0])
+    if df is None or len(df) != n:
+        return None
+    cols = st.cols
+    t = df[cols["timestamp_ms"]].to_numpy()
+    if t.dtype != np.int64 or not ((t >= -MAX_T_MS) & (t <= MAX_T_MS)).all():
+        return None
+    a = np.empty((n, 8), dtype=np.float64)
+    a[:, 0] = t
+    for j, c in enumerate(REQUIRED[1:], start=1):
+        a[:, j] = df[cols[c]].to_numpy(dtype=np.float64)
+    if not (np.abs(a[:, 1:6]) <= MAX_ABS).all():  # false for NaN and inf
+        return None
+    for j, c in ((6, "vz"), (7, "yaw")):
+        if c not in cols:
+            a[:, j] = np.nan
+            continue
+        v = df[cols[c]].to_numpy(dtype=np.float64)
+        absent = np.isnan(v)
+        if absent.any():
+            i = cols[c]
+            if (spans[1][absent, i] != spans[0][absent, i]).any():  # NaN from text, not empty
+                return None
+        if not (np.abs(v[~absent]) <= MAX_ABS).all():
+            return None
+        a[:, j] = v
+        a[absent, j] = np.nan  # the NaN of an absent value in `oc.samples`
+    keys = None if st.irun is None else df[st.irun].to_numpy(dtype=object)
+    bounds = [0, n]
+    if keys is not None:
+        bounds = [0, *(np.flatnonzero(keys[1:] != keys[:-1]) + 1).tolist(), n]
+        if any(not isinstance(k, str) or k != k.strip() for k in keys[bounds[:-1]]):
+            return None
+    meta = [None if i is None else df[i].to_numpy(dtype=object) for i in st.imeta]
+    return _Parsed(a, keys, bounds, meta)
+
+
+class _Parsed(NamedTuple):
+    """A plain block: its samples, each line's key (None: no run column), where the runs'
+    segments begin (and the end), each line's metadata column (None: absent)."""
+
+    samples: np.ndarray
+    keys: np.ndarray | None
+    bounds: list[int]
+    meta: list[np.ndarray | None]
+
+
+def _segments(st: CsvState, p: _Parsed) -> Iterator[Row]:
+    """The `Block` rows of a parsed block: one per run segment, with the line parser's run
+    counting for `share` and its error for a key that comes back in another process."""
+    a, keys, bounds, meta = p
+    n = len(a)
+    lines = np.arange(st.lineno + 1, st.lineno + 1 + n, dtype=np.int64)
+    st.lineno += n
+    has_meta = any(m is not None for m in meta)
+    share = st.share
+    mine, of = share if share is not None else (0, 1)
+    for s, e in itertools.pairwise(bounds):
+        key = None if keys is None else str(keys[s])
+        if key != st.prev_key:
+            st.group, st.prev_key = st.group + 1, key
+            st.again = key in st.keys
+            st.keys.add(key)
+        if st.group % of != mine:
+            continue
+        if st.again and share is not None:  # its earlier rows went to another process
+            line = int(lines[s])
+            yield Row(line, key, None, not_contiguous(st.file, key, line))
+            st.again = False
+            s += 1
+            if s == e:
+                continue
+        m = None
+        if has_meta:
+            m = tuple(None if c is None else (str(c[s]).strip() or None) for c in meta)
+        yield Row(int(lines[s]), key, m, Block(a[s:e], lines[s:e]))  # type: ignore[arg-type]
