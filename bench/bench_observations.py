@@ -99,7 +99,9 @@ LAYOUTS = {
     "plain table, no index": _PK + ")",
 }
 #: The iia.observation table itself (16 partitions, PK, the metric-marking insert trigger).
-TABLE = "iia.observation as loaded (16 partitions + PK + insert trigger)"
+TABLE = "iia.observation (16 partitions + PK + insert trigger)"
+#: The same as the loader writes it: the trigger's function skipped (migration 0026).
+LOADED = "iia.observation as the loader writes it (the trigger's function skipped, 0026)"
 
 
 def layout_rows(n: int) -> tuple[bytes, str]:
@@ -125,15 +127,20 @@ def layout_rows(n: int) -> tuple[bytes, str]:
     return b"".join(body), "".join(text)
 
 
-def _copy(conn: psycopg.Connection, target: str, data: bytes | str) -> float:
+def _copy(
+    conn: psycopg.Connection, target: str, data: bytes | str, *, as_loader: bool = False
+) -> float:
     """Seconds to COPY `data` into `target` and commit; into iia.observation with the marks of
-    its insert trigger deleted before the COMMIT, as the loader does (it stores the metrics)."""
+    its insert trigger deleted before the COMMIT, as the loader does (it stores the metrics);
+    `as_loader`: in a transaction that skips the trigger's function, as the loader's do."""
     binary = isinstance(data, bytes)
     stmt = sql.SQL("COPY {} (run_id, seq, t_ms, geom, vx, vy, vz, yaw) FROM STDIN{}").format(
         sql.SQL(target) if "." in target else sql.Identifier(target),
         sql.SQL(" (FORMAT BINARY)" if binary else ""),
     )
     t0 = time.perf_counter()
+    if as_loader:
+        conn.execute("SELECT set_config('iia.load_new_runs', 'on', true)")
     with conn.cursor() as cur, cur.copy(stmt) as copy:
         for i in range(0, len(data), 1 << 20):
             copy.write(data[i : i + (1 << 20)])
@@ -163,8 +170,8 @@ def layouts(conn: psycopg.Connection, n: int, rounds: int = 3) -> dict[str, floa
             best[label] = min(best.get(label, dt), dt)
             conn.execute("DROP TABLE lay")
             conn.commit()
-        for label, body in ((TABLE, data), (TABLE + ", text COPY (before)", text)):
-            dt = _copy(conn, "iia.observation", body)
+        for label, body in ((LOADED, data), (TABLE, data), (TABLE + ", text COPY", text)):
+            dt = _copy(conn, "iia.observation", body, as_loader=label == LOADED)
             best[label] = min(best.get(label, dt), dt)
             conn.execute("DELETE FROM iia.observation WHERE run_id >= 1000000000")
             conn.commit()
@@ -346,7 +353,7 @@ def write_section(res: dict[str, float | dict[str, float]], args: argparse.Names
     assert isinstance(lay, dict) and isinstance(jobs, dict)
     base = lay["plain table, no index"]
     # the server's COPY into iia.observation as the loader does it, scaled to the whole load
-    copy_n = lay[TABLE] * n / args.layout_rows
+    copy_n = lay[LOADED] * n / args.layout_rows
     client = num["load_cpu_s"]
     lines = [
         f"<!-- bench:{SECTION} -->",

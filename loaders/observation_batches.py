@@ -89,9 +89,11 @@ class _Batch:
         self.rows = 0
 
     def begin(self) -> None:
-        """Open the batch's transaction, so `conn.transaction()` makes savepoints."""
+        """Open the batch's transaction, so `conn.transaction()` makes savepoints. It writes
+        the observations of runs it inserts only, which their insert marks for the metrics,
+        so the observation insert trigger need not mark them again (migration 0026)."""
         if self.conn.info.transaction_status == psycopg.pq.TransactionStatus.IDLE:
-            self.conn.execute("SELECT 1")
+            self.conn.execute("SELECT set_config('iia.load_new_runs', 'on', true)")
 
     def add(self, outcome: RunOutcome, pending: _Pending | None) -> None:
         if pending is not None:

@@ -156,7 +156,12 @@ def test_upgrade_from_version_21_keeps_the_metrics() -> None:
         report = migrate(url)
         assert (
             report.applied
-            == ["0022_metric_store.sql", "0023_reachspec_ends.sql", "0024_content_hash_binary.sql"]
+            == [
+                "0022_metric_store.sql",
+                "0023_reachspec_ends.sql",
+                "0024_content_hash_binary.sql",
+                "0026_observation_load_marks.sql",
+            ]
             and report.sql_reapplied
         )
         with psycopg.connect(url) as conn:

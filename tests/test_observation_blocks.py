@@ -316,3 +316,37 @@ def test_the_run_after_a_rejected_short_run_keeps_its_first_sample(
         result = _load(db, name, data, parser)
         got = [(r.key, r.status, r.first_line, r.observations) for r in result.runs]
         assert got == [("a", "rejected", 2, 0), ("b", "loaded", 4, 3)]
+
+
+def test_a_load_skips_the_observation_marks_only_in_its_own_transactions(
+    db: psycopg.Connection, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Migration 0026: the loader's transactions skip the observation insert trigger (their
+    runs are marked by their own insert); the stored metrics are those of the SQL for short
+    and streamed runs alike, and afterwards a write of observations marks its run again."""
+    monkeypatch.setattr(observations, "CHUNK_ROWS", 50)
+    monkeypatch.setattr(batches, "CHUNK_ROWS", 50)
+    rows = [f"{k},{1000 + 250 * i},{i * 3.5},{(i % 7) * 2.0},0,1,2" for k, n in
+            (("short", 30), ("long", 140)) for i in range(n)]  # fmt: skip
+    data = ("run,timestamp_ms,x,y,z,vx,vy\n" + "\n".join(rows) + "\n").encode()
+    _, name = insert_terrain(db, prefix="blocks", unit_m=1.0)
+    db.commit()
+    result = _load(db, name, data, BlockParsing(block_bytes=2000, min_lines=1))
+    ids = [r.run_id for r in result.runs]
+    assert [r.status for r in result.runs] == ["loaded", "loaded"]
+    setting = db.execute("SELECT current_setting('iia.load_new_runs', true)").fetchone()
+    assert setting is not None and setting[0] in ("", None)
+    stored_n = "SELECT n_observations FROM iia.run_metric_store WHERE run_id = %s"
+    sql_n = "SELECT n_observations, cd FROM iia_api.compute_run_metrics(ARRAY[%s::bigint])"
+    for rid, n in zip(ids, (30, 140), strict=True):
+        assert db.execute(stored_n, (rid,)).fetchone() == (n,)
+        cd = db.execute("SELECT cd FROM iia.run_metric_store WHERE run_id = %s", (rid,))
+        assert db.execute(sql_n, (rid,)).fetchone() == (n, pytest.approx(cd.fetchone()[0]))  # type: ignore[index]
+    db.execute(
+        "INSERT INTO iia.observation (run_id, seq, t_ms, geom, vx, vy)"
+        " VALUES (%s, 30, 999999, ST_MakePoint(1, 2, 0), 1, 1)",
+        (ids[0],),
+    )
+    db.commit()
+    assert db.execute(stored_n, (ids[0],)).fetchone() == (31,)
+    db.rollback()
