@@ -9,9 +9,10 @@ block is parsed this way only when it can be proved to hold nothing the line par
 line parser, so every error keeps its file, line, field and wording. A block is *plain* when:
 
 - it has at least `min_lines` lines, is valid UTF-8, and holds no byte below 0x20 but the
-  line feed (a carriage return only as CRLF), no DEL, no `"` (quoting), no byte order mark,
-  no empty line, and no `true`/`false` in any case (pandas reads those as 1 and 0);
-- every line has exactly the header's number of fields;
+  line feed (a carriage return only as CRLF), no DEL, no `"` (quoting), no byte order mark;
+- every line has exactly the header's number of fields (so no line is empty);
+- every number field begins with a digit, a sign or a point (an optional one may be empty):
+  no spaces, and no letters (pandas reads `true` and `false` as 1 and 0);
 - every time stamp parses as a whole number (pandas: as an integer, or a float with an
   integral value, as the line parser accepts) within ±MAX_T_MS, every x, y, z, vx, vy as a
   finite number within ±MAX_ABS, and every vz, yaw likewise or as an empty field (absent);
@@ -98,14 +99,11 @@ def _plain_bytes(block: bytes) -> bytes | None:
         if block.count(b"\r") != block.count(b"\r\n"):
             return None
         block = block.replace(b"\r\n", b"\n")
-    if block.translate(None, _ALLOWED) or _BOM in block:
-        return None
-    lower = block.lower()
-    if b"true" in lower or b"false" in lower:
-        return None
-    if block.startswith(b"\n") or b"\n\n" in block:
+    if block.translate(None, _ALLOWED):
         return None
     if not block.isascii():
+        if _BOM in block:
+            return None
         try:
             block.decode("utf-8")
         except UnicodeDecodeError:
@@ -113,26 +111,52 @@ def _plain_bytes(block: bytes) -> bytes | None:
     return block
 
 
-def _field_spans(block: bytes, width: int) -> tuple[np.ndarray, np.ndarray] | None:
-    """Where each line's fields start and end, (lines, width) each, or None when a line has
-    another number of fields."""
-    arr = np.frombuffer(block, dtype=np.uint8)
-    nl = np.flatnonzero(arr == 10)
-    commas = np.flatnonzero(arr == 44)
-    n = len(nl)
-    if len(commas) != n * (width - 1):
-        return None
-    line_start = np.empty(n, dtype=np.int64)
-    line_start[0] = 0
-    line_start[1:] = nl[:-1] + 1
-    c = commas.reshape(n, width - 1)
-    if width > 1 and ((c[:, 0] < line_start).any() or (c[:, -1] > nl).any()):
-        return None
-    starts = np.empty((n, width), dtype=np.int64)
-    ends = np.empty((n, width), dtype=np.int64)
-    starts[:, 0], ends[:, -1] = line_start, nl
-    starts[:, 1:], ends[:, :-1] = c + 1, c
-    return starts, ends
+class _Fields:
+    """Where the fields of a block's lines lie (byte offsets), made only when every line has
+    `width` fields (an empty line has one)."""
+
+    def __init__(self, arr: np.ndarray, nl: np.ndarray, commas: np.ndarray, width: int) -> None:
+        self.arr, self.nl, self.width = arr, nl, width
+        self.line_start = np.empty(len(nl), dtype=np.int64)
+        self.line_start[0] = 0
+        self.line_start[1:] = nl[:-1] + 1
+        self.commas = commas.reshape(len(nl), width - 1)
+
+    @classmethod
+    def of(cls, block: bytes, width: int) -> _Fields | None:
+        arr = np.frombuffer(block, dtype=np.uint8)
+        nl = np.flatnonzero(arr == 10)
+        commas = np.flatnonzero(arr == 44)
+        if width < 2 or not len(nl) or len(commas) != len(nl) * (width - 1):
+            return None
+        f = cls(arr, nl, commas, width)
+        if (f.commas[:, 0] < f.line_start).any() or (f.commas[:, -1] > nl).any():
+            return None
+        return f
+
+    def start(self, j: int) -> np.ndarray:
+        return self.line_start if j == 0 else self.commas[:, j - 1] + 1
+
+    def end(self, j: int) -> np.ndarray:
+        return self.nl if j == self.width - 1 else self.commas[:, j]
+
+    def first_bytes_in(self, j: int, allowed: np.ndarray) -> bool:
+        """Whether the first byte of field j (the separator after it when empty) of every
+        line is one that `allowed` (a 256-entry table) allows."""
+        return bool(allowed[self.arr[self.start(j)]].all())
+
+
+def _table(chars: bytes) -> np.ndarray:
+    t = np.zeros(256, dtype=bool)
+    t[list(chars)] = True
+    return t
+
+
+#: How a number the block parser reads may begin: a digit, a sign or a point. Not a space,
+#: a letter (pandas reads `true` and `false` as 1 and 0), nor anything else.
+_NUMBER_START = _table(b"0123456789+-.")
+#: The same, or the separator after an empty field (an absent vz or yaw).
+_OPTIONAL_START = _table(b"0123456789+-.,\n")
 
 
 def _read(block: bytes, st: CsvState) -> Any:
@@ -170,14 +194,19 @@ def _parse(st: CsvState, block: bytes) -> _Parsed | None:
     plain = _plain_bytes(block)
     if plain is None:
         return None
-    spans = _field_spans(plain, st.width)
-    if spans is None:
-        return None
-    df = _read(plain, st)
-    n = len(spans[0])
-    if df is None or len(df) != n:
+    fields = _Fields.of(plain, st.width)
+    if fields is None:
         return None
     cols = st.cols
+    optional = [cols[c] for c in ("vz", "yaw") if c in cols]
+    if not all(fields.first_bytes_in(cols[c], _NUMBER_START) for c in REQUIRED) or not all(
+        fields.first_bytes_in(i, _OPTIONAL_START) for i in optional
+    ):
+        return None
+    df = _read(plain, st)
+    n = len(fields.nl)
+    if df is None or len(df) != n:
+        return None
     t = df[cols["timestamp_ms"]].to_numpy()
     if t.dtype != np.int64 or not ((t >= -MAX_T_MS) & (t <= MAX_T_MS)).all():
         return None
@@ -195,7 +224,7 @@ def _parse(st: CsvState, block: bytes) -> _Parsed | None:
         absent = np.isnan(v)
         if absent.any():
             i = cols[c]
-            if (spans[1][absent, i] != spans[0][absent, i]).any():  # NaN from text, not empty
+            if (fields.end(i)[absent] != fields.start(i)[absent]).any():  # NaN, not empty
                 return None
         if not (np.abs(v[~absent]) <= MAX_ABS).all():
             return None
