@@ -350,3 +350,35 @@ def test_a_load_skips_the_observation_marks_only_in_its_own_transactions(
     db.commit()
     assert db.execute(stored_n, (ids[0],)).fetchone() == (31,)
     db.rollback()
+
+
+def test_an_upload_into_an_existing_run_stores_the_same_with_blocks(
+    db: psycopg.Connection,
+) -> None:
+    """`load_into_run` (the HTTP upload) with the block parser: the same rows, hash and
+    metrics as with the line parser, or the same error."""
+    from loaders.observations import load_into_run
+    from service.runs import create_empty_run
+
+    rng = random.Random(5)
+    data = make_log(rng, runs=1, per=(400, 400), hostile=0.0)
+    bad = data[: len(data) // 2] + b"oops\n" + data[len(data) // 2 :]
+    _, name = insert_terrain(db, prefix="blocks", unit_m=1.0)
+    db.commit()
+    for body in (data, bad):
+        found = []
+        for parser in (None, BlockParsing(block_bytes=3000, min_lines=1)):
+            rid = create_empty_run(db, name, category="H1")
+            db.commit()
+            try:
+                rows = csv_rows(io.BytesIO(body), "body", blocks=parser)
+                got = stored(db, LoadResult([load_into_run(db, rid, "body", rows)]))
+                result: Any = (got["outcomes"], [r[1:] for k in ("rows", "runs", "metrics")
+                                                 for r in got[k]])  # fmt: skip
+            except LoadError as exc:
+                db.rollback()
+                result = exc.message
+            found.append(result)
+            db.execute("DELETE FROM iia.run WHERE id = %s", (rid,))
+            db.commit()
+        assert found[0] == found[1]
