@@ -18,10 +18,11 @@ line parser, so every error keeps its file, line, field and wording. A block is 
   finite number within ±MAX_ABS, and every vz, yaw likewise or as an empty field (absent);
   anything pandas rejects (`1_0`, non-ASCII digits, `nan`…) falls back, and every string
   pandas accepts as a number Python's `float` accepts with the same value;
-- the run key that starts each segment is its own `strip()` (so consecutive lines are of one
-  run exactly when their keys are equal as read).
+- the run key that starts each segment is its own `strip()` and at most MAX_KEY_BYTES long
+  (so consecutive lines are of one run exactly when their key fields are the same bytes).
 
-Time order and the smallest magnitude (MIN_ABS) are checked by RunWriter on the arrays, as
+With `share` (`--jobs`), only the lines of the process's own run segments go to pandas; the
+others are split for their key only, as the line parser does. Time order and the smallest magnitude (MIN_ABS) are checked by RunWriter on the arrays, as
 for parsed lines. Metadata are the segment's first line's, stripped as the line parser does.
 """
 
@@ -160,7 +161,7 @@ _OPTIONAL_START = _table(b"0123456789+-.,\n")
 
 
 def _read(block: bytes, st: CsvState) -> Any:
-    """The block's used columns by pandas' C reader (a DataFrame), or None if it refuses."""
+    """The block's number columns by pandas' C reader (a DataFrame), or None if it refuses."""
     import pandas as pd
 
     cols = st.cols
@@ -168,7 +169,6 @@ def _read(block: bytes, st: CsvState) -> Any:
     dtype: dict[int, Any] = {cols["timestamp_ms"]: np.int64}
     dtype.update({cols[c]: np.float64 for c in REQUIRED[1:]})
     dtype.update({i: np.float64 for i in optional})
-    dtype.update({i: object for i in (st.irun, *st.imeta) if i is not None})
     try:
         with warnings.catch_warnings():  # pandas warns of what it then refuses
             warnings.simplefilter("ignore")
@@ -189,24 +189,56 @@ def _read(block: bytes, st: CsvState) -> Any:
         return None
 
 
-def _parse(st: CsvState, block: bytes) -> _Parsed | None:
-    """A plain block parsed, or None when it is not plain (module docstring)."""
-    plain = _plain_bytes(block)
-    if plain is None:
+#: Longest run key compared in a block (byte by byte, in one array); a block with a longer
+#: one goes to the line parser.
+MAX_KEY_BYTES = 64
+
+
+def _key_segments(plain: bytes, fields: _Fields, j: int) -> tuple[list[int], list[str]] | None:
+    """Where the block's run segments begin (and its end) and their keys: consecutive lines
+    whose key fields (column j) are the same bytes. None when a key is longer than
+    MAX_KEY_BYTES or is not its own `strip()` (the line parser's key)."""
+    s, e = fields.start(j), fields.end(j)
+    length = e - s
+    k = int(length.max())
+    if k > MAX_KEY_BYTES:
         return None
-    fields = _Fields.of(plain, st.width)
-    if fields is None:
+    change = length[1:] != length[:-1]
+    if k:
+        idx = np.minimum(s[:, None] + np.arange(k), len(fields.arr) - 1)
+        key_bytes = fields.arr[idx]
+        key_bytes[np.arange(k) >= length[:, None]] = 0  # no NUL in a plain block
+        change |= (key_bytes[1:] != key_bytes[:-1]).any(axis=1)
+    bounds = [0, *(np.flatnonzero(change) + 1).tolist(), len(length)]
+    keys = [plain[s[i] : e[i]].decode() for i in bounds[:-1]]
+    if any(key != key.strip() for key in keys):
         return None
-    cols = st.cols
-    optional = [cols[c] for c in ("vz", "yaw") if c in cols]
-    if not all(fields.first_bytes_in(cols[c], _NUMBER_START) for c in REQUIRED) or not all(
-        fields.first_bytes_in(i, _OPTIONAL_START) for i in optional
-    ):
-        return None
-    df = _read(plain, st)
-    n = len(fields.nl)
+    return bounds, keys
+
+
+def _mine(st: CsvState, keys: list[str | None]) -> list[bool]:
+    """Which run segments (their keys in order) are this process's share, counted as
+    `_segments` counts them."""
+    if st.share is None:
+        return [True] * len(keys)
+    k, of = st.share
+    group, prev = st.group, st.prev_key
+    out = []
+    for key in keys:
+        if key != prev:
+            group, prev = group + 1, key
+        out.append(group % of == k)
+    return out
+
+
+def _samples(st: CsvState, sub: bytes, fields: _Fields, rows: np.ndarray) -> np.ndarray | None:
+    """The (n, 8) samples of the lines `rows` of the block (`sub`: those lines' bytes), or
+    None when a value is one the fast path leaves to the line parser."""
+    df = _read(sub, st)
+    n = len(rows)
     if df is None or len(df) != n:
         return None
+    cols = st.cols
     t = df[cols["timestamp_ms"]].to_numpy()
     if t.dtype != np.int64 or not ((t >= -MAX_T_MS) & (t <= MAX_T_MS)).all():
         return None
@@ -223,59 +255,102 @@ def _parse(st: CsvState, block: bytes) -> _Parsed | None:
         v = df[cols[c]].to_numpy(dtype=np.float64)
         absent = np.isnan(v)
         if absent.any():
-            i = cols[c]
-            if (fields.end(i)[absent] != fields.start(i)[absent]).any():  # NaN, not empty
+            i, r = cols[c], rows[absent]
+            if (fields.end(i)[r] != fields.start(i)[r]).any():  # NaN from text, not empty
                 return None
         if not (np.abs(v[~absent]) <= MAX_ABS).all():
             return None
         a[:, j] = v
         a[absent, j] = np.nan  # the NaN of an absent value in `oc.samples`
-    keys = None if st.irun is None else df[st.irun].to_numpy(dtype=object)
+    return a
+
+
+def _parse(st: CsvState, block: bytes) -> _Parsed | None:
+    """A plain block parsed (only the lines of this process's share), or None when it is
+    not plain (module docstring)."""
+    plain = _plain_bytes(block)
+    if plain is None:
+        return None
+    fields = _Fields.of(plain, st.width)
+    if fields is None:
+        return None
+    cols = st.cols
+    optional = [cols[c] for c in ("vz", "yaw") if c in cols]
+    if not all(fields.first_bytes_in(cols[c], _NUMBER_START) for c in REQUIRED) or not all(
+        fields.first_bytes_in(i, _OPTIONAL_START) for i in optional
+    ):
+        return None
+    n = len(fields.nl)
+    keys: list[str | None] = [None]
     bounds = [0, n]
-    if keys is not None:
-        bounds = [0, *(np.flatnonzero(keys[1:] != keys[:-1]) + 1).tolist(), n]
-        if any(not isinstance(k, str) or k != k.strip() for k in keys[bounds[:-1]]):
+    if st.irun is not None:
+        found = _key_segments(plain, fields, st.irun)
+        if found is None:
             return None
-    meta = [None if i is None else df[i].to_numpy(dtype=object) for i in st.imeta]
-    return _Parsed(a, keys, bounds, meta)
+        bounds, keys = found[0], list(found[1])
+    segments = zip(itertools.pairwise(bounds), _mine(st, keys), strict=True)
+    spans = [(s, e) for (s, e), m in segments if m]
+    a = np.empty((0, 8))
+    if spans:
+        if len(spans) == len(keys):
+            sub, rows = plain, np.arange(n)
+        else:
+            starts, ends = fields.line_start, fields.nl
+            sub = b"".join(plain[starts[s] : ends[e - 1] + 1] for s, e in spans)
+            rows = np.concatenate([np.arange(s, e) for s, e in spans])
+        got = _samples(st, sub, fields, rows)
+        if got is None:
+            return None
+        a = got
+    return _Parsed(a, keys, bounds, plain, fields)
 
 
 class _Parsed(NamedTuple):
-    """A plain block: its samples, each line's key (None: no run column), where the runs'
-    segments begin (and the end), each line's metadata column (None: absent)."""
+    """A plain block: the samples of its lines in this process's share, the keys of its
+    run segments (None: no run column), where they begin (and its end), and its fields."""
 
     samples: np.ndarray
-    keys: np.ndarray | None
+    keys: list[str | None]
     bounds: list[int]
-    meta: list[np.ndarray | None]
+    plain: bytes
+    fields: _Fields
+
+    def meta(self, st: CsvState, line: int) -> tuple[str | None, ...] | None:
+        """The metadata of line `line` of the block, as the line parser reads them."""
+        if all(i is None for i in st.imeta):
+            return None
+        f, plain = self.fields, self.plain
+        return tuple(
+            None if i is None else plain[f.start(i)[line] : f.end(i)[line]].decode().strip() or None
+            for i in st.imeta
+        )
 
 
 def _segments(st: CsvState, p: _Parsed) -> Iterator[Row]:
-    """The `Block` rows of a parsed block: one per run segment, with the line parser's run
-    counting for `share` and its error for a key that comes back in another process."""
-    a, keys, bounds, meta = p
-    n = len(a)
+    """The `Block` rows of a parsed block: one per run segment of this process's share, with
+    the line parser's run counting for `share` and its error for a key that comes back in
+    another process."""
+    n = p.bounds[-1]
     lines = np.arange(st.lineno + 1, st.lineno + 1 + n, dtype=np.int64)
     st.lineno += n
-    has_meta = any(m is not None for m in meta)
     share = st.share
     mine, of = share if share is not None else (0, 1)
-    for s, e in itertools.pairwise(bounds):
-        key = None if keys is None else str(keys[s])
+    offset = 0
+    for key, (s, e) in zip(p.keys, itertools.pairwise(p.bounds), strict=True):
         if key != st.prev_key:
             st.group, st.prev_key = st.group + 1, key
             st.again = key in st.keys
             st.keys.add(key)
         if st.group % of != mine:
             continue
+        a = p.samples[offset : offset + e - s]
+        offset += e - s
         if st.again and share is not None:  # its earlier rows went to another process
             line = int(lines[s])
             yield Row(line, key, None, not_contiguous(st.file, key, line))
             st.again = False
-            s += 1
+            s, a = s + 1, a[1:]
             if s == e:
                 continue
-        m = None
-        if has_meta:
-            m = tuple(None if c is None else (str(c[s]).strip() or None) for c in meta)
-        yield Row(int(lines[s]), key, m, Block(a[s:e], lines[s:e]))  # type: ignore[arg-type]
+        meta = p.meta(st, s)
+        yield Row(int(lines[s]), key, meta, Block(a, lines[s:e]))  # type: ignore[arg-type]
