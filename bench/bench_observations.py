@@ -418,7 +418,8 @@ def write_section(res: dict[str, float | dict[str, float]], args: argparse.Names
         f"processes' Python {client:.1f} s; on 2 cores the load takes at least "
         f"({copy_n:.1f} + {client:.1f}) / 2 = {(copy_n + client) / 2:.1f} s, a ratio of at most "
         f"**{2 * raw / (copy_n + client):.2f}** (measured: {raw / load:.2f}). The Python part is "
-        "mostly parsing the CSV lines (docs/observations.md, Performance).",
+        "parsing the CSV in blocks, the in-memory metrics and the binary COPY encoding, the "
+        "server's part the keyed partitions (docs/observations.md, Performance).",
         f"<!-- /bench:{SECTION} -->",
     ]
     path = ROOT / "BENCHMARKS.md"
