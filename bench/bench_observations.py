@@ -100,8 +100,8 @@ LAYOUTS = {
 }
 #: The iia.observation table itself (16 partitions, PK, the metric-marking insert trigger).
 TABLE = "iia.observation (16 partitions + PK + insert trigger)"
-#: The same as the loader writes it: the trigger's function skipped (migration 0026).
-LOADED = "iia.observation as the loader writes it (the trigger's function skipped, 0026)"
+#: The same as the loader writes it: the trigger's function skipped (migration 0025).
+LOADED = "iia.observation as the loader writes it (the trigger's function skipped, 0025)"
 
 
 def layout_rows(n: int) -> tuple[bytes, str]:

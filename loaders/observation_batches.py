@@ -91,7 +91,7 @@ class _Batch:
     def begin(self) -> None:
         """Open the batch's transaction, so `conn.transaction()` makes savepoints. It writes
         the observations of runs it inserts only, which their insert marks for the metrics,
-        so the observation insert trigger need not mark them again (migration 0026)."""
+        so the observation insert trigger need not mark them again (migration 0025)."""
         if self.conn.info.transaction_status == psycopg.pq.TransactionStatus.IDLE:
             self.conn.execute("SELECT set_config('iia.load_new_runs', 'on', true)")
 

@@ -160,7 +160,7 @@ def test_upgrade_from_version_21_keeps_the_metrics() -> None:
                 "0022_metric_store.sql",
                 "0023_reachspec_ends.sql",
                 "0024_content_hash_binary.sql",
-                "0026_observation_load_marks.sql",
+                "0025_observation_load_marks.sql",
             ]
             and report.sql_reapplied
         )

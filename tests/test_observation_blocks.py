@@ -321,7 +321,7 @@ def test_the_run_after_a_rejected_short_run_keeps_its_first_sample(
 def test_a_load_skips_the_observation_marks_only_in_its_own_transactions(
     db: psycopg.Connection, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """Migration 0026: the loader's transactions skip the observation insert trigger (their
+    """Migration 0025: the loader's transactions skip the observation insert trigger (their
     runs are marked by their own insert); the stored metrics are those of the SQL for short
     and streamed runs alike, and afterwards a write of observations marks its run again."""
     monkeypatch.setattr(observations, "CHUNK_ROWS", 50)
