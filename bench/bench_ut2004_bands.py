@@ -118,8 +118,27 @@ def measure_terrain(
                 out[("hrl", label)] = [float(q) for q in np.percentile(hrl, [10, 50, 90])]
                 out[("rows", label)], out[("traces", label)] = rows, traces
     out["planning_s"] = factory.seconds["planning"]
+    out["routes"] = route_shapes(factory, conn, params, seeds, names)
     factory.close()
     return out
+
+
+def route_shapes(
+    factory: RunFactory, conn: psycopg.Connection, params: Any, seeds: int, names: list[str]
+) -> dict[str, Any]:
+    """The IIA\\* routes' planned lengths (uu: 10th / 50th / 90th percentile) and how many of
+    them are their pair's A\\* route (an IIA\\* route whose first segment finds no candidate
+    is the final A\\* at once), from the plans' cache."""
+    iia = config_pairs(conn, factory.db, seeds, names)
+    ends = config_pairs(conn, factory.db, 1, names)
+    bot = dict(zip((p.config for p in ends), factory.polylines(ends, None, 0), strict=True))
+    paths = factory.polylines(iia, params, 0)
+    lengths = [float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()) for path in paths]
+    same = sum(
+        bot[p.config].shape == path.shape and bool(np.allclose(bot[p.config], path))
+        for p, path in zip(iia, paths, strict=True)
+    )
+    return {"length": [float(q) for q in np.percentile(lengths, [10, 50, 90])], "astar": same}
 
 
 def cell(c: dict[str, Any]) -> str:

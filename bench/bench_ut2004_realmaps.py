@@ -147,6 +147,16 @@ def hrl_sides(rows: list[dict[str, Any]]) -> tuple[int, int, int]:
     return (sum(h < lo for h in hrl), sum(lo <= h <= hi for h in hrl), sum(h > hi for h in hrl))
 
 
+def mean_run(rows: list[dict[str, Any]]) -> float:
+    """The median over the routes of the mean heading run (uu): HRL × path length / 100."""
+    runs = [
+        float(r["hrl"]) * float(r["path_length"]) / 100
+        for r in rows
+        if r["hrl"] is not None and not math.isnan(r["hrl"])
+    ]
+    return float(np.median(runs)) if runs else math.nan
+
+
 def report(
     maps: dict[str, dict[str, Any]],
     by_rule: dict[str, dict[str, dict[Any, Any]]],
@@ -208,18 +218,26 @@ def report(
     lines += [
         "",
         f"What HRL depends on (IIA\\*): the routes at least {HRL_MIN_PATH_UU:,.0f} uu long "
-        "(shorter ones cannot get below 0.884 even when every 250 ms sample starts a heading "
-        "run) and their HRL inside the band; HRL inside the band among the routes whose CD is "
+        "(with `constant`, 110 uu a 250 ms sample, a shorter one cannot get below 0.884 even "
+        "when every sample starts a heading run; the `ut2004` bot is slower where it "
+        "accelerates and brakes, so some of its shorter routes can) and their HRL inside the "
+        "band; HRL inside the band among the routes whose CD is "
         "inside its band (1.3–5.9); HRL below / inside / above the band "
-        "(0.271–0.884); its 10th / 50th / 90th percentile; what starts the heading runs "
+        "(0.271–0.884); its 10th / 50th / 90th percentile; the planned routes' length "
+        "(10th / 50th / 90th percentile) and how many of them are their pair's A\\* route "
+        "(the first segment found no candidate in sight, so the final A\\* ran at once); the "
+        "mean heading run (median over the routes, HRL × path length / 100) and the route "
+        "lengths for which that run puts HRL inside the band (100 × run / 0.884 to 100 × run "
+        "/ 0.271); what starts the heading runs "
         f"(corner: a turn of more than {TURN_DEG:g}° from the previous sample; settling: "
         f"{HRL_JITTER_DEG}°–{TURN_DEG:g}°; drift: within {HRL_JITTER_DEG}° of the previous "
         "sample); the median heading runs per route and samples per run:",
         "",
         "| map | starts | follower | long routes | HRL inside (long) | HRL inside (CD inside) "
-        "| below / inside / above | HRL p10 / p50 / p90 | corner / settling / drift "
+        "| below / inside / above | HRL p10 / p50 / p90 | length p10 / p50 / p90 (uu) "
+        "| = A\\* | mean run (uu) | band's lengths (uu) | corner / settling / drift "
         "| runs per route | samples per run |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for rule, name, r in each(by_rule):
         for label in FOLLOWERS:
@@ -227,9 +245,14 @@ def report(
             b, i, a = hrl_sides(r[("rows", label)])
             q = " / ".join(f"{v:.3f}" for v in r[("hrl", label)])
             k = r[("causes", label)]
+            shape = r["routes"]
+            lengths = " / ".join(f"{v:,.0f}" for v in shape["length"])
+            run = mean_run(r[("rows", label)])
             lines.append(
                 f"| {name} | {rule} | {label} | {long['runs']} of {r[('IIA', label)]['hrl']['runs']} "
                 f"| {cell(long)} | {cell(r[('IIA-cd', label)]['hrl'])} | {b} / {i} / {a} | {q} "
+                f"| {lengths} | {shape['astar']} | {run:.0f} "
+                f"| {100 * run / HRL_BAND[1]:,.0f}–{100 * run / HRL_BAND[0]:,.0f} "
                 f"| {100 * k['corner']:.0f} / "
                 f"{100 * k['settle']:.0f} / {100 * k['drift']:.0f} % | {k['runs']:.0f} "
                 f"| {k['samples_per_run']:.1f} |"
