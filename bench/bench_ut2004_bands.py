@@ -127,8 +127,8 @@ def route_shapes(
     factory: RunFactory, conn: psycopg.Connection, params: Any, seeds: int, names: list[str]
 ) -> dict[str, Any]:
     """The IIA\\* routes' planned lengths (uu: 10th / 50th / 90th percentile) and how many of
-    them are their pair's A\\* route (an IIA\\* route whose first segment finds no candidate
-    is the final A\\* at once), from the plans' cache."""
+    them are their pair's A\\* route (the final A\\* at once: the destination in sight within TD
+    at the start, or no candidate for the first segment), from the plans' cache."""
     iia = config_pairs(conn, factory.db, seeds, names)
     ends = config_pairs(conn, factory.db, 1, names)
     bot = dict(zip((p.config for p in ends), factory.polylines(ends, None, 0), strict=True))
