@@ -10,6 +10,7 @@ from pathlib import Path
 
 import psycopg
 import pytest
+from psycopg import sql
 
 import loaders.observation_batches as batches
 import loaders.observations as observations
@@ -22,7 +23,7 @@ HEADER = "run,timestamp_ms,x,y,z,vx,vy,vz,yaw"
 #: Awkward doubles: shortest repr with 17 digits, -0.0, large and tiny magnitudes.
 VALUES = ["0.1", "-0.0", "123456789.12345679", "1.5e-30", "-987654.321", "2.5e11", "7"]
 
-_COLUMNS = (
+_COLUMNS = sql.SQL(
     "o.run_id, o.seq, o.t_ms, o.vx, o.vy, o.vz, o.yaw, ST_X(o.geom), ST_Y(o.geom),"
     " ST_Z(o.geom), ST_SRID(o.geom), ST_AsEWKB(o.geom)"
 )
@@ -68,9 +69,11 @@ def test_stored_rows_are_the_parsed_values_and_the_old_text_copys(
     assert [r.status for r in result.runs] == ["loaded"] * 3
     ids = {r.key: r.run_id for r in result.runs}
     stored = db.execute(
-        f"SELECT {_COLUMNS} FROM iia.observation o JOIN iia.run r ON r.id = o.run_id"  # noqa: S608
-        " WHERE r.terrain_id = (SELECT id FROM iia.terrain WHERE name = %s)"
-        " ORDER BY o.run_id, o.seq",
+        sql.SQL(
+            "SELECT {} FROM iia.observation o JOIN iia.run r ON r.id = o.run_id"
+            " WHERE r.terrain_id = (SELECT id FROM iia.terrain WHERE name = %s)"
+            " ORDER BY o.run_id, o.seq"
+        ).format(_COLUMNS),
         (name,),
     ).fetchall()
     # every value bit for bit as Python parses the file's text (-0.0 keeps its sign)
@@ -96,7 +99,9 @@ def test_stored_rows_are_the_parsed_values_and_the_old_text_copys(
         for f in lines:
             seq = seqs[f[0]] = seqs.get(f[0], -1) + 1
             copy.write(old_text_row(ids[f[0]] or 0, seq, f, srid))
-    old = db.execute(f"SELECT {_COLUMNS} FROM old_copy o ORDER BY o.run_id, o.seq").fetchall()  # noqa: S608
+    old = db.execute(
+        sql.SQL("SELECT {} FROM old_copy o ORDER BY o.run_id, o.seq").format(_COLUMNS)
+    ).fetchall()
     assert old == stored
     db.rollback()
 
