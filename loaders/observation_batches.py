@@ -32,6 +32,7 @@ from loaders import observation_metrics
 from loaders.observations import (
     CHUNK_ROWS,
     LoadResult,
+    NotContiguous,
     Row,
     RunMeta,
     RunOutcome,
@@ -277,6 +278,8 @@ def _load_all(
             try:
                 if row.key in seen:
                     raise not_contiguous(file, row.key, row.line)
+                if type(row.rec) is NotContiguous:  # its first rows went to another process
+                    raise row.rec
                 seen.add(row.key)
                 pending = _load_one(writer, row, group, meta, key, outcome, on_rows)
             except _Duplicate:

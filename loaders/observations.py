@@ -113,9 +113,14 @@ class LoadResult:
         }
 
 
+class NotContiguous(LoadError):
+    """A run key that comes back after other runs' rows. In a shared load (`--jobs`) its row
+    starts a new group even when this process's previous run had the same key."""
+
+
 def not_contiguous(file: str, key: str | None, line: int) -> LoadError:
     """The error of a run key that comes back after other runs' rows."""
-    return LoadError(
+    return NotContiguous(
         file,
         f"the rows of run {key!r} are not contiguous; group a log's rows by run",
         line=line,
@@ -350,7 +355,8 @@ class RunRows:
         if self.done:
             return
         for row in self.it:
-            if row.key != key:
+            # a key that comes back in a shared load: the rows of another group of the file
+            if row.key != key or type(row.rec) is NotContiguous:
                 self.next_row = row
                 self.done = True
                 return

@@ -257,10 +257,10 @@ def test_parallel_load_of_a_big_log_equals_the_serial_line_parser(
     db: psycopg.Connection, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """`--jobs 2` on a log of several default blocks (the processes parse blocks, 1 MiB)
-    stores what the serial line parser stores. (Its runs are contiguous: a run key that
-    comes back is refused differently by a shared load, whichever the parser.)"""
+    stores what the serial line parser stores, spoiled run keys included (a run whose key
+    comes back after a spoiled line: the part before it loads, the part after is refused)."""
     rng = random.Random(7)
-    data = make_log(rng, runs=400, per=(80, 160), hostile=0.0005, keys=False)
+    data = make_log(rng, runs=400, per=(80, 160), hostile=0.0005)
     assert len(data) > 3 << 20
     log = tmp_path / "big.csv"
     log.write_bytes(data)

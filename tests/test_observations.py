@@ -228,6 +228,39 @@ def test_a_big_log_loaded_by_two_processes_gives_the_serial_outcomes(
     assert stored == (7,)
 
 
+@pytest.mark.parametrize("workers", [2, 3])
+def test_a_key_that_comes_back_to_the_same_process_stays_its_own_run(
+    db: psycopg.Connection, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, workers: int
+) -> None:
+    """Run d's two groups land on one process (positions 0 and `workers`): the second is
+    rejected on its own, as in a serial load, and the first still loads (before the fix the
+    process saw d's rows back to back and rejected both as one run)."""
+    import loaders.observation_parallel as par
+
+    groups = ["d", "c", "e"][:workers] + ["d"]
+    lines = ["run,timestamp_ms,x,y,z,vx,vy"]
+    for g, key in enumerate(groups):
+        lines += [f"{key},{i * 250},{i * (g + 1)},{i % 3},0,{4 * (g + 1)},1" for i in range(3)]
+    f = tmp_path / "back.csv"
+    f.write_text("\n".join(lines) + "\n")
+    serial = load(db, make_terrain(db), f)
+    monkeypatch.setattr(par, "PARALLEL_BYTES", 0)
+    shared = load_jobs(db, terrain(db, make_terrain(db)), [Job(f, RunMeta("H1"))], workers=workers)
+
+    def view(r: LoadResult) -> list[tuple[object, ...]]:
+        return [(o.key, o.first_line, o.status, o.observations, o.error) for o in r.runs]
+
+    assert view(shared) == view(serial)
+    back = 2 + 3 * workers  # the line where d comes back
+    assert [(o.key, o.status, o.first_line) for o in serial.runs] == [
+        *((k, "loaded", 2 + 3 * g) for g, k in enumerate(groups[:-1])),
+        ("d", "rejected", back),
+    ]
+    assert f":{back}: field 'run': the rows of run 'd' are not contiguous" in (
+        serial.runs[-1].error or ""
+    )
+
+
 def test_a_bad_header_with_two_processes_is_the_serial_error(
     db: psycopg.Connection, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
