@@ -2,8 +2,12 @@
 the polyline) and with the `ut2004` locomotion model, on the same routes in the same run.
 
 Terrains: generated navmesh grids at UT2004 scale (tests/navmesh_maps.py, cells of 750 uu;
-15 × 15 has about the navpoints of DM-UnrealVille) and the shipped UT2004-style example map
-(data/examples/mini-mout.navgraph.json). Per terrain the experiment's pairs are drawn as
+15 × 15 has about the navpoints of DM-UnrealVille), the shipped UT2004-style example map
+(data/examples/mini-mout.navgraph.json), and a generated village built as the dissertation
+built its maps' graphs (§4.2.3): a hexagonal pathnode grid (`iia build hexgrid`, 450 uu
+apart, 60 uu from every wall) around 16 buildings on a 16,000 uu square, about the size and
+navpoint count of DM-UnrealVille; `village` keeps the buildings as sight obstacles,
+`village-open` drops them, as a navgraph loaded from a game dump has none. Per terrain the experiment's pairs are drawn as
 `iia reproduce ut2004 --starts uniform` draws them (service/reproduce_pairs.py; its section
 was measured before the perimeter start rule), IIA* plans `--seeds` routes per pair
 with the tuned parameters and A* one; each route is followed by both walkers (the plans are
@@ -27,6 +31,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from bench.benchlib import machine, write_section  # noqa: E402
+from loaders.hexgrid import build_hexgrid  # noqa: E402
 from loaders.navgraph import load_navgraph  # noqa: E402
 from loaders.navmesh import load_navmesh  # noqa: E402
 from service.calibration.factory import RunFactory, RunSpec  # noqa: E402
@@ -49,6 +54,7 @@ from service.stats.published import PUBLISHED_SHARES  # noqa: E402
 from service.units import UT2004_UNIT_M  # noqa: E402
 from tests.support.database import fresh_database  # noqa: E402
 from tests.support.navmesh_maps import grid_mesh, write_pogamut  # noqa: E402
+from tests.support.terrains import insert_terrain  # noqa: E402
 
 MARK = "ut2004_bands"
 KEYS = ("cd", "ccd", "nrd_r", "hrl", ALL_FOUR)
@@ -77,7 +83,43 @@ def load_terrains(conn: psycopg.Connection, grids: list[int], tmp: Path) -> list
         names.append(name)
     load_navgraph(conn, "mini-mout", ROOT / "data/examples/mini-mout.navgraph.json")
     names.append("mini-mout")
+    for name, keep in (("village", True), ("village-open", False)):
+        load_village(conn, name, keep_obstacles=keep)
+        names.append(name)
     return names
+
+
+#: The village: a square of this side (uu) in cells × cells blocks, one building each.
+VILLAGE_SIZE_UU, VILLAGE_CELLS = 16_000.0, 4
+VILLAGE_SPACING_UU, VILLAGE_CLEARANCE_UU = 450.0, 60.0
+
+
+def load_village(conn: psycopg.Connection, name: str, *, keep_obstacles: bool) -> None:
+    """A village of rectangular buildings (35–70 % of their block's side, placed at random
+    in it, seed 5) and the hexagonal pathnode grid around them (§4.2.3)."""
+    rng = np.random.default_rng(5)
+    tid, _ = insert_terrain(conn, name)
+    side = VILLAGE_SIZE_UU / VILLAGE_CELLS
+    for i in range(VILLAGE_CELLS):
+        for j in range(VILLAGE_CELLS):
+            w, h = rng.uniform(0.35, 0.7, 2) * side
+            x0 = i * side + rng.uniform(0.1 * side, 0.9 * side - w)
+            y0 = j * side + rng.uniform(0.1 * side, 0.9 * side - h)
+            conn.execute(
+                "INSERT INTO iia.obstacle (terrain_id, ext_id, geom)"
+                " VALUES (%s, %s, ST_Multi(ST_MakeEnvelope(%s, %s, %s, %s, 0)))",
+                (tid, f"building/{i}/{j}", x0, y0, x0 + w, y0 + h),
+            )
+    # the grid's extent: two corner navpoints, replaced by the grid
+    conn.execute(
+        "INSERT INTO iia.navpoint (terrain_id, ext_id, kind, geom) VALUES"
+        " (%s, 'corner/0', 'pathnode', ST_MakePoint(0, 0, 0)),"
+        " (%s, 'corner/1', 'pathnode', ST_MakePoint(%s, %s, 0))",
+        (tid, tid, VILLAGE_SIZE_UU, VILLAGE_SIZE_UU),
+    )
+    build_hexgrid(conn, name, VILLAGE_SPACING_UU, clearance=VILLAGE_CLEARANCE_UU)
+    if not keep_obstacles:
+        conn.execute("DELETE FROM iia.obstacle WHERE terrain_id = %s", (tid,))
 
 
 def measure_terrain(
