@@ -46,9 +46,11 @@ class NavmeshOptions:
     max_climb: float = 0.0
     #: keep only the largest strongly connected component's navpoints
     largest_only: bool = False
+    #: unwalkable space narrower than this does not block sight lines (0: all of it does)
+    sight_gap: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("unit_m", "tolerance", "jump_gap", "max_drop", "max_climb"):
+        for name in ("unit_m", "tolerance", "jump_gap", "max_drop", "max_climb", "sight_gap"):
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value >= 0):
                 raise InvalidInput(f"{name} must be a finite number >= 0", field=name)
@@ -110,18 +112,23 @@ _INSERT_WALKABLE = """
 INSERT INTO iia.walkable_area (terrain_id, polygon, geom)
 SELECT %(tid)s, polygon, ST_SetSRID(ST_GeomFromWKB(wkb), %(srid)s) FROM stage_walkable ORDER BY pos
 """
-# Everything outside the walkable area, within the mesh's extent, eroded by the tolerance
-# (so that a sight line along the area's edge, or to a portal at a vertex contact, passes),
-# cut into small pieces for the obstacle GiST.
+# Everything outside the walkable area, within the mesh's extent, opened by the sight gap
+# (eroded by half of it, dilated back: what is narrower than the gap vanishes; clipped to
+# the outside again, since the buffers' polygonal arcs may reach past a convex corner of the
+# area), eroded by the tolerance (so that a sight line along the area's edge, or to a portal
+# at a vertex contact, passes), cut into small pieces for the obstacle GiST.
 _INSERT_OUTSIDE = """
 INSERT INTO iia.obstacle (terrain_id, ext_id, kind, geom)
 SELECT %(tid)s, 'outside_walkable/' || row_number() OVER (), 'outside_walkable', ST_Multi(g)
 FROM (
-    SELECT ST_CollectionExtract(ST_MakeValid(ST_Subdivide(
-               ST_Buffer(ST_Difference(ST_Expand(ST_Envelope(u), %(margin)s), u), -%(erode)s),
-               64)), 3) AS g
-    FROM (SELECT ST_UnaryUnion(ST_Collect(ST_MakeValid(ST_Force2D(geom)))) AS u
-          FROM iia.walkable_area WHERE terrain_id = %(tid)s) s
+    SELECT ST_CollectionExtract(ST_MakeValid(ST_Subdivide(ST_Buffer(
+               CASE WHEN %(half_gap)s > 0
+                    THEN ST_Intersection(ST_Buffer(ST_Buffer(o, -%(half_gap)s, 'quad_segs=2'),
+                                                   %(half_gap)s, 'quad_segs=2'), o)
+                    ELSE o END, -%(erode)s), 64)), 3) AS g
+    FROM (SELECT ST_Difference(ST_Expand(ST_Envelope(u), %(margin)s), u) AS o
+          FROM (SELECT ST_UnaryUnion(ST_Collect(ST_MakeValid(ST_Force2D(geom)))) AS u
+                FROM iia.walkable_area WHERE terrain_id = %(tid)s) s) d
 ) q
 WHERE NOT ST_IsEmpty(g)
 """
@@ -144,6 +151,12 @@ def load_navmesh(
     mesh = read_mesh(path, fmt, opts.up or ("z" if fmt == "pogamut" else "y"))
     extent = float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))
     tol = opts.tolerance if opts.tolerance is not None else RELATIVE_TOLERANCE * extent
+    if opts.sight_gap > extent:
+        raise InvalidInput(
+            f"sight_gap {opts.sight_gap:g} is wider than the mesh's extent ({extent:g} file"
+            " units, its bounding box's diagonal)",
+            field="sight_gap",
+        )
     shapes = polygon_shapes(mesh)
     links = read_links(opts.links, mesh, shapes, tol) if opts.links else []
     graph = build_graph(
@@ -163,7 +176,8 @@ def load_navmesh(
     meta = TerrainMeta(
         unit_m=opts.unit_m,
         walk_speed=UT2004_WALK_SPEED if ut else HUMAN_WALK_SPEED_M_S / opts.unit_m,
-        description=f"navigation mesh {path.name} ({fmt}, {len(mesh.polygons)} polygons)",
+        description=f"navigation mesh {path.name} ({fmt}, {len(mesh.polygons)} polygons"
+        + (f"; sight gap {opts.sight_gap:g})" if opts.sight_gap else ")"),
         source=f"navmesh:{path.name}",
     )
     with bulk_transaction(conn):
@@ -181,8 +195,15 @@ def load_navmesh(
         params = {"tid": tid, "srid": meta.srid}
         report.counts["walkable_polygons"] = conn.execute(_INSERT_WALKABLE, params).rowcount
         erode = max(tol, 1e-9 * extent)
-        outside = {"tid": tid, "margin": 0.01 * extent + 2 * erode, "erode": erode}
+        # the frame beyond the extent stays wider than the gap: the world outside the map
+        margin = max(0.01 * extent, opts.sight_gap) + 2 * erode
+        outside = {"tid": tid, "margin": margin, "erode": erode, "half_gap": opts.sight_gap / 2}
         report.counts["obstacles"] = conn.execute(_INSERT_OUTSIDE, outside).rowcount
+    if opts.sight_gap:
+        report.messages.append(
+            f"sight gap {opts.sight_gap:g}: unwalkable space narrower than that does not block"
+            " sight lines"
+        )
     if graph.links or graph.components_before > 1:
         report.messages.append(
             f"{graph.components_before} components before links; {len(links)} links from "

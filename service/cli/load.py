@@ -131,6 +131,12 @@ def navmesh_cmd(
         "--max-climb",
         help="A generated link rising at most this much is two-way (else a drop).",
     ),
+    sight_gap: float = typer.Option(
+        0.0,
+        "--sight-gap",
+        help="Unwalkable space narrower than this does not block sight lines (file units;"
+        " default 0: all of it does).",
+    ),
     largest: bool = typer.Option(
         False,
         "--largest-component",
@@ -146,6 +152,7 @@ def navmesh_cmd(
         options = NavmeshOptions(
             fmt=fmt, unit_m=unit_m, up=up, tolerance=tolerance, links=links,
             jump_gap=jump_gap, max_drop=max_drop, max_climb=max_climb, largest_only=largest,
+            sight_gap=sight_gap,
         )  # fmt: skip
         report = load_navmesh(conn, terrain, file, options, replace=replace)
     print_report(report, as_json)
