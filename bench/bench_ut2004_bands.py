@@ -17,6 +17,8 @@ import argparse
 import sys
 import tempfile
 import time
+from collections import Counter
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -31,9 +33,10 @@ from loaders.navgraph import load_navgraph  # noqa: E402
 from loaders.navmesh import load_navmesh  # noqa: E402
 from service.calibration.factory import RunFactory, RunSpec  # noqa: E402
 from service.calibration.inmemory import Measurer, RouteWalker  # noqa: E402
-from service.calibration.pairs import config_pairs  # noqa: E402
+from service.calibration.pairs import Pair, config_pairs  # noqa: E402
 from service.locomotion import LocomotionParams  # noqa: E402
-from service.planner.params import IIAParams  # noqa: E402
+from service.planner.iia import Plan  # noqa: E402
+from service.planner.params import IIAParams, ResolvedParams  # noqa: E402
 from service.reproduce import (  # noqa: E402
     ALL_FOUR,
     BOT_SPEED_UU_S,
@@ -80,11 +83,37 @@ def load_terrains(conn: psycopg.Connection, grids: list[int], tmp: Path) -> list
     return names
 
 
+class EndingFactory(RunFactory):
+    """A run factory that notes how each IIA* plan ended, as it plans (so nothing is
+    planned twice): the final segment's fallback (None: the destination in sight within TD;
+    `reached`: an exploring segment walked onto the destination)."""
+
+    def __init__(self, conn: psycopg.Connection, terrain: str) -> None:
+        super().__init__(conn, terrain)
+        self.endings: Counter[str] = Counter()
+
+    def plan(self, pair: Pair, params: ResolvedParams | None, seed: int) -> Plan:
+        plan = super().plan(pair, params, seed)
+        if params is not None:
+            last = plan.segments[-1] if plan.segments else None
+            if last is None or last.kind != "final":
+                self.endings["reached"] += 1
+            else:
+                self.endings[last.fallback or "in sight"] += 1
+        return plan
+
+
 def measure_terrain(
-    conn: psycopg.Connection, terrain: str, pairs: int, seeds: int, starts: str = "uniform"
+    conn: psycopg.Connection,
+    terrain: str,
+    pairs: int,
+    seeds: int,
+    starts: str = "uniform",
+    overrides: Mapping[str, Any] | None = None,
 ) -> dict[Any, Any]:
     """The experiment on `terrain` (`starts`: the start rule; this benchmark's section was
-    measured with uniform starts), each route followed by both walkers."""
+    measured with uniform starts; `overrides`: IIA* parameters over the tuned ones), each
+    route followed by both walkers; `endings` counts how the IIA* plans ended."""
     opts = ReproduceOptions(pairs=pairs, seeds=seeds, starts=starts)
     tid = int(conn.execute("SELECT id FROM iia.terrain WHERE name = %s", (terrain,)).fetchone()[0])  # type: ignore[index]
     ids, xy = largest_component(conn, tid)
@@ -93,8 +122,9 @@ def measure_terrain(
     pool = start_candidates(xy, starts)
     configs, _ = store_configs(conn, tid, draw_pairs(ids, xy, pairs, 0, lo, hi, pool), opts)
     names = [c.name for c in configs]
-    factory = RunFactory(conn, terrain)
-    params = factory.resolve(IIAParams.model_validate({**TUNED, "no_candidate": "widen"}))
+    factory = EndingFactory(conn, terrain)
+    iia = {**TUNED, "no_candidate": "widen", **(overrides or {})}
+    params = factory.resolve(IIAParams.model_validate(iia))
     out: dict[Any, Any] = {"navpoints": len(ids), "window": (lo, hi), "seconds": {}}
     out["starts"] = pool.describe()
     measurer = Measurer()
@@ -119,6 +149,7 @@ def measure_terrain(
                 out[("rows", label)], out[("traces", label)] = rows, traces
     out["planning_s"] = factory.seconds["planning"]
     out["routes"] = route_shapes(factory, conn, params, seeds, names)
+    out["endings"] = dict(factory.endings)
     factory.close()
     return out
 

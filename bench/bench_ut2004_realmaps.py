@@ -10,16 +10,20 @@ plain-jump links and the largest strongly connected component (`--jump-gap 315 -
 bench_ut2004_bands.py measures its generated maps (the experiment's pairs, IIA\\* with the
 tuned parameters and A\\*, every route followed by `constant` and by `ut2004`, the SQL's
 metrics in memory). Beyond the shares it reports what HRL depends on: the routes' lengths,
-HRL's percentiles, and what ends the heading runs.
+HRL's percentiles, what ends the heading runs, how blind the walkable area leaves the
+navpoints (the sight model, `--sight-gap`, docs/navmesh.md) and how the IIA\\* routes ended.
 Usage: .venv/bin/python bench/bench_ut2004_realmaps.py --dir DIR [--maps A,B] [--pairs 8]
-[--seeds 20] [--starts perimeter,uniform]
+[--seeds 20] [--starts perimeter,uniform] [--sight-gap W] [--params JSON]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import math
 import os
+import random
 import sys
 import time
 from pathlib import Path
@@ -44,6 +48,9 @@ from bench.benchlib import machine, write_section  # noqa: E402
 from loaders.navmesh import NavmeshOptions, load_navmesh  # noqa: E402
 from service.measure.trace import Trace  # noqa: E402
 from service.metric_catalogue import HRL_JITTER_DEG  # noqa: E402
+from service.planner.params import IIAParams  # noqa: E402
+from service.planner.queries import PlannerDb  # noqa: E402
+from service.reproduce import TUNED, largest_component  # noqa: E402
 from service.reproduce_pairs import START_RULES  # noqa: E402
 from tests.support.database import fresh_database  # noqa: E402
 
@@ -55,6 +62,11 @@ HRL_BAND = (0.271, 0.884)
 #: A heading change between consecutive samples above this is a corner (degrees).
 TURN_DEG = 1.0
 FOLLOWERS = ("constant", "ut2004")
+#: The blind-navpoint share: sampled navpoints, targets per navpoint, their distances (uu:
+#: the first segment's window at its widest, RL to TD), the sample's seed.
+BLIND_SAMPLE, BLIND_TARGETS, BLIND_WINDOW, BLIND_SEED = 150, 100, (1500.0, 4500.0), 1
+#: How an IIA\* route ended (the final segment's fallback), in the report's order.
+ENDINGS = ("in sight", "reached", "no_candidate", "widen_cap", "segment_cap", "patience")
 
 
 def navmesh_files(directory: Path, names: list[str]) -> list[Path]:
@@ -68,9 +80,11 @@ def navmesh_files(directory: Path, names: list[str]) -> list[Path]:
     return sorted(directory.glob("*.navmesh"))
 
 
-def load_map(conn: psycopg.Connection, path: Path) -> dict[str, Any]:
+def load_map(
+    conn: psycopg.Connection, path: Path, options: NavmeshOptions = OPTIONS
+) -> dict[str, Any]:
     """Load one map; the loader's figures."""
-    report = load_navmesh(conn, path.stem, path, OPTIONS)
+    report = load_navmesh(conn, path.stem, path, options)
     c = report.counts
     return {
         "chars": path.stat().st_size,
@@ -80,6 +94,42 @@ def load_map(conn: psycopg.Connection, path: Path) -> dict[str, Any]:
         "after": c["components_after_links"],
         "kept": c["polygons"] - report.dropped["polygons_outside_largest_strong_component"],
         "navpoints": c["navpoints"],
+        "obstacles": c["obstacles"],
+    }
+
+
+def blind_share(conn: psycopg.Connection, terrain: str) -> dict[str, float]:
+    """How blind the walkable area leaves a walker: of a seeded sample of the largest
+    component's navpoints, the share from which none of a sample of the component's
+    navpoints BLIND_WINDOW away (any direction) is in sight (`PlannerDb.visible`, the
+    planner's own test; a navpoint with no navpoint at that distance, `alone`, counts as
+    blind), and the median share of them in sight."""
+    rng = random.Random(BLIND_SEED)
+    tid = int(conn.execute("SELECT id FROM iia.terrain WHERE name = %s", (terrain,)).fetchone()[0])  # type: ignore[index]
+    ids, xy = largest_component(conn, tid)
+    z: dict[int, float] = dict(
+        conn.execute(
+            "SELECT id, ST_Z(geom) FROM iia.navpoint WHERE id = ANY(%s)", ([int(i) for i in ids],)
+        ).fetchall()
+    )
+    db = PlannerDb(conn, tid)
+    blind, alone, shares = 0, 0, []
+    sample = rng.sample(range(len(ids)), min(BLIND_SAMPLE, len(ids)))
+    for k in sample:
+        d = np.hypot(xy[:, 0] - xy[k, 0], xy[:, 1] - xy[k, 1])
+        ring = [int(j) for j in np.flatnonzero((d > BLIND_WINDOW[0]) & (d < BLIND_WINDOW[1]))]
+        pick = rng.sample(ring, min(BLIND_TARGETS, len(ring)))
+        points = [(int(ids[j]), (float(xy[j, 0]), float(xy[j, 1]), float(z[ids[j]]))) for j in pick]
+        seen = db.visible((float(xy[k, 0]), float(xy[k, 1]), float(z[ids[k]])), points)
+        shares.append(len(seen) / len(points) if points else 0.0)
+        blind += not seen
+        alone += not points
+    conn.commit()
+    return {
+        "sampled": len(sample),
+        "blind": blind / max(len(sample), 1),
+        "alone": alone / max(len(sample), 1),
+        "median_in_sight": float(np.median(shares)) if shares else math.nan,
     }
 
 
@@ -157,15 +207,31 @@ def mean_run(rows: list[dict[str, Any]]) -> float:
     return float(np.median(runs)) if runs else math.nan
 
 
+def load_flags(options: NavmeshOptions) -> str:
+    """The `iia load navmesh` options the maps were loaded with."""
+    flags = "--jump-gap 315 --max-drop 758 --max-climb 60.8 --largest-component"
+    return flags + (f" --sight-gap {options.sight_gap:g}" if options.sight_gap else "")
+
+
 def report(
     maps: dict[str, dict[str, Any]],
     by_rule: dict[str, dict[str, dict[Any, Any]]],
     pairs: int,
     seeds: int,
     n_maps: int,
+    options: NavmeshOptions = OPTIONS,
+    overrides: dict[str, Any] | None = None,
 ) -> list[str]:
     """The section: per start rule (`by_rule[rule][map]`) the maps' shares and HRL's causes."""
     rules = list(by_rule)
+    sight = (
+        f"with a sight gap of {options.sight_gap:g} uu (unwalkable space narrower than that "
+        "does not block sight lines)"
+        if options.sight_gap
+        else "with no sight gap (all unwalkable space blocks sight lines)"
+    )
+    params = {**TUNED, "no_candidate": "widen", **(overrides or {})}
+    shown = ", ".join(f"{k} {v}" for k, v in params.items())
     results = by_rule[rules[0]]
     lines = [
         "## UT2004 band shares on real UT2004 maps (`bench/bench_ut2004_realmaps.py`)",
@@ -174,10 +240,11 @@ def report(
         "Pogamut's navigation meshes of UT2004's own maps (`kefik/Pogamut3`, "
         "`Addons/UT2004/Map/UT2004NavMeshTools/04-NavMeshes/`, GPL-3.0, not shipped: the "
         f"benchmark reads a directory given by the user, `--dir` or {ENV}), loaded with "
-        "plain-jump links and the largest strongly connected component (`--jump-gap 315 "
-        "--max-drop 758 --max-climb 60.8 --largest-component`, docs/navmesh.md). The "
-        f"experiment of `iia reproduce ut2004` ({pairs} pairs × {seeds} IIA\\* seeds, tuned "
-        "parameters, A\\* once per pair, seed 0, the default window clipped to the map) with "
+        "plain-jump links and the largest strongly connected component, "
+        f"{sight}: `iia load navmesh {load_flags(options)}` (docs/navmesh.md). The "
+        f"experiment of `iia reproduce ut2004` ({pairs} pairs × {seeds} IIA\\* seeds, "
+        f"IIA\\* parameters {shown}{'' if overrides else ' (the tuned ones)'}, "
+        "A\\* once per pair, seed 0, the default window clipped to the map) with "
         f"each start rule ({', '.join(f'`{r}`' for r in rules)}; `perimeter`, the default, "
         "draws the start among the navpoints within 5 % of the bounding-box diagonal of the "
         "convex hull's boundary, as the dissertation's subjects started on the terrain's "
@@ -187,8 +254,9 @@ def report(
         "Pogamut's meshes.",
         "",
         "| map | file chars | polygons | pieces | links | pieces after | polygons kept "
-        "| navpoints | window (uu) | perimeter starts (farthest from the hull, uu) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| navpoints | obstacles | window (uu) | perimeter starts (farthest from the hull, uu) "
+        "| blind navpoints (none that far) | median in sight |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, m in maps.items():
         lo, hi = results[name]["window"]
@@ -196,9 +264,21 @@ def report(
         band = "" if per["band_uu"] is None else f" ({per['farthest_from_hull_uu']:,.0f})"
         lines.append(
             f"| {name} | {m['chars']:,} | {m['polygons']:,} | {m['components']} | {m['links']} "
-            f"| {m['after']} | {m['kept']:,} | {m['navpoints']:,} | {lo:,.0f}–{hi:,.0f} "
-            f"| {per['navpoints']:,}{band} |"
+            f"| {m['after']} | {m['kept']:,} | {m['navpoints']:,} | {m['obstacles']:,} "
+            f"| {lo:,.0f}–{hi:,.0f} | {per['navpoints']:,}{band} "
+            f"| {100 * m['blind']['blind']:.0f} % ({100 * m['blind']['alone']:.0f} %) "
+            f"| {100 * m['blind']['median_in_sight']:.0f} % |"
         )
+    lines += [
+        "",
+        f"Blind navpoints: of {BLIND_SAMPLE} navpoints sampled from the largest component "
+        f"(seed {BLIND_SEED}), the share from which none of {BLIND_TARGETS} sampled navpoints "
+        f"{BLIND_WINDOW[0]:,.0f}–{BLIND_WINDOW[1]:,.0f} uu away (the first segment's window at "
+        "its widest, any direction) is in sight (the planner's occlusion test); median in "
+        "sight: the median share of them in sight; none that far: the share with no navpoint "
+        "at that distance at all (counted as blind). From a blind navpoint IIA\\* has no "
+        "candidate.",
+    ]
     lines += [
         "",
         "IIA\\* routes inside the published bands (published: Tables 6.2–6.8, 37 runs):",
@@ -266,6 +346,22 @@ def report(
         f"differs from the metrics' HRL by more than 1e-9 on {off:.0f} of the routes, by at "
         f"most {gap:.1e}.",
     ]
+    lines += [
+        "",
+        "How the IIA\\* routes ended (the final segment's fallback: in sight, the destination "
+        "in sight within TD; reached, an exploring segment walked onto it; `no_candidate`, "
+        "`widen_cap`, `segment_cap`, `patience`, docs/algorithm.md), and how many routes are "
+        "their pair's A\\* route (= A\\*):",
+        "",
+        "| map | starts | routes | " + " | ".join(ENDINGS) + " | = A\\* |",
+        "|---|---|---|" + "---|" * (len(ENDINGS) + 1),
+    ]
+    for rule, name, r in each(by_rule):
+        ends = r["endings"]
+        cells = " | ".join(str(ends.get(e, 0)) for e in ENDINGS)
+        lines.append(
+            f"| {name} | {rule} | {sum(ends.values())} | {cells} | {r['routes']['astar']} |"
+        )
     lines += ["", "A\\* (BOT; published: HRL 0/6, CD 1/6, CCD 2/6, NRD R 1/6):", ""]
     lines += ["| map | starts | follower | " + " | ".join(LABEL[k] for k in KEYS) + " |"]
     lines += ["|---|---|---|" + "---|" * len(KEYS)]
@@ -307,6 +403,21 @@ def each(by_rule: dict[str, dict[str, dict[Any, Any]]]) -> list[tuple[str, str, 
     return [(rule, name, by_rule[rule][name]) for name in maps for rule in by_rule]
 
 
+def iia_overrides(text: str) -> dict[str, Any]:
+    """`--params`: a JSON object of IIA\\* parameters, checked by IIAParams over the tuned ones."""
+    try:
+        given = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise SystemExit(f"--params is not JSON: {exc}") from exc
+    if not isinstance(given, dict):
+        raise SystemExit("--params must be a JSON object of IIA* parameters")
+    try:
+        IIAParams.model_validate({**TUNED, "no_candidate": "widen", **given})
+    except ValueError as exc:
+        raise SystemExit(f"--params: {exc}") from exc
+    return given
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--dir", default=os.environ.get(ENV), help=f"default: ${ENV}")
@@ -316,7 +427,13 @@ def main() -> None:
     parser.add_argument(
         "--starts", default="perimeter,uniform", help="start rules, comma-separated"
     )
+    parser.add_argument(
+        "--sight-gap", type=float, default=0.0, help="iia load navmesh --sight-gap (uu)"
+    )
+    parser.add_argument("--params", default="{}", help="IIA* parameters (JSON) over the tuned ones")
     args = parser.parse_args()
+    options = dataclasses.replace(OPTIONS, sight_gap=args.sight_gap)
+    overrides = iia_overrides(args.params)
     rules = [r for r in args.starts.split(",") if r]
     if not rules or any(r not in START_RULES for r in rules):
         raise SystemExit(f"--starts takes {', '.join(START_RULES)} (comma-separated)")
@@ -330,11 +447,12 @@ def main() -> None:
         for path in files:
             conn.autocommit = True
             t0 = time.perf_counter()
-            maps[path.stem] = load_map(conn, path)
+            maps[path.stem] = load_map(conn, path, options)
             load_s = time.perf_counter() - t0
             conn.autocommit = False
+            maps[path.stem]["blind"] = blind_share(conn, path.stem)
             for rule in rules:
-                r = measure_terrain(conn, path.stem, args.pairs, args.seeds, rule)
+                r = measure_terrain(conn, path.stem, args.pairs, args.seeds, rule, overrides)
                 r["load_s"] = load_s
                 for label in FOLLOWERS:
                     r[("causes", label)] = break_causes(
@@ -343,7 +461,7 @@ def main() -> None:
                     del r[("traces", label)]  # the traces of one rule at a time in memory
                 by_rule[rule][path.stem] = r
                 conn.rollback()
-    lines = report(maps, by_rule, args.pairs, args.seeds, len(files))
+    lines = report(maps, by_rule, args.pairs, args.seeds, len(files), options, overrides)
     write_section(MARK, lines)
     print("\n".join(lines))
 
