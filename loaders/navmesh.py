@@ -123,8 +123,9 @@ SELECT %(tid)s, 'outside_walkable/' || row_number() OVER (), 'outside_walkable',
 FROM (
     SELECT ST_CollectionExtract(ST_MakeValid(ST_Subdivide(ST_Buffer(
                CASE WHEN %(half_gap)s > 0
-                    THEN ST_Intersection(ST_Buffer(ST_Buffer(o, -%(half_gap)s, 'quad_segs=2'),
-                                                   %(half_gap)s, 'quad_segs=2'), o)
+                    THEN ST_CollectionExtract(ST_Intersection(ST_Buffer(
+                             ST_Buffer(o, -%(half_gap)s, 'quad_segs=2'), %(half_gap)s,
+                             'quad_segs=2'), o), 3)
                     ELSE o END, -%(erode)s), 64)), 3) AS g
     FROM (SELECT ST_Difference(ST_Expand(ST_Envelope(u), %(margin)s), u) AS o
           FROM (SELECT ST_UnaryUnion(ST_Collect(ST_MakeValid(ST_Force2D(geom)))) AS u
