@@ -86,20 +86,21 @@ def load_terrains(conn: psycopg.Connection, grids: list[int], tmp: Path) -> list
 class EndingFactory(RunFactory):
     """A run factory that notes how each IIA* plan ended, as it plans (so nothing is
     planned twice): the final segment's fallback (None: the destination in sight within TD;
-    `reached`: an exploring segment walked onto the destination)."""
+    `reached`: an exploring segment walked onto the destination), and of them how many at
+    once (the final segment the route's first: the pair's A* route)."""
 
     def __init__(self, conn: psycopg.Connection, terrain: str) -> None:
         super().__init__(conn, terrain)
         self.endings: Counter[str] = Counter()
+        self.at_once: Counter[str] = Counter()
 
     def plan(self, pair: Pair, params: ResolvedParams | None, seed: int) -> Plan:
         plan = super().plan(pair, params, seed)
         if params is not None:
             last = plan.segments[-1] if plan.segments else None
-            if last is None or last.kind != "final":
-                self.endings["reached"] += 1
-            else:
-                self.endings[last.fallback or "in sight"] += 1
+            ending = "reached" if last is None or last.kind != "final" else last.fallback
+            self.endings[ending or "in sight"] += 1
+            self.at_once[ending or "in sight"] += len(plan.segments) == 1
         return plan
 
 
@@ -149,7 +150,7 @@ def measure_terrain(
                 out[("rows", label)], out[("traces", label)] = rows, traces
     out["planning_s"] = factory.seconds["planning"]
     out["routes"] = route_shapes(factory, conn, params, seeds, names)
-    out["endings"] = dict(factory.endings)
+    out["endings"], out["at_once"] = dict(factory.endings), dict(factory.at_once)
     factory.close()
     return out
 

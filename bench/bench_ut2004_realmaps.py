@@ -350,15 +350,18 @@ def report(
         "",
         "How the IIA\\* routes ended (the final segment's fallback: in sight, the destination "
         "in sight within TD; reached, an exploring segment walked onto it; `no_candidate`, "
-        "`widen_cap`, `segment_cap`, `patience`, docs/algorithm.md), and how many routes are "
-        "their pair's A\\* route (= A\\*):",
+        "`widen_cap`, `segment_cap`, `patience`, docs/algorithm.md; in brackets how many of "
+        "them at once, the final segment the route's first), and how many routes are their "
+        "pair's A\\* route (= A\\*):",
         "",
         "| map | starts | routes | " + " | ".join(ENDINGS) + " | = A\\* |",
         "|---|---|---|" + "---|" * (len(ENDINGS) + 1),
     ]
     for rule, name, r in each(by_rule):
-        ends = r["endings"]
-        cells = " | ".join(str(ends.get(e, 0)) for e in ENDINGS)
+        ends, once = r["endings"], r["at_once"]
+        cells = " | ".join(
+            f"{ends.get(e, 0)}" + (f" ({once[e]})" if once.get(e) else "") for e in ENDINGS
+        )
         lines.append(
             f"| {name} | {rule} | {sum(ends.values())} | {cells} | {r['routes']['astar']} |"
         )
