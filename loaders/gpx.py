@@ -86,6 +86,8 @@ def _points(
         ) from exc
     except SyntaxError as exc:  # ParseError
         raise LoadError(file, f"not well-formed XML: {exc}") from exc
+    except (LookupError, UnicodeError) as exc:  # an encoding declared that Python lacks
+        raise LoadError(file, f"not readable XML: {exc}") from exc
 
 
 def _point(el: object, n: int, file: str, to_terrain: object, unit_m: float) -> _Point | LoadError:

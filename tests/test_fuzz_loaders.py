@@ -270,6 +270,21 @@ def test_gpx_entities_are_refused(
     assert "refused" in (result.runs[0].error or "")
 
 
+@pytest.mark.parametrize("encoding", ["UTF-NaN", "x" * 300])
+def test_a_gpx_in_an_unknown_encoding_is_refused_with_a_reason(
+    conn: psycopg.Connection, obs_terrain: Terrain, tmp_path: Path, encoding: str
+) -> None:
+    """An XML declaration naming an encoding Python does not know (found by the fuzzer)."""
+    real = (DATA / "gpx" / "hamburg-walk.gpx").read_bytes()
+    head, rest = real.split(b"?>", 1)
+    path = tmp_path / "enc.gpx"
+    path.write_bytes(b'<?xml version="1.0" encoding="%s"?>' % encoding.encode() + rest)
+    assert head.startswith(b"<?xml")
+    assert _load_log(conn, obs_terrain, path) == (0, 0, 1)
+    result = load_jobs(conn, obs_terrain, [Job(path, RunMeta("H1"))])
+    assert "not readable XML: unknown encoding" in (result.runs[0].error or "")
+
+
 @given(mutate=mutations())
 @settings(max_examples=15, deadline=None, database=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])  # fmt: skip
