@@ -260,6 +260,7 @@ def reproduce_ut2004(
             extra=extra,
         )
         rows_of = _metric_rows(conn, [i for ids in stored.values() for i in ids])
+        endings = route_endings(conn, stored["IIA"])
     finally:
         factory.close()
         if not opts.keep:
@@ -278,6 +279,7 @@ def reproduce_ut2004(
             "run_ids": stored[base] if opts.keep else [],
             "bands": band_counts(rows, base),
         }
+    results["IIA"]["endings"] = endings
     profile = published_profile()
     return {
         "terrain": terrain,
@@ -310,6 +312,53 @@ def reproduce_ut2004(
         "categories": results,
         "seconds": {k: round(v, 3) for k, v in factory.seconds.items()},
     }
+
+
+#: How an IIA* route can end (docs/algorithm.md): its final A* ran because the destination
+#: was in sight within TD, or for a fallback; or an exploring segment walked onto it.
+ENDINGS = ("in_sight", "reached", "no_candidate", "widen_cap", "segment_cap", "patience")
+ENDING_TEXT = {
+    "in_sight": "the destination in sight within TD",
+    "reached": "an exploring segment reaching the destination",
+    "no_candidate": "no candidate left (A* to the destination)",
+    "widen_cap": "the widening cap (A* to the destination)",
+    "segment_cap": "the segment cap (A* to the destination)",
+    "patience": "patience (A* to the destination)",
+}
+# The last segment of each run: a final A* (its fallback; none: in sight) or an exploring one.
+_ENDINGS = """
+SELECT CASE WHEN s.kind = 'final' THEN coalesce(s.fallback, 'in_sight') ELSE 'reached' END,
+       count(*), count(*) FILTER (WHERE s.k = 0)
+FROM iia.run_segment s
+WHERE s.run_id = ANY(%(ids)s)
+  AND s.k = (SELECT max(m.k) FROM iia.run_segment m WHERE m.run_id = s.run_id)
+GROUP BY 1
+"""
+
+
+def route_endings(conn: psycopg.Connection, run_ids: Sequence[int]) -> dict[str, dict[str, int]]:
+    """Per way of ending (`ENDINGS`), how many of the runs ended so, and how many of those at
+    once (their first segment the final A*: the pair's A* route)."""
+    got = {e: {"runs": 0, "at_once": 0} for e in ENDINGS}
+    for ending, runs, at_once in conn.execute(_ENDINGS, {"ids": list(run_ids)}).fetchall():
+        got.setdefault(str(ending), {"runs": 0, "at_once": 0})
+        got[str(ending)] = {"runs": int(runs), "at_once": int(at_once)}
+    end_read(conn)
+    return got
+
+
+def endings_line(endings: Mapping[str, Mapping[str, int]]) -> str:
+    """The endings as one sentence of the text report."""
+    parts = [
+        f"{e['runs']} with {ENDING_TEXT.get(name, name)}"
+        + (f" ({e['at_once']} at once)" if e["at_once"] else "")
+        for name, e in endings.items()
+        if e["runs"]
+    ]
+    return (
+        "IIA* routes ended: " + ", ".join(parts) + "; at once: the first segment was the final"
+        " A*, so the route is its pair's A* route."
+    )
 
 
 def _metric_rows(conn: psycopg.Connection, run_ids: Sequence[int]) -> dict[int, dict[str, Any]]:
@@ -368,6 +417,15 @@ def report_lines(result: Mapping[str, Any]) -> list[str]:
         table.append(tuple(row))
     widths = [max(len(r[i]) for r in table) for i in range(len(header))]
     lines += ["  ".join(v.ljust(w) for v, w in zip(r, widths, strict=True)).rstrip() for r in table]
+    if "endings" in iia:
+        lines += ["", endings_line(iia["endings"])]
+        blind = iia["endings"].get("no_candidate", {}).get("at_once", 0)
+        if iia["runs"] and blind >= 0.25 * iia["runs"]:
+            lines.append(
+                f"{blind} of {iia['runs']} routes found no candidate in sight at their start: on"
+                " a navmesh terrain the walkable area may hide the candidates (docs/navmesh.md,"
+                ' "The sight gap").'
+            )
     lines += [
         "",
         "Published: IIA* Tables 6.2-6.8 (37 runs), BOT Tables 5.25-5.33 (6 runs); the"

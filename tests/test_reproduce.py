@@ -20,8 +20,15 @@ from typer.testing import CliRunner
 from loaders.navmesh import NavmeshOptions, load_navmesh
 from service.cli.main import app
 from service.errors import InvalidInput, NotConnected
-from service.reproduce import ALL_FOUR, ReproduceOptions, largest_component, reproduce_ut2004
+from service.reproduce import (
+    ALL_FOUR,
+    ENDINGS,
+    ReproduceOptions,
+    largest_component,
+    reproduce_ut2004,
+)
 from service.reproduce_pairs import PERIMETER_BAND, choose_pairs
+from service.runs import get_runs
 from service.stats.bands import BAND_METRICS
 from service.stats.published import PUBLISHED_SHARES
 from tests.conftest import DISSERTATION
@@ -121,6 +128,19 @@ def check_result(conn: psycopg.Connection, out: dict[str, Any], pairs: int, seed
         assert res["bands"][ALL_FOUR]["inside"] == all_four
         for m, s in PUBLISHED_SHARES[cat].items():
             assert res["bands"][m]["published"]["inside"] == s.inside
+    check_endings(conn, out["categories"]["IIA"])
+
+
+def check_endings(conn: psycopg.Connection, iia: dict[str, Any]) -> None:
+    """The endings against each stored run's segments, as `GET /runs/{id}` gives them."""
+    expected = {e: {"runs": 0, "at_once": 0} for e in ENDINGS}
+    for run in get_runs(conn, iia["run_ids"]):
+        last = run["segments"][-1]
+        ending = (last["fallback"] or "in_sight") if last["kind"] == "final" else "reached"
+        expected[ending]["runs"] += 1
+        expected[ending]["at_once"] += len(run["segments"]) == 1
+    assert iia["endings"] == expected
+    assert sum(e["runs"] for e in expected.values()) == iia["runs"]
 
 
 def test_reproduce_end_to_end(grid: str, conn: psycopg.Connection) -> None:
@@ -249,6 +269,8 @@ def test_cli_text_and_json(grid: str, conn: psycopg.Connection) -> None:
     text = runner.invoke(app, args)
     assert text.exit_code == 0, text.output
     assert "followed by the ut2004 walker" in text.output
+    ended = [line for line in text.output.splitlines() if line.startswith("IIA* routes ended: ")]
+    assert len(ended) == 1 and "at once: the first segment was the final A*" in ended[0]
     for label in ("CD", "CCD", "MCDD", "NRD R", "HRL", "all four"):
         assert any(line.startswith(label + " ") for line in text.output.splitlines()), label
     for published in ("31/37 (84 %)", "30/37 (81 %)", "26/37 (70 %)", "1/6 (17 %)", "0/6 (0 %)"):
