@@ -141,8 +141,8 @@ class EndingFactory(RunFactory):
         if params is not None:
             last = plan.segments[-1] if plan.segments else None
             ending = "reached" if last is None or last.kind != "final" else last.fallback
-            self.endings[ending or "in sight"] += 1
-            self.at_once[ending or "in sight"] += len(plan.segments) == 1
+            self.endings[ending or "in_sight"] += 1
+            self.at_once[ending or "in_sight"] += len(plan.segments) == 1
         return plan
 
 

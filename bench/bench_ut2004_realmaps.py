@@ -50,7 +50,7 @@ from service.measure.trace import Trace  # noqa: E402
 from service.metric_catalogue import HRL_JITTER_DEG  # noqa: E402
 from service.planner.params import IIAParams  # noqa: E402
 from service.planner.queries import PlannerDb  # noqa: E402
-from service.reproduce import TUNED, largest_component  # noqa: E402
+from service.reproduce import ENDINGS, TUNED, largest_component  # noqa: E402
 from service.reproduce_pairs import START_RULES  # noqa: E402
 from tests.support.database import fresh_database  # noqa: E402
 
@@ -65,8 +65,6 @@ FOLLOWERS = ("constant", "ut2004")
 #: The blind-navpoint share: sampled navpoints, targets per navpoint, their distances (uu:
 #: the first segment's window at its widest, RL to TD), the sample's seed.
 BLIND_SAMPLE, BLIND_TARGETS, BLIND_WINDOW, BLIND_SEED = 150, 100, (1500.0, 4500.0), 1
-#: How an IIA\* route ended (the final segment's fallback), in the report's order.
-ENDINGS = ("in sight", "reached", "no_candidate", "widen_cap", "segment_cap", "patience")
 
 
 def navmesh_files(directory: Path, names: list[str]) -> list[Path]:
@@ -354,7 +352,9 @@ def report(
         "them at once, the final segment the route's first), and how many routes are their "
         "pair's A\\* route (= A\\*):",
         "",
-        "| map | starts | routes | " + " | ".join(ENDINGS) + " | = A\\* |",
+        "| map | starts | routes | "
+        + " | ".join(e.replace("_", " ") if e == "in_sight" else e for e in ENDINGS)
+        + " | = A\\* |",
         "|---|---|---|" + "---|" * (len(ENDINGS) + 1),
     ]
     for rule, name, r in each(by_rule):
