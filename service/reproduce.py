@@ -355,10 +355,14 @@ def endings_line(endings: Mapping[str, Mapping[str, int]]) -> str:
         for name, e in endings.items()
         if e["runs"]
     ]
+    once = any(e["at_once"] for e in endings.values())
     return (
-        "IIA* routes ended: " + ", ".join(parts) + "; at once: the first segment was the final"
-        " A*, so the route is its pair's A* route."
-    )
+        "IIA* routes ended: "
+        + ", ".join(parts)
+        + ("; at once: the first segment was the final A*, so the route is its pair's A* route"
+           if once else "")
+        + "."
+    )  # fmt: skip
 
 
 def _metric_rows(conn: psycopg.Connection, run_ids: Sequence[int]) -> dict[int, dict[str, Any]]:

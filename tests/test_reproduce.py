@@ -24,6 +24,7 @@ from service.reproduce import (
     ALL_FOUR,
     ENDINGS,
     ReproduceOptions,
+    endings_line,
     largest_component,
     reproduce_ut2004,
 )
@@ -270,7 +271,7 @@ def test_cli_text_and_json(grid: str, conn: psycopg.Connection) -> None:
     assert text.exit_code == 0, text.output
     assert "followed by the ut2004 walker" in text.output
     ended = [line for line in text.output.splitlines() if line.startswith("IIA* routes ended: ")]
-    assert len(ended) == 1 and "at once: the first segment was the final A*" in ended[0]
+    assert len(ended) == 1, text.output
     for label in ("CD", "CCD", "MCDD", "NRD R", "HRL", "all four"):
         assert any(line.startswith(label + " ") for line in text.output.splitlines()), label
     for published in ("31/37 (84 %)", "30/37 (81 %)", "26/37 (70 %)", "1/6 (17 %)", "0/6 (0 %)"):
@@ -281,6 +282,7 @@ def test_cli_text_and_json(grid: str, conn: psycopg.Connection) -> None:
     assert set(out["categories"]) == {"IIA", "BOT"}
     assert out["categories"]["IIA"]["category"] == "R7-IIA"
     assert out["categories"]["IIA"]["runs"] == 6 and out["categories"]["BOT"]["runs"] == 2
+    assert ended[0] == endings_line(out["categories"]["IIA"]["endings"])
     assert out["kept"] is False
     left = conn.execute("SELECT count(*) FROM iia.run WHERE category LIKE 'R7-%%'").fetchone()
     assert left == (0,)
@@ -334,3 +336,20 @@ def test_pairs_come_from_the_largest_strongly_connected_component(
             assert res["categories"]["IIA"]["runs"] == 3 and res["categories"]["BOT"]["runs"] == 3
         finally:
             c.execute("DELETE FROM iia.terrain WHERE name = 'repro-drop'")
+
+
+def test_the_endings_sentence() -> None:
+    zero = {"runs": 0, "at_once": 0}
+    endings = {e: dict(zero) for e in ENDINGS}
+    endings["in_sight"] = {"runs": 5, "at_once": 0}
+    assert endings_line(endings) == (
+        "IIA* routes ended: 5 with the destination in sight within TD."
+    )
+    endings["no_candidate"] = {"runs": 4, "at_once": 3}
+    endings["widen_cap"] = {"runs": 1, "at_once": 0}
+    assert endings_line(endings) == (
+        "IIA* routes ended: 5 with the destination in sight within TD, 4 with no candidate"
+        " left (A* to the destination) (3 at once), 1 with the widening cap (A* to the"
+        " destination); at once: the first segment was the final A*, so the route is its"
+        " pair's A* route."
+    )
