@@ -341,7 +341,6 @@ def route_endings(conn: psycopg.Connection, run_ids: Sequence[int]) -> dict[str,
     once (their first segment the final A*: the pair's A* route)."""
     got = {e: {"runs": 0, "at_once": 0} for e in ENDINGS}
     for ending, runs, at_once in conn.execute(_ENDINGS, {"ids": list(run_ids)}).fetchall():
-        got.setdefault(str(ending), {"runs": 0, "at_once": 0})
         got[str(ending)] = {"runs": int(runs), "at_once": int(at_once)}
     end_read(conn)
     return got
