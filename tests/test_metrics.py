@@ -256,6 +256,33 @@ def test_sql_equals_numpy_reference(conn: psycopg.Connection, params: tuple[floa
                 assert got[key] is None, key
             else:
                 assert got[key] == pytest.approx(value, rel=1e-9, abs=1e-9), key
+        if got["hrl"] is not None:  # docs/metrics.md: HRL <= 100 / the number of runs
+            assert got["heading_runs"] > 0
+            assert got["hrl"] * got["heading_runs"] <= 100 * (1 + 1e-12)
+
+
+def test_hrl_is_100_over_the_runs_when_they_are_straight(conn: psycopg.Connection) -> None:
+    """Straight runs of different lengths (3, 1, 5, 2 steps): HRL = 100 / 4 exactly, the
+    chords covering the path; a bend inside a run (below the jitter) keeps the run but makes
+    its chord shorter than its path, so HRL falls below 100 / k."""
+    tid = new_terrain(conn)
+    pts, x, y = [(0.0, 0.0)], 0.0, 0.0
+    for steps, (dx, dy) in zip(
+        (3, 1, 5, 2), ((100, 0), (0, 100), (100, 0), (0, -100)), strict=True
+    ):
+        for _ in range(steps):
+            x, y = x + dx, y + dy
+            pts.append((x, y))
+    t, p, v = walk(pts)
+    m = sql_metrics(conn, store_trace(conn, tid, t, p, v))
+    assert m["heading_runs"] == 4
+    assert m["hrl"] == pytest.approx(100 / 4)
+    # one run of two steps at headings 0 and 0.004 degrees: one run, chord < path
+    a = math.radians(0.004)
+    t, p, v = walk([(0.0, 0.0), (1e5, 0.0), (1e5 + 1e5 * math.cos(a), 1e5 * math.sin(a))])
+    m = sql_metrics(conn, store_trace(conn, tid, t, p, v))
+    assert m["heading_runs"] == 1
+    assert m["hrl"] < 100 and m["hrl"] == pytest.approx(100 * math.hypot(p[2][0], p[2][1]) / 2e5)
 
 
 finite = st.floats(-1e4, 1e4, allow_nan=False)
