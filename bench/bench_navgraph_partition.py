@@ -44,7 +44,6 @@ from bench.bench_load_navgraph import RAW_TABLES, raw_copy, write_graph
 from bench.benchlib import machine, write_section
 from bench.partition_prototype import (
     SCHEMA,
-    freeze_copy,
     navpoint_blocks,
     one_transaction,
     reachspec_blocks,
@@ -96,11 +95,8 @@ def server_copy(url: str, nav: Path) -> dict[str, float]:
                     ident,
                     sql.SQL(including),
                 )
-                statement = gd._REACHSPEC_COPY.replace("iia.reachspec", "{}")
-                if kind == "freeze":
-                    statement = freeze_copy(statement, ident, conn)
-                else:
-                    statement = sql.SQL(statement).format(ident).as_string(conn)
+                statement = gd.copy_statement("reachspec", ident, freeze=kind == "freeze")
+                if kind != "freeze":
                     conn.execute(create)
                 with conn.transaction():
                     if kind == "freeze":

@@ -115,11 +115,8 @@ class Load:
         self.run(conn, table, [(f"create_{table}", CREATE[table])])
 
     def _copy(self, conn: psycopg.Connection, table: str, blocks: Iterator[bytes]) -> None:
-        base = gd._NAVPOINT_COPY if table == "nav" else gd._REACHSPEC_COPY
-        parent = "iia.navpoint" if table == "nav" else "iia.reachspec"
-        statement = freeze_copy(
-            base.replace(parent, "{}"), sql.Identifier("p", self.tables[table]), conn
-        )
+        kind = "navpoint" if table == "nav" else "reachspec"
+        statement = gd.copy_statement(kind, sql.Identifier("p", self.tables[table]), freeze=True)
         start = time.perf_counter()
         gd._copy(conn, statement, blocks)
         self.seconds[f"copy_{table}"] = time.perf_counter() - start
@@ -138,12 +135,6 @@ class Load:
             rids = gd._reserve(conn, "p.reachspec", m)
             blocks = reachspec_blocks(stream, cols, self.seen, self.ids, rids, self.tid)
             self._copy(conn, "reach", blocks)
-
-
-def freeze_copy(statement: str, table: sql.Identifier, conn: psycopg.Connection) -> str:
-    """A COPY statement of graph_direct (its table as `{}`) into `table`, with FREEZE."""
-    with_freeze = statement.replace("(FORMAT binary)", "(FORMAT binary, FREEZE)")
-    return sql.SQL(with_freeze).format(table).as_string(conn)
 
 
 def read_columns(stream: Any) -> list[str]:

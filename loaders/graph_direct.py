@@ -220,13 +220,26 @@ def _reachspec_rows(
     return pgb.encode(n, pieces)
 
 
-_NAVPOINT_COPY = (
-    "COPY iia.navpoint (id, terrain_id, kind, flags, geom, ext_id) FROM STDIN (FORMAT binary)"
-)
-_REACHSPEC_COPY = (
-    "COPY iia.reachspec (id, terrain_id, source, target, length, cost_factor, collision_radius,"
-    " flags, two_way, geom) FROM STDIN (FORMAT binary)"
-)
+#: The columns of the binary rows this module streams, in their order.
+_COPY_COLUMNS = {
+    "navpoint": ("id", "terrain_id", "kind", "flags", "geom", "ext_id"),
+    "reachspec": (
+        "id", "terrain_id", "source", "target", "length", "cost_factor", "collision_radius",
+        "flags", "two_way", "geom",
+    ),
+}  # fmt: skip
+
+
+def copy_statement(
+    kind: str, table: sql.Identifier | None = None, *, freeze: bool = False
+) -> sql.Composed:
+    """The COPY of this module's `kind` rows ("navpoint" or "reachspec") into `table`
+    (default `iia.<kind>`); `freeze` for a table created in the same transaction."""
+    return sql.SQL("COPY {} ({}) FROM STDIN (FORMAT binary{})").format(
+        table or sql.Identifier("iia", kind),
+        sql.SQL(", ").join(map(sql.Identifier, _COPY_COLUMNS[kind])),
+        sql.SQL(", FREEZE" if freeze else ""),
+    )
 
 
 def _reserve(conn: psycopg.Connection, table: str, n: int) -> np.ndarray:
@@ -245,7 +258,7 @@ def _reserve(conn: psycopg.Connection, table: str, n: int) -> np.ndarray:
     return int(row[0]) + np.arange(n, dtype=np.int64)
 
 
-def _copy(conn: psycopg.Connection, statement: str, blocks: Iterator[bytes]) -> int:
+def _copy(conn: psycopg.Connection, statement: sql.Composed, blocks: Iterator[bytes]) -> int:
     with conn.cursor() as cur:
         # a thread sends the data while the next block is parsed and encoded
         with cur.copy(statement, writer=QueuedLibpqWriter(cur)) as copy:
@@ -321,7 +334,7 @@ def _load(
                     yield _navpoint_rows(cols, done, ids, tid, srid, seen)
                     done += len(cols["ext_id"])
 
-            return _copy(conn, _NAVPOINT_COPY, blocks())
+            return _copy(conn, copy_statement("navpoint"), blocks())
 
         load_table(conn, tid, "navpoints", n, navpoints, report)
     nav = seen.arrays()
@@ -341,6 +354,6 @@ def _load(
                     done += len(cols["from_id"])
                     yield rows
 
-            return _copy(conn, _REACHSPEC_COPY, blocks())
+            return _copy(conn, copy_statement("reachspec"), blocks())
 
         load_table(conn, tid, "reachspecs", m, reachspecs, report)
