@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from bench.batch_breakdown import breakdown, seen  # noqa: E402
-from bench.benchlib import machine, write_section  # noqa: E402
+from bench.benchlib import load_sentence, machine, write_section  # noqa: E402
 from loaders.osm import load_osm  # noqa: E402
 from service.batch import BatchRequest, plan_batch  # noqa: E402
 from service.batch_answers import ASTAR_MANY  # noqa: E402
@@ -290,10 +290,8 @@ def main() -> None:
         f" {obstacles} obstacles, so {'no' if not obstacles else 'its'} sight-line"
         " statements). Rows 1-3: every route between one pair of ends (bench_planner's), as"
         " before; row 3 with route noise (perceived costs); row 4: each route between its own"
-        " pair of ends (64 starts, ends ~250 m apart), where the routes share little. Load"
-        f" average (1, 5, 15 min) at the start {', '.join(f'{x:.2f}' for x in load_start)},"
-        f" at the end {', '.join(f'{x:.2f}' for x in load_end)}: other engineers' work"
-        " shared the 2 cores, so only the ratios of this run compare.",
+        " pair of ends (64 starts, ends ~250 m apart), where the routes share little. "
+        + load_sentence(load_start, load_end),
         "",
         f"Each variant ran {ROUNDS} times, interleaved; the table shows each one's best round"
         " and the ratio of the bests, then every round's ratio.",

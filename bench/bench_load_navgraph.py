@@ -25,7 +25,7 @@ import psycopg
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.benchlib import machine, write_section
+from bench.benchlib import load_sentence, machine, write_section
 from loaders.bulk import CHUNK
 from loaders.graph_direct import load_csv_direct
 from loaders.navgraph import load_navgraph
@@ -222,11 +222,8 @@ def write(r: dict[str, Any]) -> None:
         f"{ratio['d']:.2f} (direct) against {ratio['s']:.2f} (staging); every round in order "
         "(s, ratio): "
         + ", ".join(f"{m} {t:.1f} ({q:.2f})" for m, t, q in r["rounds"])
-        + ". Load average (1, 5, "
-        "15 min) at the "
-        f"start: {', '.join(f'{x:.2f}' for x in r['load'])}; after the loads: "
-        f"{', '.join(f'{x:.2f}' for x in r['load_end'])} (other engineers' work shares the 2 "
-        "cores: the ratios, each against its own raw COPY, are what compares).",
+        + ". "
+        + load_sentence(tuple(r["load"]), tuple(r["load_end"])),
         "",
         "Phases (s), direct: "
         + ", ".join(f"{k} {v:.1f}" for k, v in ds.items())

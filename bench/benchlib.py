@@ -22,6 +22,22 @@ def machine() -> str:
     )
 
 
+def load_sentence(start: tuple[float, ...], end: tuple[float, ...]) -> str:
+    """The load averages around a benchmark and what they say about its timings: another
+    job was already running when the 1-minute average was above half a core at the start."""
+
+    def fmt(xs: tuple[float, ...]) -> str:
+        return ", ".join(f"{x:.2f}" for x in xs)
+
+    busy = start[0] > 0.5
+    return f"Load average (1, 5, 15 min) at the start {fmt(start)}, at the end {fmt(end)}: " + (
+        "other work shared the cores, so only the ratios of this run compare."
+        if busy
+        else "the machine was quiet at the start; the ratios, each against its own"
+        " baseline of this run, are still what compares."
+    )
+
+
 def write_section(mark: str, lines: list[str]) -> None:
     """Replace (or append) the section between `<!-- bench:mark -->` markers of BENCHMARKS.md."""
     block = "\n".join([f"<!-- bench:{mark} -->", *lines, f"<!-- /bench:{mark} -->"])
