@@ -364,6 +364,20 @@ def endings_line(endings: Mapping[str, Mapping[str, int]]) -> str:
     )  # fmt: skip
 
 
+def blind_hint(endings: Mapping[str, Mapping[str, int]], runs: int, terrain: str) -> str | None:
+    """When at least a quarter of the IIA* routes found no candidate in sight at their start:
+    that a navmesh's walkable area may hide the candidates, and the load option for it."""
+    blind = endings.get("no_candidate", {}).get("at_once", 0)
+    if not runs or blind < 0.25 * runs:
+        return None
+    return (
+        f"{blind} of {runs} routes found no candidate in sight at their start: on a navmesh"
+        " terrain the walkable area may hide the candidates; `iia load navmesh --terrain"
+        f" {terrain} --sight-gap W --replace FILE` reloads it with a sight gap"
+        ' (docs/navmesh.md, "The sight gap").'
+    )
+
+
 def _metric_rows(conn: psycopg.Connection, run_ids: Sequence[int]) -> dict[int, dict[str, Any]]:
     """The stored metric rows of `run_ids` (iia_api.run_metrics), by run id."""
     from psycopg.rows import dict_row
@@ -422,13 +436,9 @@ def report_lines(result: Mapping[str, Any]) -> list[str]:
     lines += ["  ".join(v.ljust(w) for v, w in zip(r, widths, strict=True)).rstrip() for r in table]
     if "endings" in iia:
         lines += ["", endings_line(iia["endings"])]
-        blind = iia["endings"].get("no_candidate", {}).get("at_once", 0)
-        if iia["runs"] and blind >= 0.25 * iia["runs"]:
-            lines.append(
-                f"{blind} of {iia['runs']} routes found no candidate in sight at their start: on"
-                " a navmesh terrain the walkable area may hide the candidates (docs/navmesh.md,"
-                ' "The sight gap").'
-            )
+        hint = blind_hint(iia["endings"], iia["runs"], result["terrain"])
+        if hint:
+            lines.append(hint)
     lines += [
         "",
         "Published: IIA* Tables 6.2-6.8 (37 runs), BOT Tables 5.25-5.33 (6 runs); the"

@@ -24,6 +24,7 @@ from service.reproduce import (
     ALL_FOUR,
     ENDINGS,
     ReproduceOptions,
+    blind_hint,
     endings_line,
     largest_component,
     reproduce_ut2004,
@@ -353,3 +354,13 @@ def test_the_endings_sentence() -> None:
         " destination); at once: the first segment was the final A*, so the route is its"
         " pair's A* route."
     )
+
+
+def test_the_blind_hint_comes_at_a_quarter() -> None:
+    endings = {e: {"runs": 0, "at_once": 0} for e in ENDINGS}
+    endings["no_candidate"] = {"runs": 6, "at_once": 4}
+    assert blind_hint(endings, 17, "DOM-Core") is None  # 4 < 17 / 4
+    hint = blind_hint(endings, 16, "DOM-Core")
+    assert hint is not None and hint.startswith("4 of 16 routes found no candidate")
+    assert "iia load navmesh --terrain DOM-Core --sight-gap W --replace FILE" in hint
+    assert blind_hint(endings, 0, "DOM-Core") is None
