@@ -4,7 +4,10 @@ tables' columns, the long form's metrics and the SQL defaults all follow it."""
 from __future__ import annotations
 
 import psycopg
+from fastapi.testclient import TestClient
+from psycopg import sql
 
+from service.app import create_app
 from service.metric_catalogue import (
     BANDED,
     CATALOGUE,
@@ -15,6 +18,7 @@ from service.metric_catalogue import (
     VALIDATED,
     interval_method,
 )
+from service.settings import Settings
 
 
 def test_the_sql_catalogue_is_the_python_one(conn: psycopg.Connection) -> None:
@@ -70,3 +74,21 @@ def test_flag_subsets() -> None:
     assert VALIDATED == ("cd", "ccd", "nrd_r", "hrl")
     assert set(BANDED) <= set(REPORTED) <= set(STATISTICS)
     assert interval_method("cd") == "wilcoxon" and interval_method("mcdd") == "exponential"
+
+
+def test_get_metrics_serves_the_catalogue(conn: psycopg.Connection, settings: Settings) -> None:
+    """GET /metrics lists what `iia_api.metric` lists, in its order, and the defaults."""
+    with TestClient(create_app(settings)) as client:
+        r = client.get("/metrics")
+    assert r.status_code == 200
+    body = r.json()
+    cols = [c for c in body["metrics"][0]]
+    rows = conn.execute(
+        sql.SQL("SELECT {} FROM iia_api.metric").format(
+            sql.SQL(", ").join(map(sql.Identifier, cols))
+        )
+    ).fetchall()
+    assert [tuple(m[c] for c in cols) for m in body["metrics"]] == rows
+    assert body["thresholds"] == {"v_min": 0.01905, "ccd_jitter_deg": 0.0, "hrl_jitter_deg": 0.005}
+    hrl = next(m for m in body["metrics"] if m["name"] == "hrl")
+    assert hrl["banded"] and hrl["validated"] and hrl["report_order"] == 10

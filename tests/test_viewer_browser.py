@@ -15,7 +15,9 @@ import httpx
 import numpy as np
 import psycopg
 import pytest
+from psycopg import sql
 
+from service.metric_catalogue import BY_NAME, STATISTICS, VALIDATED
 from service.stats.assess import assess_run
 from tests.support.graphs import Grid, ensure_grid
 from tests.support.service import live_service
@@ -215,6 +217,10 @@ def test_stored_human_run_shows_its_metrics_and_verdicts(
         ).fetchone()
         published = assess_run(conn, humans[0], "published")
     assert row is not None
+    # the catalogue's statistics in report order (GET /metrics), labelled with their units
+    assert [m for m, _, _ in shown] == list(STATISTICS)
+    labels = page.eval_on_selector_all("#metrics td[title]", "ts => ts.map(t => t.textContent)")
+    assert labels[:3] == ["CD", "CCD (radians)", "MCDD (radians)"] and len(labels) == len(shown)
     by = {m: (float(v), text) for m, v, text in shown}
     for name, value in zip(
         ("cd", "ccd", "mcdd", "nrd_r", "hrl", "n_observations"), row, strict=True
@@ -228,6 +234,39 @@ def test_stored_human_run_shows_its_metrics_and_verdicts(
     pixels = page.evaluate(f"viewer.pixelsOf('trace:{humans[0]}')")
     assert pixels and len(pixels) > 10
     assert img.shape[0] > 0
+
+
+def test_compare_averages_the_validated_metrics_per_category(
+    page: Any, service: str, terrain: Any, database_url: str
+) -> None:
+    g, t, _ = terrain
+    _open(page, service, g.name)
+    page.click("#compare-panel summary")
+    page.select_option("#compare-config", "across")
+    page.click("#compare-button")
+    page.wait_for_selector("#compare-table")
+    _ready(page)
+    heads = page.eval_on_selector_all(
+        "#compare-table th[data-metric]", "ts => ts.map(t => [t.dataset.metric, t.textContent])"
+    )
+    assert heads == [[m, f"mean {BY_NAME[m].label}"] for m in VALIDATED]
+    rows = page.eval_on_selector_all(
+        "#compare-table tr", "rs => rs.slice(1).map(r => [...r.cells].map(c => c.textContent))"
+    )
+    h1 = [r for r in rows if r[0].strip() == "H1"]
+    assert len(h1) == 1
+    with psycopg.connect(database_url) as conn:
+        avgs = sql.SQL(", ").join(sql.SQL("avg({})").format(sql.Identifier(m)) for m in VALIDATED)
+        means = conn.execute(
+            sql.SQL(
+                "SELECT count(*), {} FROM iia_api.run_metrics m JOIN iia.run r ON r.id = m.run_id"
+                " WHERE r.route_config_id = %s AND r.category = 'H1'"
+            ).format(avgs),
+            (t.configs[0],),
+        ).fetchone()
+    assert means is not None and means[0] >= 2
+    for shown, want in zip(h1[0][2:], means[1:], strict=True):
+        assert float(shown) == pytest.approx(float(want), rel=1e-3)
 
 
 def test_mark_a_turing_sheet_and_the_answers_are_stored(

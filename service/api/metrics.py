@@ -1,4 +1,5 @@
-"""GET /runs/{id}/metrics and GET /terrains/{name}/metrics (docs/metrics.md)."""
+"""GET /metrics (the catalogue), GET /runs/{id}/metrics and GET /terrains/{name}/metrics
+(docs/metrics.md)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, Query
 
 from service.api.deps import ReadConn, RunId, TerrainName
-from service.metric_catalogue import CCD_JITTER_DEG, HRL_JITTER_DEG, V_MIN
+from service.metric_catalogue import CATALOGUE, CCD_JITTER_DEG, HRL_JITTER_DEG, THRESHOLDS, V_MIN
 from service.metrics import MetricParams, metrics_of_run, metrics_of_terrain
 
 router = APIRouter(tags=["metrics"])
@@ -31,6 +32,33 @@ def metric_params(
 
 
 Thresholds = Annotated[MetricParams, Depends(metric_params)]
+
+
+@router.get("/metrics")
+def get_metric_catalogue() -> dict[str, Any]:
+    """Every per-run quantity the service measures, as `iia_api.metric` lists it (name, SQL
+    type, unit, label, title, place in the reports, interval, whether it is reported,
+    banded, validated, a realism feature, stored), and the thresholds' defaults."""
+    return {
+        "metrics": [
+            {
+                "name": m.name,
+                "sql_type": m.sql_type,
+                "unit": m.unit,
+                "label": m.label,
+                "title": m.title,
+                "report_order": m.report,
+                "interval_method": m.interval,
+                "reported": m.reported,
+                "banded": m.banded,
+                "validated": m.validated,
+                "realism_feature": m.realism_feature,
+                "stored": m.stored,
+            }
+            for m in CATALOGUE
+        ],
+        "thresholds": dict(THRESHOLDS),
+    }
 
 
 @router.get("/runs/{run_id}/metrics")

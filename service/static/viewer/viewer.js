@@ -7,12 +7,17 @@
   const { el, api, fmt } = IIA;
   const $ = (id) => document.getElementById(id);
   const COMPARE_PER_CATEGORY = 30;
-  const METRICS = [
-    ["cd", "CD"], ["ccd", "CCD (rad)"], ["mcdd", "MCDD"], ["nrd_r", "NRD R"],
-    ["nrd_mean", "NRD mean (°)"], ["hrl", "HRL"], ["fcd", "FCD (ms)"],
-    ["n_observations", "samples"], ["elapsed_ms", "elapsed (ms)"],
-    ["path_length", "path length"], ["straight_line_distance", "straight line"],
-  ];
+  // The metric catalogue (GET /metrics), fetched once: a run's table shows its statistics in
+  // report order, the category comparison averages the validated metrics.
+  let catalogue = null;
+  async function metricCatalogue() {
+    if (!catalogue) {
+      const all = (await api("/metrics")).metrics.filter((m) => m.report_order !== null);
+      catalogue = all.sort((a, b) => a.report_order - b.report_order);
+    }
+    return catalogue;
+  }
+  const metricLabel = (m) => (m.unit === "1" || m.unit === "" ? m.label : `${m.label} (${m.unit})`);
 
   const state = {
     view: null, proj: null, map: null, layers: {}, colorIndex: 0,
@@ -392,10 +397,10 @@
       return;
     }
     const table = el("table", { id: "metrics" }, el("tr", {}, el("th", { text: "metric" }), el("th", { text: "value" })));
-    for (const [k, name] of METRICS) {
-      if (!(k in metrics)) continue;
-      table.append(el("tr", {}, el("td", { text: name }),
-        el("td", { class: "num", dataset: { metric: k, value: String(metrics[k]) }, text: fmt(metrics[k]) })));
+    for (const m of await metricCatalogue()) {
+      if (!(m.name in metrics)) continue;
+      table.append(el("tr", {}, el("td", { text: metricLabel(m), title: m.title }),
+        el("td", { class: "num", dataset: { metric: m.name, value: String(metrics[m.name]) }, text: fmt(metrics[m.name]) })));
     }
     box.append(el("h4", { text: "Metrics" }), table);
     box.append(el("h4", { text: "Verdict per band profile" }), await verdicts(run.run_id));
@@ -465,8 +470,9 @@
       drawConfigs(config);
       fitTo(coords);
       const all = await api(`/terrains/${encodeURIComponent(state.view.name)}/metrics`);
+      const validated = (await metricCatalogue()).filter((m) => m.validated);
       const table = el("table", { id: "compare-table" }, el("tr", {}, el("th", { text: "category" }),
-        el("th", { text: "runs" }), ...["CD", "CCD", "NRD R", "HRL"].map((t) => el("th", { text: `mean ${t}` }))));
+        el("th", { text: "runs" }), ...validated.map((m) => el("th", { text: `mean ${m.label}`, dataset: { metric: m.name } }))));
       for (const d of drawn) {
         const rows = all.filter((m) => d.ids.has(m.run_id));
         const mean = (k) => {
@@ -475,7 +481,7 @@
         };
         table.append(el("tr", {}, el("td", {}, el("span", { class: "swatch", style: `background:${d.color}` }), ` ${d.cat}`),
           el("td", { class: "num", text: String(d.n) }),
-          ...["cd", "ccd", "nrd_r", "hrl"].map((k) => el("td", { class: "num", text: fmt(mean(k), 4) }))));
+          ...validated.map((m) => el("td", { class: "num", text: fmt(mean(m.name), 4) }))));
       }
       $("compare").replaceChildren(table, el("p", { class: "muted",
         text: `Means over the runs drawn (at most ${COMPARE_PER_CATEGORY} per category) that have samples.` }));
