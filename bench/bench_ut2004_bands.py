@@ -46,6 +46,7 @@ from service.reproduce import (  # noqa: E402
     ALL_FOUR,
     BOT_SPEED_UU_S,
     BOT_YAW_RATE_DEG_S,
+    LISTING_RULES,
     TUNED,
     ReproduceOptions,
     band_counts,
@@ -127,7 +128,7 @@ def load_village(conn: psycopg.Connection, name: str, *, keep_obstacles: bool) -
 
 class EndingFactory(RunFactory):
     """A run factory that notes how each IIA* plan ended, as it plans (so nothing is
-    planned twice): the final segment's fallback (None: the destination in sight within TD;
+    planned twice): the final segment's fallback (None: the destination in view within TD;
     `reached`: an exploring segment walked onto the destination), and of them how many at
     once (the final segment the route's first: the pair's A* route)."""
 
@@ -166,7 +167,7 @@ def measure_terrain(
     configs, _ = store_configs(conn, tid, draw_pairs(ids, xy, pairs, 0, lo, hi, pool), opts)
     names = [c.name for c in configs]
     factory = EndingFactory(conn, terrain)
-    iia = {**TUNED, "no_candidate": "widen", **(overrides or {})}
+    iia = {**TUNED, **LISTING_RULES, **(overrides or {})}
     params = factory.resolve(IIAParams.model_validate(iia))
     out: dict[Any, Any] = {"navpoints": len(ids), "window": (lo, hi), "seconds": {}}
     out["starts"] = pool.describe()
@@ -201,7 +202,7 @@ def route_shapes(
     factory: RunFactory, conn: psycopg.Connection, params: Any, seeds: int, names: list[str]
 ) -> dict[str, Any]:
     """The IIA\\* routes' planned lengths (uu: 10th / 50th / 90th percentile) and how many of
-    them are their pair's A\\* route (the final A\\* at once: the destination in sight within TD
+    them are their pair's A\\* route (the final A\\* at once: the destination in view within TD
     at the start, or no candidate for the first segment), from the plans' cache."""
     iia = config_pairs(conn, factory.db, seeds, names)
     ends = config_pairs(conn, factory.db, 1, names)
@@ -240,7 +241,8 @@ def report(results: dict[str, dict[Any, Any]], pairs: int, seeds: int) -> list[s
         "",
         f"Machine: {machine()}.",
         f"`iia reproduce ut2004`'s experiment ({pairs} pairs × {seeds} IIA\\* seeds, tuned "
-        "parameters, A\\* once per pair, seed 0) on each terrain; every route followed by the "
+        "parameters and the listing's rules: no candidate widens, the destination is in view "
+        "within TD by its distance alone; A\\* once per pair, seed 0) on each terrain; every route followed by the "
         "earlier follower (`constant`, 440 uu/s along the polyline, instant velocity turns) "
         "and by the `ut2004` model, the same routes in the same run, measured with the "
         "SQL's metrics in memory. Published: IIA\\* Tables 6.2–6.8 (37 runs).",

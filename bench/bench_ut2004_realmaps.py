@@ -50,7 +50,7 @@ from service.measure.trace import Trace  # noqa: E402
 from service.metric_catalogue import HRL_JITTER_DEG  # noqa: E402
 from service.planner.params import IIAParams  # noqa: E402
 from service.planner.queries import PlannerDb  # noqa: E402
-from service.reproduce import ENDINGS, TUNED, largest_component  # noqa: E402
+from service.reproduce import ENDINGS, LISTING_RULES, TUNED, largest_component  # noqa: E402
 from service.reproduce_pairs import START_RULES  # noqa: E402
 from tests.support.database import fresh_database  # noqa: E402
 
@@ -228,7 +228,7 @@ def report(
         if options.sight_gap
         else "with no sight gap (all unwalkable space blocks sight lines)"
     )
-    params = {**TUNED, "no_candidate": "widen", **(overrides or {})}
+    params = {**TUNED, **LISTING_RULES, **(overrides or {})}
     shown = ", ".join(f"{k} {v}" for k, v in params.items())
     results = by_rule[rules[0]]
     lines = [
@@ -241,7 +241,7 @@ def report(
         "plain-jump links and the largest strongly connected component, "
         f"{sight}: `iia load navmesh {load_flags(options)}` (docs/navmesh.md). The "
         f"experiment of `iia reproduce ut2004` ({pairs} pairs × {seeds} IIA\\* seeds, "
-        f"IIA\\* parameters {shown}{'' if overrides else ' (the tuned ones)'}, "
+        f"IIA\\* parameters {shown}{'' if overrides else ' (the tuned ones and the listing rules)'}, "
         "A\\* once per pair, seed 0, the default window clipped to the map) with "
         f"each start rule ({', '.join(f'`{r}`' for r in rules)}; `perimeter`, the default, "
         "draws the start among the navpoints within 5 % of the bounding-box diagonal of the "
@@ -303,7 +303,7 @@ def report(
         "inside its band (1.3–5.9); HRL below / inside / above the band "
         "(0.271–0.884); its 10th / 50th / 90th percentile; the planned routes' length "
         "(10th / 50th / 90th percentile) and how many of them are their pair's A\\* route "
-        "(the final A\\* ran at once: the destination was in sight within TD at the start, or "
+        "(the final A\\* ran at once: the destination was in view within TD at the start, or "
         "the first segment found no candidate in sight); the "
         "mean heading run (median over the routes, HRL × path length / 100) and the route "
         "lengths for which that run puts HRL inside the band (100 × run / 0.884 to 100 × run "
@@ -347,7 +347,7 @@ def report(
     lines += [
         "",
         "How the IIA\\* routes ended (the final segment's fallback: in sight, the destination "
-        "in sight within TD; reached, an exploring segment walked onto it; `no_candidate`, "
+        "in view within TD; reached, an exploring segment walked onto it; `no_candidate`, "
         "`widen_cap`, `segment_cap`, `patience`, docs/algorithm.md; in brackets how many of "
         "them at once, the final segment the route's first), and how many routes are their "
         "pair's A\\* route (= A\\*):",
@@ -415,7 +415,7 @@ def iia_overrides(text: str) -> dict[str, Any]:
     if not isinstance(given, dict):
         raise SystemExit("--params must be a JSON object of IIA* parameters")
     try:
-        IIAParams.model_validate({**TUNED, "no_candidate": "widen", **given})
+        IIAParams.model_validate({**TUNED, **LISTING_RULES, **given})
     except ValueError as exc:
         raise SystemExit(f"--params: {exc}") from exc
     return given

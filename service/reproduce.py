@@ -47,6 +47,10 @@ BOT_SPEED_UU_S = 440.0
 BOT_YAW_RATE_DEG_S = 20000.0 / YAW_UNITS_PER_DEG
 #: The tuned parameters of §6.2.2 (uu and degrees).
 TUNED = {"td": 4500.0, "fov_deg": 105.0, "rl": 1500.0, "inc": 400.0}
+#: The listing's rules where the service's defaults differ (Appendix B): a segment without a
+#: candidate widens (`PathManager2.getTargetPointOfPath`), and the destination counts as
+#: visible by its distance alone (`checkDestination`: `distanceInSpace < minDistanceToTargetVis`).
+LISTING_RULES = {"no_candidate": "widen", "td_check": "distance"}
 MAX_PAIRS = 50
 MAX_SEEDS = 100
 #: The most IIA* runs (pairs × seeds) one experiment plans.
@@ -66,7 +70,8 @@ class ReproduceOptions:
     min_distance: float | None = None
     max_distance: float = DEFAULT_WINDOW_UU[1]
     category_prefix: str = ""
-    no_candidate: str = "widen"
+    no_candidate: str = LISTING_RULES["no_candidate"]
+    td_check: str = LISTING_RULES["td_check"]
     yaw_rate_deg_s: float | None = BOT_YAW_RATE_DEG_S
     keep: bool = True
     #: ut2004: the engine-and-Pogamut bot; constant: constant speed along the polyline
@@ -98,6 +103,8 @@ class ReproduceOptions:
             raise InvalidInput("starts is perimeter or uniform", field="starts")
         if self.no_candidate not in ("widen", "final"):
             raise InvalidInput("no_candidate is widen or final", field="no_candidate")
+        if self.td_check not in ("distance", "sight"):
+            raise InvalidInput("td_check is distance or sight", field="td_check")
         if len(self.category_prefix) > 50:
             raise InvalidInput("the category prefix has at most 50 characters", field="prefix")
 
@@ -241,7 +248,11 @@ def reproduce_ut2004(
     walker = RouteWalker(loco, None, dt_ms=250)
     factory = RunFactory(conn, terrain)
     names = [p.name for p in pairs]
-    params = factory.resolve(IIAParams.model_validate({**TUNED, "no_candidate": opts.no_candidate}))
+    params = factory.resolve(
+        IIAParams.model_validate(
+            {**TUNED, "no_candidate": opts.no_candidate, "td_check": opts.td_check}
+        )
+    )
     extra = {"experiment": "reproduce ut2004", "experiment_seed": opts.seed}
     stored: dict[str, list[int]] = {"IIA": [], "BOT": []}
     try:
@@ -318,7 +329,7 @@ def reproduce_ut2004(
 #: was in sight within TD, or for a fallback; or an exploring segment walked onto it.
 ENDINGS = ("in_sight", "reached", "no_candidate", "widen_cap", "segment_cap", "patience")
 ENDING_TEXT = {
-    "in_sight": "the destination in sight within TD",
+    "in_sight": "the destination in view within TD",
     "reached": "an exploring segment reaching the destination",
     "no_candidate": "no candidate left (A* to the destination)",
     "widen_cap": "the widening cap (A* to the destination)",
@@ -396,6 +407,16 @@ def _cell(inside: int | None, total: int | None) -> str:
     return f"{inside}/{total} ({100.0 * inside / total:.0f} %)"
 
 
+def params_line(p: Mapping[str, Any]) -> str:
+    """The IIA* parameters of the experiment, and its two rules, in a sentence."""
+    by = {"distance": "its distance alone", "sight": "its distance and a clear sight line"}
+    return (
+        f"IIA*: TD {p['td']:,.0f}, FOV {p['fov_deg']:g}°, RL {p['rl']:,.0f}, INC {p['inc']:,.0f}"
+        f" uu; no candidate: {p['no_candidate']}; the destination is in view by"
+        f" {by.get(p['td_check'], p['td_check'])}."
+    )
+
+
 def report_lines(result: Mapping[str, Any]) -> list[str]:
     """The experiment as plain text: the set-up, then per metric the published and the
     reproduced shares inside the band for IIA* and BOT."""
@@ -416,6 +437,7 @@ def report_lines(result: Mapping[str, Any]) -> list[str]:
         + ("" if result["kept"] else " (discarded)")
         + f"; followed by the {result['follow']['locomotion']['model']} walker"
         + "; bands: published (Hanold 2013, §5.4).",
+        params_line(result["params"]),
         "",
     ]
     header = ("metric", "band", "IIA published", "IIA reproduced", "BOT published",

@@ -241,3 +241,29 @@ def test_a_wall_without_a_gap_means_not_connected(
         conn, grid.name, algorithm="astar", start=Grid.ext(0, 0), destination=Grid.ext(5, 5)
     )
     assert route["navpoints"][-1] == Grid.ext(5, 5)
+
+
+def test_td_check_distance_ignores_the_sight_line(
+    grid_obstacles: Grid, conn: psycopg.Connection
+) -> None:
+    """The destination 2,000 uu away behind the first obstacle: with `td_check` sight (the
+    default) the route explores; with distance (the listing's checkDestination) it is the A*
+    route at once; a destination beyond td is explored towards with either."""
+    a, b, far = Grid.ext(15, 5), Grid.ext(15, 15), Grid.ext(15, 31)
+    astar = _plan(conn, grid_obstacles.name, algorithm="astar", start=a, destination=b)
+    for seed in (1, 2, 3):
+        sight = _plan(conn, grid_obstacles.name, start=a, destination=b, seed=seed)
+        assert sight["params"]["td_check"] == "sight"
+        assert sight["segments"][0]["kind"] == "explore"
+        by_distance = {"td_check": "distance"}
+        dist = _plan(
+            conn, grid_obstacles.name, start=a, destination=b, seed=seed, params=by_distance
+        )
+        assert dist["params"]["td_check"] == "distance"
+        assert [(s["kind"], s["fallback"]) for s in dist["segments"]] == [("final", None)]
+        assert dist["navpoints"] == astar["navpoints"]
+        beyond = _plan(
+            conn, grid_obstacles.name, start=a, destination=far, seed=seed, params=by_distance
+        )
+        assert beyond["segments"][0]["kind"] == "explore"
+        _check_route(conn, grid_obstacles, beyond, a, far, OBSTACLES)

@@ -343,13 +343,11 @@ def test_the_endings_sentence() -> None:
     zero = {"runs": 0, "at_once": 0}
     endings = {e: dict(zero) for e in ENDINGS}
     endings["in_sight"] = {"runs": 5, "at_once": 0}
-    assert endings_line(endings) == (
-        "IIA* routes ended: 5 with the destination in sight within TD."
-    )
+    assert endings_line(endings) == ("IIA* routes ended: 5 with the destination in view within TD.")
     endings["no_candidate"] = {"runs": 4, "at_once": 3}
     endings["widen_cap"] = {"runs": 1, "at_once": 0}
     assert endings_line(endings) == (
-        "IIA* routes ended: 5 with the destination in sight within TD, 4 with no candidate"
+        "IIA* routes ended: 5 with the destination in view within TD, 4 with no candidate"
         " left (A* to the destination) (3 at once), 1 with the widening cap (A* to the"
         " destination); at once: the first segment was the final A*, so the route is its"
         " pair's A* route."

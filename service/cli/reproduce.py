@@ -34,6 +34,12 @@ def ut2004_command(
     no_candidate: str = typer.Option(
         "widen", "--no-candidate", help="widen (the dissertation's listing) or final."
     ),
+    td_check: str = typer.Option(
+        "distance",
+        "--td-check",
+        help="distance (the listing's checkDestination: within TD is in view) or sight"
+        " (within TD and a clear sight line, the service's default).",
+    ),
     yaw_rate: float | None = typer.Option(
         None,
         "--yaw-rate",
@@ -73,6 +79,7 @@ def ut2004_command(
         max_distance=max_distance,
         category_prefix=prefix,
         no_candidate=no_candidate,
+        td_check=td_check,
         yaw_rate_deg_s=BOT_YAW_RATE_DEG_S if yaw_rate is None else yaw_rate,
         keep=not discard,
         locomotion=locomotion,

@@ -245,7 +245,9 @@ def plan_iia(
         k = len(plan.segments)
         if deadline is not None and time.monotonic() > deadline:
             raise DeadlineExceeded("the planning deadline passed", segments=k)
-        if distance(cur_xyz, dest_xyz) <= p.td and db.visible(cur_xyz, [(dest, dest_xyz)]):
+        if distance(cur_xyz, dest_xyz) <= p.td and (
+            p.td_check == "distance" or db.visible(cur_xyz, [(dest, dest_xyz)])
+        ):
             _final(db, plan, dest, dest_xyz, k, None, noise)
             break
         if explored >= p.max_segments:

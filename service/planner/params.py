@@ -57,6 +57,12 @@ class IIAParams(BaseModel):
         le=MAX_DISTANCE,
         description="Growth of the segment reach per segment (default 400 uu).",
     )
+    td_check: Literal["sight", "distance"] = Field(
+        default="sight",
+        description="What makes the destination visible within td: sight, a clear sight line"
+        " too (the occlusion test; on a terrain without obstacles always clear); distance,"
+        " the distance alone (the listing's checkDestination).",
+    )
     goal_weight: float = Field(
         default=0.0,
         ge=0,
@@ -129,6 +135,7 @@ class ResolvedParams:
     max_widenings: int = 20
     route_noise: float = 0.0
     route_noise_length: float = 0.0
+    td_check: str = "sight"
 
     @property
     def max_turn_deg(self) -> float:
@@ -152,6 +159,7 @@ def resolve(params: IIAParams, unit_m: float, *, real_world: bool = False) -> Re
 
     return ResolvedParams(
         td=dist("td", params.td),
+        td_check=params.td_check,
         fov_deg=params.fov_deg,
         min_turn_deg=params.min_turn_deg,
         rl=dist("rl", params.rl),
