@@ -226,6 +226,15 @@ def test_cli_route_json(database_url: str, grid: Grid) -> None:
         "route", "--terrain", grid.name, "--from", "g0_0", "--to", "g1_1", "--td", "-4", env=env
     )
     assert bad.returncode == 2 and "params.td" in bad.stderr
+    ends = ("--from", "g0_0", "--to", "g19_15")
+    by_distance = _cli(
+        "route", "--terrain", grid.name, *ends, *common, "--td-check", "distance", env=env
+    )
+    assert by_distance.returncode == 0, by_distance.stderr
+    assert json.loads(by_distance.stdout)["params"]["td_check"] == "distance"
+    assert out["params"]["td_check"] == "sight"
+    wrong = _cli("route", "--terrain", grid.name, *ends, "--td-check", "seen", env=env)
+    assert wrong.returncode == 2 and "params.td_check" in wrong.stderr
 
 
 def test_cli_serve_answers_http(database_url: str) -> None:

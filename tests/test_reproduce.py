@@ -23,6 +23,7 @@ from service.errors import InvalidInput, NotConnected
 from service.reproduce import (
     ALL_FOUR,
     ENDINGS,
+    LISTING_RULES,
     ReproduceOptions,
     blind_hint,
     endings_line,
@@ -285,6 +286,12 @@ def test_cli_text_and_json(grid: str, conn: psycopg.Connection) -> None:
     assert out["categories"]["IIA"]["runs"] == 6 and out["categories"]["BOT"]["runs"] == 2
     assert ended[0] == endings_line(out["categories"]["IIA"]["endings"])
     assert out["kept"] is False
+    # the listing's rules unless asked otherwise, stated in the text
+    assert {k: out["params"][k] for k in ("no_candidate", "td_check")} == LISTING_RULES
+    assert "the destination is in view by its distance alone." in text.output
+    sight = runner.invoke(app, [*args, "--td-check", "sight", "--json"])
+    assert sight.exit_code == 0, sight.output
+    assert json.loads(sight.output)["params"]["td_check"] == "sight"
     left = conn.execute("SELECT count(*) FROM iia.run WHERE category LIKE 'R7-%%'").fetchone()
     assert left == (0,)
     configs = conn.execute("SELECT count(*) FROM iia.route_config WHERE name LIKE 'R7-%%'")
@@ -300,6 +307,8 @@ def test_errors(grid: str, conn: psycopg.Connection) -> None:
         reproduce_ut2004(conn, grid, ReproduceOptions(starts="edge"))
     with pytest.raises(InvalidInput, match="locomotion is ut2004 or constant"):
         reproduce_ut2004(conn, grid, ReproduceOptions(locomotion="human"))
+    with pytest.raises(InvalidInput, match="td_check is distance or sight"):
+        reproduce_ut2004(conn, grid, ReproduceOptions(td_check="seen"))
     with pytest.raises(InvalidInput, match="at most 1000"):
         reproduce_ut2004(conn, grid, ReproduceOptions(pairs=50, seeds=100))
     res = runner.invoke(app, ["reproduce", "ut2004", "--terrain", grid, "--seeds", "500"])

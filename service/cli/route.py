@@ -37,6 +37,9 @@ def route(
         None, "--profile", help="A parameter profile; options given alongside override it."
     ),
     td: float | None = typer.Option(None, "--td", help="Destination-visible distance."),
+    td_check: str | None = typer.Option(
+        None, "--td-check", help="sight (a clear sight line too) or distance (the listing's)."
+    ),
     fov_deg: float | None = typer.Option(None, "--fov-deg", help="Largest turn (degrees)."),
     min_turn_deg: float | None = typer.Option(None, "--min-turn-deg", help="Smallest turn."),
     rl: float | None = typer.Option(None, "--rl", help="Minimum distance to a target."),
@@ -74,6 +77,7 @@ def route(
         k: v
         for k, v in {
             "td": td,
+            "td_check": td_check,
             "fov_deg": fov_deg,
             "min_turn_deg": min_turn_deg,
             "rl": rl,
