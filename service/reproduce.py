@@ -27,7 +27,6 @@ from service.calibration.pairs import config_pairs
 from service.db import atomic, end_read
 from service.errors import Conflict, InvalidInput
 from service.locomotion import YAW_UNITS_PER_DEG, LocomotionParams
-from service.metric_catalogue import BY_NAME, label
 from service.planner.params import IIAParams
 from service.reproduce_pairs import (
     DEFAULT_WINDOW_UU,
@@ -328,14 +327,6 @@ def reproduce_ut2004(
 #: How an IIA* route can end (docs/algorithm.md): its final A* ran because the destination
 #: was in sight within TD, or for a fallback; or an exploring segment walked onto it.
 ENDINGS = ("in_sight", "reached", "no_candidate", "widen_cap", "segment_cap", "patience")
-ENDING_TEXT = {
-    "in_sight": "the destination in view within TD",
-    "reached": "an exploring segment reaching the destination",
-    "no_candidate": "no candidate left (A* to the destination)",
-    "widen_cap": "the widening cap (A* to the destination)",
-    "segment_cap": "the segment cap (A* to the destination)",
-    "patience": "patience (A* to the destination)",
-}
 # The last segment of each run: a final A* (its fallback; none: in sight) or an exploring one.
 _ENDINGS = """
 SELECT CASE WHEN s.kind = 'final' THEN coalesce(s.fallback, 'in_sight') ELSE 'reached' END,
@@ -357,38 +348,6 @@ def route_endings(conn: psycopg.Connection, run_ids: Sequence[int]) -> dict[str,
     return got
 
 
-def endings_line(endings: Mapping[str, Mapping[str, int]]) -> str:
-    """The endings as one sentence of the text report."""
-    parts = [
-        f"{e['runs']} with {ENDING_TEXT.get(name, name)}"
-        + (f" ({e['at_once']} at once)" if e["at_once"] else "")
-        for name, e in endings.items()
-        if e["runs"]
-    ]
-    once = any(e["at_once"] for e in endings.values())
-    return (
-        "IIA* routes ended: "
-        + ", ".join(parts)
-        + ("; at once: the first segment was the final A*, so the route is its pair's A* route"
-           if once else "")
-        + "."
-    )  # fmt: skip
-
-
-def blind_hint(endings: Mapping[str, Mapping[str, int]], runs: int, terrain: str) -> str | None:
-    """When at least a quarter of the IIA* routes found no candidate in sight at their start:
-    that a navmesh's walkable area may hide the candidates, and the load option for it."""
-    blind = endings.get("no_candidate", {}).get("at_once", 0)
-    if not runs or blind < 0.25 * runs:
-        return None
-    return (
-        f"{blind} of {runs} routes found no candidate in sight at their start: on a navmesh"
-        " terrain the walkable area may hide the candidates; `iia load navmesh --terrain"
-        f" {terrain} --sight-gap W --replace FILE` reloads it with a sight gap"
-        ' (docs/navmesh.md, "The sight gap").'
-    )
-
-
 def _metric_rows(conn: psycopg.Connection, run_ids: Sequence[int]) -> dict[int, dict[str, Any]]:
     """The stored metric rows of `run_ids` (iia_api.run_metrics), by run id."""
     from psycopg.rows import dict_row
@@ -399,72 +358,3 @@ def _metric_rows(conn: psycopg.Connection, run_ids: Sequence[int]) -> dict[int, 
         ).fetchall()
     end_read(conn)
     return {int(r["run_id"]): r for r in rows}
-
-
-def _cell(inside: int | None, total: int | None) -> str:
-    if inside is None or not total:
-        return "—"
-    return f"{inside}/{total} ({100.0 * inside / total:.0f} %)"
-
-
-def params_line(p: Mapping[str, Any]) -> str:
-    """The IIA* parameters of the experiment, and its two rules, in a sentence."""
-    by = {"distance": "its distance alone", "sight": "its distance and a clear sight line"}
-    return (
-        f"IIA*: TD {p['td']:,.0f}, FOV {p['fov_deg']:g}°, RL {p['rl']:,.0f}, INC {p['inc']:,.0f}"
-        f" uu; no candidate: {p['no_candidate']}; the destination is in view by"
-        f" {by.get(p['td_check'], p['td_check'])}."
-    )
-
-
-def report_lines(result: Mapping[str, Any]) -> list[str]:
-    """The experiment as plain text: the set-up, then per metric the published and the
-    reproduced shares inside the band for IIA* and BOT."""
-    lo, hi = result["window_uu"]["used"]
-    iia, bot = result["categories"]["IIA"], result["categories"]["BOT"]
-    st = result["starts"]
-    lines = [
-        f"Terrain {result['terrain']}: {len(result['pairs'])} pairs {lo:,.0f}-{hi:,.0f} uu apart"
-        f" (largest component: {result['component_navpoints']:,} navpoints; starts: "
-        + (
-            f"on the perimeter, {st['navpoints']:,} navpoints within {st['farthest_from_hull_uu']:,.0f}"
-            " uu of the convex hull's boundary),"
-            if st["rule"] == "perimeter"
-            else "any navpoint),"
-        )
-        + f" {result['seeds_per_pair']} IIA* seeds per pair, A* once per pair; seed {result['seed']}.",
-        f"Runs: {iia['runs']} {iia['category']}, {bot['runs']} {bot['category']}"
-        + ("" if result["kept"] else " (discarded)")
-        + f"; followed by the {result['follow']['locomotion']['model']} walker"
-        + "; bands: published (Hanold 2013, §5.4).",
-        params_line(result["params"]),
-        "",
-    ]
-    header = ("metric", "band", "IIA published", "IIA reproduced", "BOT published",
-              "BOT reproduced")  # fmt: skip
-    table: list[tuple[str, ...]] = [header]
-    bands = {b["metric"]: b for b in result["bands"]}
-    for key in (*BAND_METRICS, ALL_FOUR):
-        row = [label(key) if key in BY_NAME else "all four", ""]
-        if key in bands:
-            row[1] = f"{bands[key]['lower']:g}-{bands[key]['upper']:g}"
-        for cat in (iia, bot):
-            c = cat["bands"][key]
-            pub = c["published"]
-            row.append(_cell(pub["inside"], pub["total"]) if pub else "—")
-            row.append(_cell(c["inside"], c["inside"] + c["outside"]))
-        table.append(tuple(row))
-    widths = [max(len(r[i]) for r in table) for i in range(len(header))]
-    lines += ["  ".join(v.ljust(w) for v, w in zip(r, widths, strict=True)).rstrip() for r in table]
-    if "endings" in iia:
-        lines += ["", endings_line(iia["endings"])]
-        hint = blind_hint(iia["endings"], iia["runs"], result["terrain"])
-        if hint:
-            lines.append(hint)
-    lines += [
-        "",
-        "Published: IIA* Tables 6.2-6.8 (37 runs), BOT Tables 5.25-5.33 (6 runs); the"
-        " dissertation prints no IIA* MCDD and no all-four count. Shares are of the assessed"
-        " runs.",
-    ]
-    return lines

@@ -25,12 +25,11 @@ from service.reproduce import (
     ENDINGS,
     LISTING_RULES,
     ReproduceOptions,
-    blind_hint,
-    endings_line,
     largest_component,
     reproduce_ut2004,
 )
 from service.reproduce_pairs import PERIMETER_BAND, choose_pairs
+from service.reproduce_report import blind_hint, endings_line, near_hint
 from service.runs import get_runs
 from service.stats.bands import BAND_METRICS
 from service.stats.published import PUBLISHED_SHARES
@@ -371,3 +370,14 @@ def test_the_blind_hint_comes_at_a_quarter() -> None:
     assert hint is not None and hint.startswith("4 of 16 routes found no candidate")
     assert "iia load navmesh --terrain DOM-Core --sight-gap W --replace FILE" in hint
     assert blind_hint(endings, 0, "DOM-Core") is None
+
+
+def test_the_near_hint_comes_at_a_quarter() -> None:
+    endings = {e: {"runs": 0, "at_once": 0} for e in ENDINGS}
+    endings["in_sight"] = {"runs": 10, "at_once": 5}
+    assert near_hint(endings, 21, 4500.0) is None  # 5 < 21 / 4
+    hint = near_hint(endings, 20, 4500.0)
+    assert hint is not None and hint.startswith("5 of 20 routes had the destination in view")
+    assert "within TD (4,500 uu)" in hint and "--min-distance" in hint
+    endings["no_candidate"] = {"runs": 5, "at_once": 5}  # not counted: no candidate, not near
+    assert near_hint(endings, 21, 4500.0) is None

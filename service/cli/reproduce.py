@@ -64,12 +64,8 @@ def ut2004_command(
 ) -> None:
     """Pick pairs, plan IIA* (tuned parameters) and A*, follow them with the UT2004 bot and
     print the published and the reproduced shares inside the published bands."""
-    from service.reproduce import (
-        BOT_YAW_RATE_DEG_S,
-        ReproduceOptions,
-        report_lines,
-        reproduce_ut2004,
-    )
+    from service.reproduce import BOT_YAW_RATE_DEG_S, ReproduceOptions, reproduce_ut2004
+    from service.reproduce_report import report_lines
 
     opts = ReproduceOptions(
         pairs=pairs,
