@@ -233,6 +233,12 @@ def test_cli_route_json(database_url: str, grid: Grid) -> None:
     assert by_distance.returncode == 0, by_distance.stderr
     assert json.loads(by_distance.stdout)["params"]["td_check"] == "distance"
     assert out["params"]["td_check"] == "sight"
+    final = _cli("route", "--terrain", grid.name, *ends, *common, "--no-candidate", "final",
+                 "--max-widenings", "3", env=env)  # fmt: skip
+    assert final.returncode == 0, final.stderr
+    got = json.loads(final.stdout)["params"]
+    assert (got["no_candidate"], got["max_widenings"]) == ("final", 3)
+    assert (out["params"]["no_candidate"], out["params"]["max_widenings"]) == ("widen", 20)
     wrong = _cli("route", "--terrain", grid.name, *ends, "--td-check", "seen", env=env)
     assert wrong.returncode == 2 and "params.td_check" in wrong.stderr
 

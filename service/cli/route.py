@@ -46,6 +46,12 @@ def route(
     inc: float | None = typer.Option(None, "--inc", help="Reach growth per segment."),
     goal_weight: float | None = typer.Option(None, "--goal-weight", help="Pull to the goal."),
     max_segments: int | None = typer.Option(None, "--max-segments", help="Segment cap."),
+    no_candidate: str | None = typer.Option(
+        None, "--no-candidate", help="widen (the listing's) or final: a segment without one."
+    ),
+    max_widenings: int | None = typer.Option(
+        None, "--max-widenings", help="Cap on widened segments (widen)."
+    ),
     patience: float | None = typer.Option(
         None, "--patience", help="Head for the destination after patience × SL walked."
     ),
@@ -84,6 +90,8 @@ def route(
             "inc": inc,
             "goal_weight": goal_weight,
             "max_segments": max_segments,
+            "no_candidate": no_candidate,
+            "max_widenings": max_widenings,
             "patience": patience,
             "patience_mode": patience_mode,
             "route_noise": route_noise,
