@@ -207,8 +207,11 @@ def mean_run(rows: list[dict[str, Any]]) -> float:
 
 def load_flags(options: NavmeshOptions) -> str:
     """The `iia load navmesh` options the maps were loaded with."""
-    flags = "--jump-gap 315 --max-drop 758 --max-climb 60.8 --largest-component"
-    return flags + (f" --sight-gap {options.sight_gap:g}" if options.sight_gap else "")
+    o = options
+    flags = "" if o.jump_gap is None else f"--jump-gap {o.jump_gap:g} "
+    flags += f"--max-drop {o.max_drop:g} --max-climb {o.max_climb:g}"
+    flags += " --largest-component" if o.largest_only else ""
+    return flags + (f" --sight-gap {o.sight_gap:g}" if o.sight_gap else "")
 
 
 def report(

@@ -58,6 +58,23 @@ class Metric:
     realism_feature: bool = False
     stored: bool = True
 
+    def as_row(self) -> dict[str, object]:
+        """The metric as a row of the view `iia_api.metric` and of GET /metrics, by column."""
+        return {
+            "name": self.name,
+            "sql_type": self.sql_type,
+            "unit": self.unit,
+            "label": self.label,
+            "title": self.title,
+            "report_order": self.report,
+            "interval_method": self.interval,
+            "reported": self.reported,
+            "banded": self.banded,
+            "validated": self.validated,
+            "realism_feature": self.realism_feature,
+            "stored": self.stored,
+        }
+
 
 CATALOGUE: tuple[Metric, ...] = (
     Metric("n_observations", "bigint", "samples", "N", "samples", report=17),

@@ -36,27 +36,7 @@ def _ids(names: tuple[str, ...] | list[str], prefix: str | None = None) -> sql.C
 def catalogue_sql() -> sql.Composed:
     """The catalogue as the view `iia_api.metric`, and the thresholds' defaults."""
     rows = sql.SQL(",\n    ").join(
-        sql.SQL("({})").format(
-            sql.SQL(", ").join(
-                map(
-                    sql.Literal,
-                    (
-                        m.name,
-                        m.sql_type,
-                        m.unit,
-                        m.label,
-                        m.title,
-                        m.report,
-                        m.interval,
-                        m.reported,
-                        m.banded,
-                        m.validated,
-                        m.realism_feature,
-                        m.stored,
-                    ),
-                )  # fmt: skip
-            )
-        )
+        sql.SQL("({})").format(sql.SQL(", ").join(map(sql.Literal, m.as_row().values())))
         for m in CATALOGUE
     )
     cases = sql.SQL(" ").join(

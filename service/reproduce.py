@@ -325,9 +325,9 @@ def reproduce_ut2004(
 
 
 #: How an IIA* route can end (docs/algorithm.md): its final A* ran because the destination
-#: was in sight within TD, or for a fallback; or an exploring segment walked onto it.
+#: was in view within TD, or for a fallback; or an exploring segment walked onto it.
 ENDINGS = ("in_sight", "reached", "no_candidate", "widen_cap", "segment_cap", "patience")
-# The last segment of each run: a final A* (its fallback; none: in sight) or an exploring one.
+# The last segment of each run: a final A* (its fallback; none: in view) or an exploring one.
 _ENDINGS = """
 SELECT CASE WHEN s.kind = 'final' THEN coalesce(s.fallback, 'in_sight') ELSE 'reached' END,
        count(*), count(*) FILTER (WHERE s.k = 0)

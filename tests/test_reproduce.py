@@ -133,9 +133,14 @@ def check_result(conn: psycopg.Connection, out: dict[str, Any], pairs: int, seed
     check_endings(conn, out["categories"]["IIA"])
 
 
+def no_endings() -> dict[str, dict[str, int]]:
+    """Every way of ending, with no route."""
+    return {e: {"runs": 0, "at_once": 0} for e in ENDINGS}
+
+
 def check_endings(conn: psycopg.Connection, iia: dict[str, Any]) -> None:
     """The endings against each stored run's segments, as `GET /runs/{id}` gives them."""
-    expected = {e: {"runs": 0, "at_once": 0} for e in ENDINGS}
+    expected = no_endings()
     for run in get_runs(conn, iia["run_ids"]):
         last = run["segments"][-1]
         ending = (last["fallback"] or "in_sight") if last["kind"] == "final" else "reached"
@@ -348,8 +353,7 @@ def test_pairs_come_from_the_largest_strongly_connected_component(
 
 
 def test_the_endings_sentence() -> None:
-    zero = {"runs": 0, "at_once": 0}
-    endings = {e: dict(zero) for e in ENDINGS}
+    endings = no_endings()
     endings["in_sight"] = {"runs": 5, "at_once": 0}
     assert endings_line(endings) == ("IIA* routes ended: 5 with the destination in view within TD.")
     endings["no_candidate"] = {"runs": 4, "at_once": 3}
@@ -363,7 +367,7 @@ def test_the_endings_sentence() -> None:
 
 
 def test_the_blind_hint_comes_at_a_quarter() -> None:
-    endings = {e: {"runs": 0, "at_once": 0} for e in ENDINGS}
+    endings = no_endings()
     endings["no_candidate"] = {"runs": 6, "at_once": 4}
     assert blind_hint(endings, 17, "DOM-Core") is None  # 4 < 17 / 4
     hint = blind_hint(endings, 16, "DOM-Core")
@@ -373,7 +377,7 @@ def test_the_blind_hint_comes_at_a_quarter() -> None:
 
 
 def test_the_near_hint_comes_at_a_quarter() -> None:
-    endings = {e: {"runs": 0, "at_once": 0} for e in ENDINGS}
+    endings = no_endings()
     endings["in_sight"] = {"runs": 10, "at_once": 5}
     assert near_hint(endings, 21, 4500.0) is None  # 5 < 21 / 4
     hint = near_hint(endings, 20, 4500.0)

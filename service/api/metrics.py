@@ -40,23 +40,7 @@ def get_metric_catalogue() -> dict[str, Any]:
     type, unit, label, title, place in the reports, interval, whether it is reported,
     banded, validated, a realism feature, stored), and the thresholds' defaults."""
     return {
-        "metrics": [
-            {
-                "name": m.name,
-                "sql_type": m.sql_type,
-                "unit": m.unit,
-                "label": m.label,
-                "title": m.title,
-                "report_order": m.report,
-                "interval_method": m.interval,
-                "reported": m.reported,
-                "banded": m.banded,
-                "validated": m.validated,
-                "realism_feature": m.realism_feature,
-                "stored": m.stored,
-            }
-            for m in CATALOGUE
-        ],
+        "metrics": [m.as_row() for m in CATALOGUE],
         "thresholds": dict(THRESHOLDS),
     }
 
